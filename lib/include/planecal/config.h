@@ -1,0 +1,38 @@
+// Compile-time capacities and tolerances: the one place a firmware sets them.
+//
+// Override any of these with a -D definition on the planecal target (the same
+// value in every translation unit). Running out of a capacity at run time is
+// Status::kCapacityExceeded, never an overflow.
+#pragma once
+
+#include <cstddef>
+
+#ifndef PLANECAL_MAX_CAPTURES
+#define PLANECAL_MAX_CAPTURES 256  // captures (one flange pose at one station)
+#endif
+#ifndef PLANECAL_MAX_STATIONS
+#define PLANECAL_MAX_STATIONS 16  // plate placements
+#endif
+#ifndef PLANECAL_MAX_DH_JOINTS
+#define PLANECAL_MAX_DH_JOINTS 7  // joints of a DH pose feed (contract: at most 7)
+#endif
+#ifndef PLANECAL_MAX_PROFILE_POINTS
+#define PLANECAL_MAX_PROFILE_POINTS 4096  // points in one profile
+#endif
+
+namespace planecal {
+
+inline constexpr std::size_t kMaxCaptures = PLANECAL_MAX_CAPTURES;
+inline constexpr std::size_t kMaxStations = PLANECAL_MAX_STATIONS;
+inline constexpr std::size_t kMaxDhJoints = PLANECAL_MAX_DH_JOINTS;
+inline constexpr std::size_t kMaxProfilePoints = PLANECAL_MAX_PROFILE_POINTS;
+
+static_assert(kMaxCaptures >= 6 && kMaxCaptures <= 65535,
+              "PLANECAL_MAX_CAPTURES must be in [6, 65535]: a calibration needs at least six captures");
+static_assert(kMaxStations >= 1 && kMaxStations <= 255, "PLANECAL_MAX_STATIONS must be in [1, 255]");
+static_assert(kMaxStations <= kMaxCaptures, "PLANECAL_MAX_STATIONS cannot exceed PLANECAL_MAX_CAPTURES");
+static_assert(kMaxDhJoints >= 1 && kMaxDhJoints <= 7, "PLANECAL_MAX_DH_JOINTS must be in [1, 7]");
+static_assert(kMaxProfilePoints >= 8 && kMaxProfilePoints <= 65535,
+              "PLANECAL_MAX_PROFILE_POINTS must be in [8, 65535]");
+
+}  // namespace planecal

@@ -1,0 +1,155 @@
+// Rigid-body geometry: implementations, instantiated for float and double.
+#include "planecal/geometry.h"
+
+#include <Eigen/SVD>
+#include <cmath>
+
+#include "planecal/scalar.h"
+
+namespace planecal {
+
+template <typename S>
+Mat3<S> Hat(const Vec3<S>& w) {
+  Mat3<S> m;
+  m << S(0), -w.z(), w.y(), w.z(), S(0), -w.x(), -w.y(), w.x(), S(0);
+  return m;
+}
+
+template <typename S>
+Mat3<S> ExpSO3(const Vec3<S>& w) {
+  const S theta2 = w.squaredNorm();
+  const S theta = std::sqrt(theta2);
+  const Mat3<S> k = Hat(w);
+  S a;  // sin(theta) / theta
+  S b;  // (1 - cos(theta)) / theta^2
+  if (theta < ScalarTraits<S>::kSmallAngle) {
+    a = S(1) - theta2 / S(6);
+    b = S(0.5) - theta2 / S(24);
+  } else {
+    a = std::sin(theta) / theta;
+    b = (S(1) - std::cos(theta)) / theta2;
+  }
+  return Mat3<S>::Identity() + a * k + b * (k * k);
+}
+
+template <typename S>
+Vec3<S> LogSO3(const Mat3<S>& r) {
+  const Vec3<S> vee(r(2, 1) - r(1, 2), r(0, 2) - r(2, 0), r(1, 0) - r(0, 1));
+  S c = (r.trace() - S(1)) / S(2);
+  if (c > S(1)) c = S(1);
+  if (c < S(-1)) c = S(-1);
+  const S theta = std::acos(c);
+  if (theta < ScalarTraits<S>::kSmallAngle) {
+    return (S(0.5) + theta * theta / S(12)) * vee;
+  }
+  if (ScalarTraits<S>::kPi - theta < S(1e-2)) {
+    // Near pi the antisymmetric part vanishes; take the axis from the
+    // symmetric part, R + R^T = 2 cos(theta) I + 2 (1 - cos(theta)) a a^T.
+    const Mat3<S> b = (r + r.transpose() - S(2) * c * Mat3<S>::Identity()) / (S(2) * (S(1) - c));
+    int col = 0;
+    b.diagonal().maxCoeff(&col);
+    Vec3<S> axis = b.col(col) / std::sqrt(b(col, col));
+    if (axis.dot(vee) < S(0)) axis = -axis;
+    return theta * axis.normalized();
+  }
+  return (theta / (S(2) * std::sin(theta))) * vee;
+}
+
+template <typename S>
+Mat3<S> NearestRotation(const Mat3<S>& m) {
+  Eigen::JacobiSVD<Mat3<S>> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Mat3<S> u = svd.matrixU();
+  const Mat3<S> v = svd.matrixV();
+  if ((u * v.transpose()).determinant() < S(0)) u.col(2) = -u.col(2);
+  return u * v.transpose();
+}
+
+template <typename S>
+S RotationAngle(const Mat3<S>& a, const Mat3<S>& b) {
+  return LogSO3<S>(a.transpose() * b).norm();
+}
+
+template <typename S>
+Mat3<S> RotX(S angle) {
+  const S c = std::cos(angle);
+  const S s = std::sin(angle);
+  Mat3<S> m;
+  m << S(1), S(0), S(0), S(0), c, -s, S(0), s, c;
+  return m;
+}
+
+template <typename S>
+Mat3<S> RotZ(S angle) {
+  const S c = std::cos(angle);
+  const S s = std::sin(angle);
+  Mat3<S> m;
+  m << c, -s, S(0), s, c, S(0), S(0), S(0), S(1);
+  return m;
+}
+
+template <typename S>
+Result<Quat<S>> QuaternionFromWxyz(S w, S x, S y, S z) {
+  const Eigen::Matrix<S, 4, 1> v(w, x, y, z);
+  if (!AllFinite(v)) return Status::kBadInput;
+  const S norm = v.norm();
+  if (std::abs(norm - S(1)) > S(1e-3)) return Status::kBadInput;
+  return Quat<S>(w / norm, x / norm, y / norm, z / norm);
+}
+
+template <typename S>
+Quat<S> Slerp(const Quat<S>& q0, const Quat<S>& q1, S fraction) {
+  return q0.slerp(fraction, q1);
+}
+
+template <typename S>
+Transform<S> Interpolate(const Transform<S>& a, const Transform<S>& b, S fraction) {
+  Transform<S> out;
+  out.translation = a.translation + fraction * (b.translation - a.translation);
+  const Quat<S> qa(a.rotation);
+  const Quat<S> qb(b.rotation);
+  out.rotation = Slerp(qa, qb, fraction).toRotationMatrix();
+  return out;
+}
+
+template <typename S>
+Transform<S> DhLink(const DhJoint<S>& joint, S q) {
+  const S theta = q + joint.theta_offset;
+  Transform<S> out;
+  out.rotation = RotZ(theta) * RotX(joint.alpha);
+  out.translation = Vec3<S>(joint.a * std::cos(theta), joint.a * std::sin(theta), joint.d);
+  return out;
+}
+
+template <typename S>
+Result<Transform<S>> ForwardKinematics(Span<const DhJoint<S>> joints, Span<const S> q) {
+  if (joints.empty() || joints.size() != q.size()) return Status::kBadInput;
+  Transform<S> base_T_link;
+  for (std::size_t i = 0; i < joints.size(); ++i) {
+    const DhJoint<S>& j = joints[i];
+    if (!std::isfinite(q[i]) || !std::isfinite(j.a) || !std::isfinite(j.alpha) || !std::isfinite(j.d) ||
+        !std::isfinite(j.theta_offset)) {
+      return Status::kBadInput;
+    }
+    base_T_link = base_T_link * DhLink(j, q[i]);
+  }
+  return base_T_link;
+}
+
+#define PLANECAL_INSTANTIATE_GEOMETRY(S)                                                  \
+  template Mat3<S> Hat<S>(const Vec3<S>&);                                                \
+  template Mat3<S> ExpSO3<S>(const Vec3<S>&);                                             \
+  template Vec3<S> LogSO3<S>(const Mat3<S>&);                                             \
+  template Mat3<S> NearestRotation<S>(const Mat3<S>&);                                    \
+  template S RotationAngle<S>(const Mat3<S>&, const Mat3<S>&);                            \
+  template Mat3<S> RotX<S>(S);                                                            \
+  template Mat3<S> RotZ<S>(S);                                                            \
+  template Result<Quat<S>> QuaternionFromWxyz<S>(S, S, S, S);                             \
+  template Quat<S> Slerp<S>(const Quat<S>&, const Quat<S>&, S);                           \
+  template Transform<S> Interpolate<S>(const Transform<S>&, const Transform<S>&, S);      \
+  template Transform<S> DhLink<S>(const DhJoint<S>&, S);                                  \
+  template Result<Transform<S>> ForwardKinematics<S>(Span<const DhJoint<S>>, Span<const S>);
+
+PLANECAL_INSTANTIATE_GEOMETRY(float)
+PLANECAL_INSTANTIATE_GEOMETRY(double)
+
+}  // namespace planecal

@@ -1,0 +1,31 @@
+# Cortex-M port: start-up, fault handlers, semihosting exit, linker script,
+# and the QEMU runner used by ctest.
+set(PLANECAL_LINKER_SCRIPT ${CMAKE_CURRENT_SOURCE_DIR}/mps2.ld CACHE INTERNAL "")
+set(PLANECAL_QEMU_RUNNER ${CMAKE_CURRENT_SOURCE_DIR}/run_qemu.sh CACHE INTERNAL "")
+
+# Start-up without stdio: reset, vectors, faults, exit, assert backend.
+add_library(planecal_port_cortex_m STATIC reset.c startup.cc semihost.cc)
+target_include_directories(planecal_port_cortex_m PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(planecal_port_cortex_m PUBLIC planecal PRIVATE planecal_strict_warnings)
+target_link_options(planecal_port_cortex_m INTERFACE
+  -nostartfiles -T${PLANECAL_LINKER_SCRIPT} -Wl,-Map=$<TARGET_PROPERTY:NAME>.map)
+
+# printf to the host through newlib's semihosting library (rdimon). Only
+# test and demo images link it: newlib's stdio allocates. An object library,
+# so its strong hooks replace the weak defaults of the start-up.
+add_library(planecal_port_cortex_m_stdio OBJECT stdio_rdimon.cc)
+target_link_libraries(planecal_port_cortex_m_stdio PUBLIC planecal_port_cortex_m PRIVATE planecal_strict_warnings)
+target_link_options(planecal_port_cortex_m_stdio INTERFACE --specs=rdimon.specs)
+
+# The heap guard: every object of lib/ (whole archive, no section garbage
+# collection) linked with every allocator symbol wrapped, so any reference to
+# the heap is an undefined symbol and the link fails.
+set(PLANECAL_HEAP_WRAP_FLAGS
+  -Wl,--wrap=malloc,--wrap=_malloc_r,--wrap=calloc,--wrap=_calloc_r,--wrap=realloc,--wrap=_realloc_r,--wrap=free,--wrap=_free_r,--wrap=_sbrk,--wrap=_sbrk_r,--wrap=_Znwj,--wrap=_Znaj,--wrap=_ZdlPv,--wrap=_ZdaPv,--wrap=_ZdlPvj,--wrap=_ZdaPvj
+  CACHE INTERNAL "")
+add_executable(heap_guard heap_guard_main.cc)
+target_link_libraries(heap_guard PRIVATE planecal_port_cortex_m planecal_strict_warnings
+  -Wl,--whole-archive planecal -Wl,--no-whole-archive)
+target_link_options(heap_guard PRIVATE --specs=nano.specs --specs=nosys.specs -Wl,--no-gc-sections
+  ${PLANECAL_HEAP_WRAP_FLAGS})
+set_target_properties(heap_guard PROPERTIES SUFFIX .elf)

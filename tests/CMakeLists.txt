@@ -1,0 +1,64 @@
+# Tests: the freestanding sources run on the host (GoogleTest, sanitizers)
+# and, unchanged, in the Cortex-M images under QEMU.
+set(PLANECAL_FREESTANDING_TESTS
+  lib/status_test.cc
+  lib/geometry_test.cc)
+list(TRANSFORM PLANECAL_FREESTANDING_TESTS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
+
+if(NOT PLANECAL_TARGET_BUILD)
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+
+  add_executable(planecal_tests ${PLANECAL_FREESTANDING_TESTS})
+  target_include_directories(planecal_tests PRIVATE support)
+  target_compile_definitions(planecal_tests PRIVATE PTEST_HOST=1)
+  target_link_libraries(planecal_tests PRIVATE planecal planecal_port_host GTest::gtest_main
+    planecal_test_warnings)
+  gtest_discover_tests(planecal_tests DISCOVERY_TIMEOUT 60)
+
+  add_executable(alloc_count_test host/alloc_count_test.cc)
+  target_link_libraries(alloc_count_test PRIVATE planecal planecal_port_host GTest::gtest_main
+    planecal_test_warnings)
+  target_link_options(alloc_count_test PRIVATE
+    -Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc)
+  gtest_discover_tests(alloc_count_test DISCOVERY_TIMEOUT 60)
+else()
+  set(run ${PLANECAL_QEMU_RUNNER} ${PLANECAL_QEMU_MACHINE} ${PLANECAL_TARGET_CPU})
+  set(expect ${CMAKE_CURRENT_SOURCE_DIR}/harness/expect_exit.sh)
+
+  function(planecal_target_image name)
+    add_executable(${name} ${ARGN})
+    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+    target_link_libraries(${name} PRIVATE planecal planecal_port_cortex_m_stdio planecal_test_warnings)
+    set_target_properties(${name} PROPERTIES SUFFIX .elf)
+  endfunction()
+
+  planecal_target_image(target_tests ${PLANECAL_FREESTANDING_TESTS} support/target_main.cc)
+  # Exit 0 alone is not enough: the runner must also report tests run.
+  add_test(NAME target_tests
+    COMMAND ${expect} 0 "^[1-9][0-9]* passed, 0 failed$" ${run} 300 $<TARGET_FILE:target_tests>)
+
+  # The harness proves each failure mode turns a target test red.
+  planecal_target_image(harness_fail harness/fail_image.cc support/target_main.cc)
+  add_test(NAME harness_failed_assertion_is_red
+    COMMAND ${expect} 1 "^0 passed, 1 failed$" ${run} 30 $<TARGET_FILE:harness_fail>)
+  planecal_target_image(harness_fault harness/fault_image.cc)
+  add_test(NAME harness_fault_is_red
+    COMMAND ${expect} 3 "FAULT: UsageFault" ${run} 30 $<TARGET_FILE:harness_fault>)
+  planecal_target_image(harness_hang harness/hang_image.cc)
+  add_test(NAME harness_hang_is_red
+    COMMAND ${expect} 124 "TIMEOUT" ${run} 3 $<TARGET_FILE:harness_hang>)
+
+  # No heap: the guarded image links (or the build fails), holds no
+  # allocator symbol, and runs; the check itself catches a heap user.
+  add_test(NAME no_heap_symbols COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/harness/check_no_heap.sh
+    ${CMAKE_NM} $<TARGET_FILE:heap_guard>)
+  add_test(NAME no_heap_image_runs COMMAND ${run} 30 $<TARGET_FILE:heap_guard>)
+  add_executable(heap_canary harness/heap_canary.cc)
+  target_link_libraries(heap_canary PRIVATE planecal_port_cortex_m)
+  target_link_options(heap_canary PRIVATE --specs=nano.specs --specs=nosys.specs)
+  set_target_properties(heap_canary PROPERTIES SUFFIX .elf)
+  add_test(NAME harness_heap_check_catches_malloc COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/harness/check_no_heap.sh
+    ${CMAKE_NM} $<TARGET_FILE:heap_canary>)
+  set_tests_properties(harness_heap_check_catches_malloc PROPERTIES WILL_FAIL TRUE)
+endif()
