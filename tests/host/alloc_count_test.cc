@@ -63,7 +63,7 @@ TEST(NoHeap, CounterSeesAnAllocation) {
   CountScope scope;
   void* volatile p = std::malloc(8);
   std::free(p);
-  int* q = new int(3);
+  int* volatile q = new int(3);  // volatile: the new-expression may not be elided
   delete q;
   EXPECT_EQ(g_allocations, 2u);
 }
