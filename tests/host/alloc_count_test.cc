@@ -11,6 +11,7 @@
 
 namespace {
 bool g_counting = false;
+void* volatile g_escape = nullptr;
 std::size_t g_allocations = 0;
 void Count() {
   if (g_counting) ++g_allocations;
@@ -61,10 +62,11 @@ struct CountScope {
 TEST(NoHeap, CounterSeesAnAllocation) {
   // The counter itself must work, or a zero below proves nothing.
   CountScope scope;
-  void* volatile p = std::malloc(8);
-  std::free(p);
-  int* volatile q = new int(3);  // volatile: the new-expression may not be elided
-  delete q;
+  // The allocations escape to a global, so the optimiser cannot elide them.
+  g_escape = std::malloc(8);
+  std::free(g_escape);
+  g_escape = new int(3);
+  delete static_cast<int*>(g_escape);
   EXPECT_EQ(g_allocations, 2u);
 }
 
