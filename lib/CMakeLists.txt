@@ -2,7 +2,8 @@
 # library only; no heap, exceptions, RTTI or iostream.
 add_library(planecal STATIC
   src/status.cc
-  src/geometry.cc)
+  src/geometry.cc
+  src/line_fit.cc)
 target_include_directories(planecal PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(planecal PUBLIC planecal_eigen PRIVATE planecal_strict_warnings)
 target_compile_options(planecal PRIVATE -fno-exceptions -fno-rtti)

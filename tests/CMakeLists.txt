@@ -2,7 +2,8 @@
 # and, unchanged, in the Cortex-M images under QEMU.
 set(PLANECAL_FREESTANDING_TESTS
   lib/status_test.cc
-  lib/geometry_test.cc)
+  lib/geometry_test.cc
+  lib/line_fit_test.cc)
 list(TRANSFORM PLANECAL_FREESTANDING_TESTS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 
 if(NOT PLANECAL_TARGET_BUILD)
@@ -12,7 +13,7 @@ if(NOT PLANECAL_TARGET_BUILD)
   add_executable(planecal_tests ${PLANECAL_FREESTANDING_TESTS})
   target_include_directories(planecal_tests PRIVATE support)
   target_compile_definitions(planecal_tests PRIVATE PTEST_HOST=1)
-  target_link_libraries(planecal_tests PRIVATE planecal planecal_port_host GTest::gtest_main
+  target_link_libraries(planecal_tests PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
     planecal_test_warnings)
   gtest_discover_tests(planecal_tests DISCOVERY_TIMEOUT 60)
 
@@ -29,7 +30,7 @@ else()
   function(planecal_target_image name)
     add_executable(${name} ${ARGN})
     target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
-    target_link_libraries(${name} PRIVATE planecal planecal_port_cortex_m_stdio planecal_test_warnings)
+    target_link_libraries(${name} PRIVATE planecal planecal_sim planecal_port_cortex_m_stdio planecal_test_warnings)
     set_target_properties(${name} PROPERTIES SUFFIX .elf)
   endfunction()
 

@@ -36,3 +36,19 @@ static_assert(kMaxProfilePoints >= 8 && kMaxProfilePoints <= 65535,
               "PLANECAL_MAX_PROFILE_POINTS must be in [8, 65535]");
 
 }  // namespace planecal
+
+// Robust line fit: points drawn from a profile for the consensus search, and
+// the number of line hypotheses tried. The work is bounded by their product.
+#ifndef PLANECAL_ROBUST_SUBSAMPLE
+#define PLANECAL_ROBUST_SUBSAMPLE 128
+#endif
+#ifndef PLANECAL_ROBUST_HYPOTHESES
+#define PLANECAL_ROBUST_HYPOTHESES 32
+#endif
+
+namespace planecal {
+inline constexpr std::size_t kRobustSubsample = PLANECAL_ROBUST_SUBSAMPLE;
+inline constexpr std::size_t kRobustHypotheses = PLANECAL_ROBUST_HYPOTHESES;
+static_assert(kRobustSubsample >= 16 && kRobustSubsample <= 1024, "PLANECAL_ROBUST_SUBSAMPLE must be in [16, 1024]");
+static_assert(kRobustHypotheses >= 4 && kRobustHypotheses <= 1024, "PLANECAL_ROBUST_HYPOTHESES must be in [4, 1024]");
+}  // namespace planecal

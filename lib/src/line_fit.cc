@@ -1,0 +1,428 @@
+// Streaming robust line fit: moment kernels, TLS, consensus search, gating.
+#include "planecal/line_fit.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+
+#include "planecal/scalar.h"
+
+namespace planecal {
+namespace {
+
+// Sums over one pass, relative to a reference point (x0, z0) and in the
+// frame of unit axis (c, s): u = c dx + s dz, v = c dz - s dx.
+template <typename S>
+struct FrameSums {
+  S valid = S(0);
+  S count = S(0);  // points that passed the gate
+  S su = S(0), sv = S(0), suu = S(0), suv = S(0), svv = S(0);
+};
+
+// The hot loop. Points are valid when both coordinates are finite; they pass
+// when also |nx dx + nz dz| < band. Written branch-free over independent
+// lanes so the compiler can vectorise it and float rounding stays small.
+template <typename S>
+FrameSums<S> AccumulateFrame(const ProfilePoint<S>* points, std::size_t n, S x0, S z0, S c, S s, S nx, S nz,
+                             S band) {
+  constexpr std::size_t kLanes = 8;
+  constexpr S kMax = std::numeric_limits<S>::max();
+  S valid[kLanes] = {}, count[kLanes] = {}, su[kLanes] = {}, sv[kLanes] = {};
+  S suu[kLanes] = {}, suv[kLanes] = {}, svv[kLanes] = {};
+  auto step = [&](std::size_t lane, const ProfilePoint<S>& p) {
+    const bool ok = std::abs(p.x) <= kMax && std::abs(p.z) <= kMax;
+    const S dx = ok ? p.x - x0 : S(0);
+    const S dz = ok ? p.z - z0 : S(0);
+    const S dist = nx * dx + nz * dz;
+    const bool in = ok && std::abs(dist) < band;
+    const S w = in ? S(1) : S(0);
+    const S u = (c * dx + s * dz) * w;
+    const S v = (c * dz - s * dx) * w;
+    valid[lane] += ok ? S(1) : S(0);
+    count[lane] += w;
+    su[lane] += u;
+    sv[lane] += v;
+    suu[lane] += u * u;
+    suv[lane] += u * v;
+    svv[lane] += v * v;
+  };
+  std::size_t i = 0;
+  for (; i + kLanes <= n; i += kLanes) {
+    for (std::size_t lane = 0; lane < kLanes; ++lane) step(lane, points[i + lane]);
+  }
+  for (std::size_t lane = 0; i < n; ++i, ++lane) step(lane, points[i]);
+  FrameSums<S> out;
+  for (std::size_t lane = 0; lane < kLanes; ++lane) {
+    out.valid += valid[lane];
+    out.count += count[lane];
+    out.su += su[lane];
+    out.sv += sv[lane];
+    out.suu += suu[lane];
+    out.suv += suv[lane];
+    out.svv += svv[lane];
+  }
+  return out;
+}
+
+// Moments of the gated points from their sums (axis (c, s), reference p0).
+template <typename S>
+Moments<S> MomentsFromSums(const FrameSums<S>& sums, const Vec2<S>& p0, const Vec2<S>& axis) {
+  const std::size_t n = static_cast<std::size_t>(sums.count);
+  if (n == 0) return Moments<S>(axis);
+  const S inv_n = S(1) / sums.count;
+  const S mu = sums.su * inv_n;
+  const S mv = sums.sv * inv_n;
+  Mat2<S> scatter;
+  scatter(0, 0) = std::max(S(0), sums.suu - sums.count * mu * mu);
+  scatter(0, 1) = sums.suv - sums.count * mu * mv;
+  scatter(1, 0) = scatter(0, 1);
+  scatter(1, 1) = std::max(S(0), sums.svv - sums.count * mv * mv);
+  const Vec2<S> left(-axis.y(), axis.x());
+  return Moments<S>::FromParts(n, p0 + mu * axis + mv * left, axis, scatter);
+}
+
+// Unit direction of a line (normal rotated clockwise: normal is its left normal).
+template <typename S>
+Vec2<S> Direction(const Line<S>& line) {
+  return Vec2<S>(line.normal.y(), -line.normal.x());
+}
+
+// Variance of a unit normal truncated to [-k, k], over the untruncated one.
+template <typename S>
+S TruncatedVarianceFactor(S k) {
+  const S sqrt_two_pi = S(2.5066282746310002);
+  const S inside = std::erf(k / std::sqrt(S(2)));
+  if (inside <= S(0)) return S(1);
+  const S factor = S(1) - S(2) * k * std::exp(-k * k / S(2)) / sqrt_two_pi / inside;
+  return factor > S(0.05) ? factor : S(0.05);
+}
+
+bool IsFinitePoint(float x, float z) { return std::isfinite(x) && std::isfinite(z); }
+bool IsFinitePoint(double x, double z) { return std::isfinite(x) && std::isfinite(z); }
+
+// Deterministic pseudo-random index stream for the consensus search.
+class IndexStream {
+ public:
+  std::uint32_t Next() {
+    state_ = state_ * 1664525u + 1013904223u;
+    return state_ >> 8;
+  }
+
+ private:
+  std::uint32_t state_ = 0x2545F491u;
+};
+
+constexpr double kMinNormalZ = 0.1;  // |normal.z| below this: line along the range axis
+
+}  // namespace
+
+template <typename S>
+Moments<S> Moments<S>::FromParts(std::size_t count, const Vec2<S>& mean, const Vec2<S>& axis,
+                                 const Mat2<S>& frame_scatter) {
+  Moments m(axis);
+  m.count_ = count;
+  m.mean_ = mean;
+  m.scatter_ = frame_scatter;
+  return m;
+}
+
+template <typename S>
+void Moments<S>::Add(S x, S z) {
+  ++count_;
+  const S dx = x - mean_.x();
+  const S dz = z - mean_.y();
+  const S du = axis_.x() * dx + axis_.y() * dz;
+  const S dv = axis_.x() * dz - axis_.y() * dx;
+  const S inv_n = S(1) / static_cast<S>(count_);
+  mean_.x() += dx * inv_n;
+  mean_.y() += dz * inv_n;
+  const S w = S(1) - inv_n;  // (n - 1) / n
+  scatter_(0, 0) += w * du * du;
+  scatter_(0, 1) += w * du * dv;
+  scatter_(1, 1) += w * dv * dv;
+  scatter_(1, 0) = scatter_(0, 1);
+}
+
+template <typename S>
+std::size_t Moments<S>::AddPoints(Span<const ProfilePoint<S>> points) {
+  std::size_t first = 0;
+  while (first < points.size() && !IsFinitePoint(points[first].x, points[first].z)) ++first;
+  if (first == points.size()) return points.size();
+  const Vec2<S> p0(points[first].x, points[first].z);
+  const Span<const ProfilePoint<S>> rest = points.subspan(first, points.size() - first);
+  const FrameSums<S> sums = AccumulateFrame(rest.data(), rest.size(), p0.x(), p0.y(), axis_.x(), axis_.y(),
+                                            S(0), S(0), std::numeric_limits<S>::infinity());
+  Merge(MomentsFromSums(sums, p0, axis_));
+  return points.size() - static_cast<std::size_t>(sums.count);
+}
+
+template <typename S>
+void Moments<S>::Merge(const Moments& other) {
+  if (other.count_ == 0) return;
+  // Rotation from the other's (u, v) frame into ours.
+  const S cos_phi = axis_.dot(other.axis_);
+  const S sin_phi = axis_.x() * other.axis_.y() - axis_.y() * other.axis_.x();
+  Mat2<S> rot;
+  rot << cos_phi, -sin_phi, sin_phi, cos_phi;
+  const Mat2<S> other_scatter = rot * other.scatter_ * rot.transpose();
+  if (count_ == 0) {  // keep our frame; take the other's points
+    count_ = other.count_;
+    mean_ = other.mean_;
+    scatter_ = other_scatter;
+    return;
+  }
+  const Vec2<S> delta = other.mean_ - mean_;
+  const Vec2<S> d(axis_.x() * delta.x() + axis_.y() * delta.y(), axis_.x() * delta.y() - axis_.y() * delta.x());
+  const S na = static_cast<S>(count_);
+  const S nb = static_cast<S>(other.count_);
+  const S n = na + nb;
+  mean_ += delta * (nb / n);
+  scatter_ += other_scatter + (d * d.transpose()) * (na * nb / n);
+  count_ += other.count_;
+}
+
+template <typename S>
+Mat2<S> Moments<S>::Scatter() const {
+  Mat2<S> r;  // columns: axis and its left normal
+  r << axis_.x(), -axis_.y(), axis_.y(), axis_.x();
+  return r * scatter_ * r.transpose();
+}
+
+template <typename S>
+Result<LineEstimate<S>> FitLine(const Moments<S>& moments) {
+  const std::size_t n = moments.count();
+  if (n < 2) return Status::kTooFewPoints;
+  const Mat2<S>& c = moments.frame_scatter();
+  const S cuu = c(0, 0);
+  const S cvv = c(1, 1);
+  const S cuv = c(0, 1);
+  const S trace = cuu + cvv;
+  const S scale = S(1) + moments.mean().cwiseAbs().maxCoeff();
+  const S tiny = ScalarTraits<S>::kEpsilon * scale;
+  if (!(trace > static_cast<S>(n) * tiny * tiny)) return Status::kTooFewPoints;  // also NaN
+  const S half_diff = (cuu - cvv) / S(2);
+  const S radius = std::sqrt(half_diff * half_diff + cuv * cuv);
+  const S lambda_max = trace / S(2) + radius;
+  // The small eigenvalue as det / lambda_max: no cancellation of large terms.
+  const S lambda_min = std::max(S(0), (cuu * cvv - cuv * cuv) / lambda_max);
+  const S theta = S(0.5) * std::atan2(S(2) * cuv, cuu - cvv);
+  const S ct = std::cos(theta);
+  const S st = std::sin(theta);
+  const Vec2<S>& a = moments.axis();
+  const Vec2<S> direction(a.x() * ct - a.y() * st, a.y() * ct + a.x() * st);
+  Vec2<S> normal(-direction.y(), direction.x());
+  if (normal.y() < S(0) || (normal.y() == S(0) && normal.x() < S(0))) normal = -normal;
+  if (normal.y() < static_cast<S>(kMinNormalZ)) return Status::kBadInput;
+  LineEstimate<S> out;
+  out.line.normal = normal;
+  out.line.offset = -normal.dot(moments.mean());
+  out.residual_variance = lambda_min / static_cast<S>(n);
+  return out;
+}
+
+template <typename S>
+PointCounts GateIntoMoments(Span<const ProfilePoint<S>> points, const Line<S>& line, const Vec2<S>& anchor,
+                            S band, Moments<S>* inliers) {
+  const Vec2<S> p0 = anchor - line.Distance(anchor.x(), anchor.y()) * line.normal;
+  const Vec2<S>& axis = inliers->axis();
+  const FrameSums<S> sums = AccumulateFrame(points.data(), points.size(), p0.x(), p0.y(), axis.x(), axis.y(),
+                                            line.normal.x(), line.normal.y(), band);
+  inliers->Merge(MomentsFromSums(sums, p0, axis));
+  PointCounts counts;
+  counts.valid = static_cast<std::size_t>(sums.valid);
+  counts.invalid = points.size() - counts.valid;
+  counts.inliers = static_cast<std::size_t>(sums.count);
+  return counts;
+}
+
+template <typename S>
+Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const RobustFitConfig<S>& config) {
+  // 1. A subsample spread evenly over the profile: one valid point per slot.
+  ProfilePoint<S> sub[kRobustSubsample];
+  std::size_t m = 0;
+  const std::size_t n = points.size();
+  const std::size_t slots = n < kRobustSubsample ? n : kRobustSubsample;
+  for (std::size_t j = 0; j < slots; ++j) {
+    const std::size_t begin = j * n / slots;
+    const std::size_t end = (j + 1) * n / slots;
+    const std::size_t mid = begin + (end - begin) / 2;
+    for (std::size_t k = 0; k < end - begin; ++k) {
+      const std::size_t idx = mid + k < end ? mid + k : mid + k - (end - begin);
+      if (IsFinitePoint(points[idx].x, points[idx].z)) {
+        sub[m++] = points[idx];
+        break;
+      }
+    }
+  }
+  if (m < 2) return Status::kTooFewPoints;
+
+  // 2. Least median of squares over point pairs that are well apart.
+  S residual[kRobustSubsample];
+  const std::size_t median = m / 2;
+  S best = std::numeric_limits<S>::infinity();
+  Line<S> best_line;
+  Vec2<S> best_anchor = Vec2<S>::Zero();
+  IndexStream stream;
+  const std::size_t min_gap = m / 4 > 0 ? m / 4 : 1;
+  const std::size_t gap_range = m / 2 > 0 ? m / 2 : 1;
+  for (std::size_t h = 0; h < kRobustHypotheses; ++h) {
+    const std::size_t i = stream.Next() % m;
+    const std::size_t j = (i + min_gap + stream.Next() % gap_range) % m;
+    const S dx = sub[j].x - sub[i].x;
+    const S dz = sub[j].z - sub[i].z;
+    const S length = std::sqrt(dx * dx + dz * dz);
+    if (i == j || !(length > S(0))) continue;
+    const S nx = -dz / length;
+    const S nz = dx / length;
+    std::size_t below = 0;
+    for (std::size_t k = 0; k < m; ++k) {
+      const S r = std::abs(nx * (sub[k].x - sub[i].x) + nz * (sub[k].z - sub[i].z));
+      residual[k] = r;
+      below += r < best ? 1u : 0u;
+    }
+    if (below <= median) continue;  // its median cannot beat the best
+    std::nth_element(residual, residual + median, residual + m);
+    best = residual[median];
+    best_line.normal = Vec2<S>(nx, nz);
+    best_line.offset = -(nx * sub[i].x + nz * sub[i].z);
+    best_anchor = Vec2<S>(sub[i].x, sub[i].z);
+  }
+  if (!(best < std::numeric_limits<S>::infinity())) return Status::kTooFewPoints;
+
+  // 3. Refit the subsample's inliers for a better line and noise scale.
+  const S k = config.band_sigmas;
+  const S truncation = TruncatedVarianceFactor(k);
+  const S small_sample = m > 2 ? S(1) + S(5) / static_cast<S>(m - 2) : S(1);
+  const S sigma0 = S(1.4826) * small_sample * best;
+  const S band0 = std::min(std::max(k * sigma0, config.min_band), config.max_band);
+  Moments<S> sub_moments(Direction(best_line));
+  for (std::size_t q = 0; q < m; ++q) {
+    if (std::abs(best_line.Distance(sub[q].x, sub[q].z)) < band0) sub_moments.Add(sub[q].x, sub[q].z);
+  }
+  Line<S> line1 = best_line;
+  S band1 = band0;
+  const Result<LineEstimate<S>> sub_fit = FitLine(sub_moments);
+  if (sub_fit.ok()) {
+    line1 = sub_fit->line;
+    band1 = std::min(std::max(k * std::sqrt(sub_fit->residual_variance / truncation), config.min_band),
+                     config.max_band);
+  }  // otherwise keep the hypothesis; the full pass below decides
+  const Vec2<S> anchor = sub_moments.count() > 0 ? sub_moments.mean() : best_anchor;
+
+  // 4. One pass over the whole profile: gate, accumulate, refit.
+  LineFit<S> fit;
+  fit.moments = Moments<S>(Direction(line1));
+  fit.counts = GateIntoMoments(points, line1, anchor, band1, &fit.moments);
+  fit.band = band1;
+  if (fit.counts.valid < 2) return Status::kTooFewPoints;
+  const S needed = std::max(static_cast<S>(config.min_inliers),
+                            config.min_inlier_fraction * static_cast<S>(fit.counts.valid));
+  if (static_cast<S>(fit.counts.inliers) < needed) return Status::kTooFewInliers;
+  const Result<LineEstimate<S>> final_fit = FitLine(fit.moments);
+  if (!final_fit.ok()) return final_fit.status();
+  fit.line = final_fit->line;
+  fit.sigma = std::sqrt(final_fit->residual_variance / truncation);
+  return fit;
+}
+
+template <typename S>
+void CaptureLine<S>::Refit() {
+  const Result<LineEstimate<S>> est = FitLine(fit_.moments);
+  if (!est.ok()) return;  // keep the previous line; the moments stay exact
+  fit_.line = est->line;
+  fit_.sigma = std::sqrt(est->residual_variance / TruncatedVarianceFactor(config_.band_sigmas));
+  // The capture's noise estimate is better than the first subsample's.
+  fit_.band = std::min(std::max(config_.band_sigmas * fit_.sigma, config_.min_band), config_.max_band);
+}
+
+template <typename S>
+Status CaptureLine<S>::AddChunk(Span<const ProfilePoint<S>> points) {
+  if (!has_fit_) {
+    const Result<LineFit<S>> first = FitLineRobust(points, config_);
+    if (!first.ok()) return first.status();
+    fit_ = first.value();
+    has_fit_ = true;
+    in_first_profile_ = true;
+    profile_counts_ = fit_.counts;
+    pending_ = Moments<S>(Direction(fit_.line));
+    return Status::kOk;
+  }
+  Moments<S> chunk(Direction(fit_.line));
+  const PointCounts c = GateIntoMoments(points, fit_.line, fit_.moments.mean(), fit_.band, &chunk);
+  profile_counts_.valid += c.valid;
+  profile_counts_.invalid += c.invalid;
+  profile_counts_.inliers += c.inliers;
+  if (in_first_profile_) {
+    fit_.moments.Merge(chunk);
+    Refit();
+  } else {
+    pending_.Merge(chunk);
+  }
+  return Status::kOk;
+}
+
+template <typename S>
+Status CaptureLine<S>::EndProfile() {
+  const PointCounts c = profile_counts_;
+  profile_counts_ = PointCounts();
+  Moments<S> pending = pending_;
+  pending_ = Moments<S>(Direction(fit_.line));
+  if (!has_fit_) return Status::kOk;
+  const S needed =
+      std::max(static_cast<S>(config_.min_inliers), config_.min_inlier_fraction * static_cast<S>(c.valid));
+  const bool enough = c.valid == 0 || static_cast<S>(c.inliers) >= needed;
+  if (in_first_profile_) {
+    in_first_profile_ = false;
+    if (!enough) {
+      ++rejected_profiles_;
+      has_fit_ = false;
+      fit_ = LineFit<S>();
+      return Status::kTooFewInliers;
+    }
+    fit_.counts = c;
+    ++accepted_profiles_;
+    Refit();
+    return Status::kOk;
+  }
+  if (!enough) {
+    ++rejected_profiles_;
+    return Status::kTooFewInliers;
+  }
+  fit_.moments.Merge(pending);
+  fit_.counts.valid += c.valid;
+  fit_.counts.invalid += c.invalid;
+  fit_.counts.inliers += c.inliers;
+  ++accepted_profiles_;
+  Refit();
+  return Status::kOk;
+}
+
+template <typename S>
+Status CaptureLine<S>::AddProfile(Span<const ProfilePoint<S>> points) {
+  const Status chunk = AddChunk(points);
+  if (chunk != Status::kOk) {
+    ++rejected_profiles_;
+    profile_counts_ = PointCounts();
+    return chunk;
+  }
+  return EndProfile();
+}
+
+template <typename S>
+void CaptureLine<S>::Reset() {
+  *this = CaptureLine(config_);
+}
+
+#define PLANECAL_INSTANTIATE_LINE_FIT(S)                                                             \
+  template class Moments<S>;                                                                         \
+  template class CaptureLine<S>;                                                                     \
+  template Result<LineEstimate<S>> FitLine<S>(const Moments<S>&);                                    \
+  template PointCounts GateIntoMoments<S>(Span<const ProfilePoint<S>>, const Line<S>&, const Vec2<S>&, S, \
+                                          Moments<S>*);                                              \
+  template Result<LineFit<S>> FitLineRobust<S>(Span<const ProfilePoint<S>>, const RobustFitConfig<S>&);
+
+PLANECAL_INSTANTIATE_LINE_FIT(float)
+PLANECAL_INSTANTIATE_LINE_FIT(double)
+
+}  // namespace planecal

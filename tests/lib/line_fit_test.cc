@@ -1,0 +1,277 @@
+// Line fitting against simulated profiles with known lines: accuracy within
+// what the noise allows, outliers up to 45 %, chunked equals whole, float
+// against double, and every bad input.
+#include "planecal/line_fit.h"
+
+#include <cmath>
+#include <limits>
+
+#include "planecal_sim/profile_sim.h"
+#include "ptest.h"
+
+namespace planecal {
+namespace {
+
+using sim::ProfileSpec;
+using sim::Rng;
+
+#if defined(PTEST_HOST)
+constexpr int kSeeds = 40;
+#else
+constexpr int kSeeds = 12;  // the same statistics, fewer samples on the emulated core
+#endif
+
+ProfilePoint<double> g_points_d[4096];
+ProfilePoint<float> g_points_f[4096];
+
+// Angle between two unit normals, rad.
+template <typename S>
+double AngleError(const Line<S>& fit, const Line<double>& truth) {
+  const double cross = static_cast<double>(fit.normal.x()) * truth.normal.y() -
+                       static_cast<double>(fit.normal.y()) * truth.normal.x();
+  return std::abs(std::asin(cross));
+}
+
+// Distance error of the fitted line from the true one, at x = 0 along z.
+template <typename S>
+double ZAtZeroError(const Line<S>& fit, const Line<double>& truth) {
+  const double z_fit = -static_cast<double>(fit.offset) / static_cast<double>(fit.normal.y());
+  const double z_true = -truth.offset / truth.normal.y();
+  return std::abs(z_fit - z_true);
+}
+
+// Cramer-Rao-like prediction for the TLS angle: the noise across the line
+// over the spread of the inliers along it.
+double PredictedAngleSigma(const ProfileSpec& spec, std::size_t inliers, double plate_fraction) {
+  const double cos_t = 1.0 / std::sqrt(1.0 + spec.slope * spec.slope);
+  const double sigma_perp = spec.sigma_z * cos_t;
+  const double length = (spec.x_max - spec.x_min) * plate_fraction / cos_t;
+  return sigma_perp / std::sqrt(static_cast<double>(inliers) * length * length / 12.0);
+}
+
+PTEST(Moments, PointByPointChunkedAndMergedAgree) {
+  ProfileSpec spec;
+  spec.dropout_fraction = 0.05;
+  Rng rng(7);
+  Span<ProfilePoint<double>> pts(g_points_d, 1000);
+  sim::GenerateProfile(spec, rng, pts);
+  Moments<double> by_point;
+  for (const auto& p : pts) {
+    if (std::isfinite(p.x)) by_point.Add(p.x, p.z);
+  }
+  Moments<double> whole;
+  const std::size_t skipped = whole.AddPoints(pts);
+  Moments<double> chunked(Vec2<double>(0.6, 0.8));  // another frame
+  for (std::size_t i = 0; i < pts.size(); i += 77) chunked.AddPoints(pts.subspan(i, 77));
+  Moments<double> a, b;
+  a.AddPoints(pts.subspan(0, 333));
+  b.AddPoints(pts.subspan(333, 1000));
+  a.Merge(b);
+  PEXPECT_EQ(skipped, 1000 - by_point.count());
+  for (const Moments<double>* m : {&whole, &chunked, &a}) {
+    PEXPECT_EQ(m->count(), by_point.count());
+    PEXPECT_NEAR((m->mean() - by_point.mean()).norm(), 0, 1e-10);
+    const double scale = by_point.Scatter().norm();
+    PEXPECT_NEAR((m->Scatter() - by_point.Scatter()).norm() / scale, 0, 1e-12);
+  }
+}
+
+template <typename S>
+void CheckExactLine() {
+  // Points exactly on z = 150 + 0.3 x, in both orders: the same normal sign.
+  Moments<S> up, down;
+  for (int i = 0; i <= 20; ++i) {
+    const S x = S(-10) + S(i);
+    up.Add(x, S(150) + S(0.3) * x);
+    const S x2 = S(10) - S(i);
+    down.Add(x2, S(150) + S(0.3) * x2);
+  }
+  const Result<LineEstimate<S>> fu = FitLine(up);
+  const Result<LineEstimate<S>> fd = FitLine(down);
+  PASSERT_TRUE(fu.ok());
+  PASSERT_TRUE(fd.ok());
+  const S norm = std::sqrt(S(1.09));
+  PEXPECT_NEAR(fu->line.normal.x(), S(-0.3) / norm, S(1e-5));
+  PEXPECT_NEAR(fu->line.normal.y(), S(1) / norm, S(1e-5));
+  PEXPECT_NEAR(fu->line.offset, S(-150) / norm, S(2e-3));
+  PEXPECT_NEAR(fd->line.normal.x(), fu->line.normal.x(), S(1e-5));
+  PEXPECT_NEAR(fd->line.offset, fu->line.offset, S(2e-3));
+  PEXPECT_LT(fu->residual_variance, S(1e-6));
+}
+PTEST(LineFit, ExactLineFloat) { CheckExactLine<float>(); }
+PTEST(LineFit, ExactLineDouble) { CheckExactLine<double>(); }
+
+// Robust fit with outliers: the error statistic is the RMS over seeds of the
+// angle error, which must stay within 1.5x of the noise prediction for the
+// plate points (0.8x-1.25x expected from sampling at 40 seeds).
+void CheckRobustAccuracy(double background, double spikes, double dropouts) {
+  ProfileSpec spec;
+  spec.slope = 0.25;
+  spec.sigma_z = 0.02;
+  spec.sigma_x = 0.005;
+  spec.background_fraction = background;
+  spec.background_offset = 25.0;
+  spec.spike_fraction = spikes;
+  spec.dropout_fraction = dropouts;
+  const Line<double> truth = sim::TrueLine<double>(spec);
+  double sum_sq = 0;
+  double sum_sq_z = 0;
+  double predicted_sq = 0;
+  double predicted_z_sq = 0;
+  for (int seed = 0; seed < kSeeds; ++seed) {
+    Rng rng(1000 + static_cast<std::uint64_t>(seed));
+    Span<ProfilePoint<double>> pts(g_points_d, 800);
+    const std::size_t on_plate = sim::GenerateProfile(spec, rng, pts);
+    const Result<LineFit<double>> fit = FitLineRobust<double>(pts);
+    PASSERT_TRUE(fit.ok());
+    // Nearly all plate points are inliers (3 sigma keeps 99.7 %), almost no outlier.
+    PEXPECT_GE(static_cast<double>(fit->counts.inliers), 0.985 * static_cast<double>(on_plate));
+    PEXPECT_LE(static_cast<double>(fit->counts.inliers), 1.01 * static_cast<double>(on_plate) + 2);
+    PEXPECT_NEAR(fit->sigma, spec.sigma_z / std::sqrt(1 + spec.slope * spec.slope), 0.25 * spec.sigma_z);
+    const double e = AngleError(fit->line, truth);
+    sum_sq += e * e;
+    const double ez = ZAtZeroError(fit->line, truth);
+    sum_sq_z += ez * ez;
+    const double ps = PredictedAngleSigma(spec, on_plate, 1.0 - background);
+    predicted_sq += ps * ps;
+    // z at x = 0: the centroid term plus the lever arm of the angle error.
+    const double centroid_x = 0.5 * (spec.x_min + spec.x_min + (spec.x_max - spec.x_min) * (1.0 - background));
+    const double lever = centroid_x * (1 + spec.slope * spec.slope);
+    predicted_z_sq += spec.sigma_z * spec.sigma_z / static_cast<double>(on_plate) + lever * lever * ps * ps;
+  }
+  const double ratio = std::sqrt(sum_sq / predicted_sq);
+  const double ratio_z = std::sqrt(sum_sq_z / predicted_z_sq);
+  PEXPECT_LT(ratio, 1.5);
+  PEXPECT_GT(ratio, 0.5);
+  PEXPECT_LT(ratio_z, 1.5);
+}
+PTEST(LineFit, RobustNoOutliers) { CheckRobustAccuracy(0.0, 0.0, 0.0); }
+PTEST(LineFit, RobustBackground20Spikes1) { CheckRobustAccuracy(0.20, 0.01, 0.02); }
+PTEST(LineFit, RobustBackground30Spikes5) { CheckRobustAccuracy(0.30, 0.05, 0.05); }
+PTEST(LineFit, RobustBackground40Spikes5) { CheckRobustAccuracy(0.40, 0.05, 0.0); }
+
+// Float keeps the micrometre digits: 3,200 points at 100-200 mm range with
+// 0.01 mm noise; the float error against truth stays within twice the
+// double error (RMS over seeds), for angle and range at x = 0.
+PTEST(LineFit, FloatWithinTwiceDoubleError) {
+  double sq_d = 0, sq_f = 0, sqz_d = 0, sqz_f = 0;
+  for (int seed = 0; seed < kSeeds; ++seed) {
+    Rng rng(5000 + static_cast<std::uint64_t>(seed));
+    ProfileSpec spec;
+    spec.z0 = rng.Uniform(100.0, 200.0);
+    spec.slope = rng.Uniform(-0.5, 0.5);
+    spec.sigma_z = 0.01;
+    spec.background_fraction = 0.25;
+    spec.spike_fraction = 0.02;
+    const Line<double> truth = sim::TrueLine<double>(spec);
+    Span<ProfilePoint<double>> pd(g_points_d, 3200);
+    sim::GenerateProfile(spec, rng, pd);
+    for (std::size_t i = 0; i < pd.size(); ++i) {
+      g_points_f[i].x = static_cast<float>(pd[i].x);
+      g_points_f[i].z = static_cast<float>(pd[i].z);
+    }
+    const Result<LineFit<double>> fd = FitLineRobust<double>(pd);
+    const Result<LineFit<float>> ff = FitLineRobust<float>(Span<const ProfilePoint<float>>(g_points_f, 3200));
+    PASSERT_TRUE(fd.ok());
+    PASSERT_TRUE(ff.ok());
+    const double ed = AngleError(fd->line, truth), ef = AngleError(ff->line, truth);
+    const double zd = ZAtZeroError(fd->line, truth), zf = ZAtZeroError(ff->line, truth);
+    sq_d += ed * ed;
+    sq_f += ef * ef;
+    sqz_d += zd * zd;
+    sqz_f += zf * zf;
+    // The residual scale survives float too.
+    PEXPECT_NEAR(static_cast<double>(ff->sigma), fd->sigma, 0.1 * fd->sigma);
+  }
+  PEXPECT_LE(std::sqrt(sq_f), 2.0 * std::sqrt(sq_d));
+  PEXPECT_LE(std::sqrt(sqz_f), 2.0 * std::sqrt(sqz_d));
+}
+
+PTEST(LineFit, ChunkedCaptureMatchesWhole) {
+  ProfileSpec spec;
+  spec.sigma_z = 0.02;
+  spec.background_fraction = 0.3;
+  spec.spike_fraction = 0.03;
+  const Line<double> truth = sim::TrueLine<double>(spec);
+  Rng rng(99);
+  // Ten profiles of one capture, 800 points each.
+  CaptureLine<double> whole, chunked;
+  for (int profile = 0; profile < 10; ++profile) {
+    Span<ProfilePoint<double>> pts(g_points_d, 800);
+    sim::GenerateProfile(spec, rng, pts);
+    PEXPECT_EQ(whole.AddProfile(pts), Status::kOk);
+    for (std::size_t i = 0; i < pts.size(); i += 200) PEXPECT_EQ(chunked.AddChunk(pts.subspan(i, 200)), Status::kOk);
+    PEXPECT_EQ(chunked.EndProfile(), Status::kOk);
+  }
+  PASSERT_TRUE(whole.has_line() && chunked.has_line());
+  PEXPECT_EQ(whole.accepted_profiles(), 10u);
+  PEXPECT_EQ(chunked.accepted_profiles(), 10u);
+  const double predicted = PredictedAngleSigma(spec, whole.fit().counts.inliers, 0.7);
+  // The two differ only in which boundary points pass the band.
+  PEXPECT_LT(AngleError(chunked.fit().line, Line<double>{whole.fit().line.normal, whole.fit().line.offset}),
+             0.2 * predicted);
+  PEXPECT_LT(AngleError(whole.fit().line, truth), 4.0 * predicted);
+  const double n_whole = static_cast<double>(whole.fit().counts.inliers);
+  PEXPECT_NEAR(static_cast<double>(chunked.fit().counts.inliers), n_whole, 0.005 * n_whole);
+  PEXPECT_EQ(chunked.fit().moments.count(), chunked.fit().counts.inliers);
+}
+
+PTEST(LineFit, CaptureRejectsAProfileOffItsLine) {
+  ProfileSpec spec;
+  Rng rng(3);
+  CaptureLine<float> capture;
+  Span<ProfilePoint<float>> pts(g_points_f, 400);
+  sim::GenerateProfile(spec, rng, pts);
+  PEXPECT_EQ(capture.AddProfile(pts), Status::kOk);
+  const std::size_t before = capture.fit().moments.count();
+  ProfileSpec moved = spec;
+  moved.z0 += 2.0;  // the robot moved, or the plate did
+  sim::GenerateProfile(moved, rng, pts);
+  PEXPECT_EQ(capture.AddProfile(pts), Status::kTooFewInliers);
+  PEXPECT_EQ(capture.fit().moments.count(), before);
+  PEXPECT_EQ(capture.rejected_profiles(), 1u);
+  PEXPECT_EQ(capture.accepted_profiles(), 1u);
+}
+
+template <typename S>
+void CheckBadInput() {
+  ProfilePoint<S> pts[64];
+  const S nan = std::numeric_limits<S>::quiet_NaN();
+  const S inf = std::numeric_limits<S>::infinity();
+  // Empty and all invalid.
+  PEXPECT_EQ(FitLineRobust<S>(Span<const ProfilePoint<S>>()).status(), Status::kTooFewPoints);
+  for (auto& p : pts) p = {nan, nan};
+  PEXPECT_EQ(FitLineRobust<S>(pts).status(), Status::kTooFewPoints);
+  // One valid point.
+  pts[10] = {S(1), S(150)};
+  PEXPECT_EQ(FitLineRobust<S>(pts).status(), Status::kTooFewPoints);
+  // All identical.
+  for (auto& p : pts) p = {S(3), S(120)};
+  PEXPECT_EQ(FitLineRobust<S>(pts).status(), Status::kTooFewPoints);
+  Moments<S> same;
+  same.AddPoints(pts);
+  PEXPECT_EQ(FitLine(same).status(), Status::kTooFewPoints);
+  // Collinear along z only: x constant.
+  for (int i = 0; i < 64; ++i) pts[i] = {S(5), S(100) + S(i)};
+  PEXPECT_EQ(FitLineRobust<S>(pts).status(), Status::kBadInput);
+  // Mostly random points: too few inliers for any line.
+  Rng rng(11);
+  for (auto& p : pts) p = {static_cast<S>(rng.Uniform(-20, 20)), static_cast<S>(rng.Uniform(100, 200))};
+  PEXPECT_EQ(FitLineRobust<S>(pts).status(), Status::kTooFewInliers);
+  // NaN and Inf points are skipped and counted; the rest still fit.
+  for (int i = 0; i < 64; ++i) pts[i] = {S(i) - S(32), S(150) + S(0.1) * (S(i) - S(32))};
+  pts[3] = {nan, S(150)};
+  pts[7] = {S(1), inf};
+  pts[9] = {-inf, nan};
+  const Result<LineFit<S>> fit = FitLineRobust<S>(pts);
+  PASSERT_TRUE(fit.ok());
+  PEXPECT_EQ(fit->counts.invalid, 3u);
+  PEXPECT_EQ(fit->counts.valid, 61u);
+  PEXPECT_EQ(fit->counts.inliers, 61u);
+  PEXPECT_TRUE(std::isfinite(fit->line.offset) && std::isfinite(fit->sigma));
+}
+PTEST(LineFit, BadInputFloat) { CheckBadInput<float>(); }
+PTEST(LineFit, BadInputDouble) { CheckBadInput<double>(); }
+
+}  // namespace
+}  // namespace planecal
