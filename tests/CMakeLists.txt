@@ -63,3 +63,8 @@ else()
     ${CMAKE_NM} $<TARGET_FILE:heap_canary>)
   set_tests_properties(harness_heap_check_catches_malloc PROPERTIES WILL_FAIL TRUE)
 endif()
+
+option(PLANECAL_BUILD_BENCH "Build the Google Benchmark programs" OFF)
+if(PLANECAL_BUILD_BENCH AND NOT PLANECAL_TARGET_BUILD)
+  add_subdirectory(bench)
+endif()

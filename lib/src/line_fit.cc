@@ -30,17 +30,21 @@ FrameSums<S> AccumulateFrame(const ProfilePoint<S>* points, std::size_t n, S x0,
   constexpr S kMax = std::numeric_limits<S>::max();
   S valid[kLanes] = {}, count[kLanes] = {}, su[kLanes] = {}, sv[kLanes] = {};
   S suu[kLanes] = {}, suv[kLanes] = {}, svv[kLanes] = {};
+  // Everything is computed unconditionally and only values are selected, so
+  // the loop has no control flow (non-finite points give NaN and fail both
+  // tests).
   auto step = [&](std::size_t lane, const ProfilePoint<S>& p) {
-    const bool ok = std::abs(p.x) <= kMax && std::abs(p.z) <= kMax;
-    const S dx = ok ? p.x - x0 : S(0);
-    const S dz = ok ? p.z - z0 : S(0);
+    const S dx = p.x - x0;
+    const S dz = p.z - z0;
     const S dist = nx * dx + nz * dz;
-    const bool in = ok && std::abs(dist) < band;
-    const S w = in ? S(1) : S(0);
-    const S u = (c * dx + s * dz) * w;
-    const S v = (c * dz - s * dx) * w;
+    const S u0 = c * dx + s * dz;
+    const S v0 = c * dz - s * dx;
+    const bool ok = (std::abs(dx) <= kMax) & (std::abs(dz) <= kMax);
+    const bool in = ok & (std::abs(dist) < band);
+    const S u = in ? u0 : S(0);
+    const S v = in ? v0 : S(0);
     valid[lane] += ok ? S(1) : S(0);
-    count[lane] += w;
+    count[lane] += in ? S(1) : S(0);
     su[lane] += u;
     sv[lane] += v;
     suu[lane] += u * u;
