@@ -1,0 +1,98 @@
+// The calibration engine: captures, the closed form (method.md, after the
+// seed paper), and the Levenberg-Marquardt refinement from per-capture
+// moments with the stations eliminated by a Schur complement.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+#include "planecal/config.h"
+#include "planecal/geometry.h"
+#include "planecal/line_fit.h"
+#include "planecal/status.h"
+
+namespace planecal {
+
+// A plate placement n . p_base + offset = 0, |n| = 1.
+template <typename S>
+struct Plane {
+  Vec3<S> normal = Vec3<S>(S(0), S(0), S(1));
+  S offset = S(0);
+};
+
+// One capture: one flange pose at one station, and the moments of its
+// inlier points.
+template <typename S>
+struct Capture {
+  Transform<S> base_T_flange;
+  Moments<S> moments;
+  Line<S> line;
+  std::uint8_t station = 0;  // index into the engine's station table
+};
+
+template <typename S>
+struct EngineConfig {
+  // Captures at one station whose flange rotations differ by less than this
+  // form one orientation group (rad; 0.05 degrees).
+  S group_rotation_tolerance = S(8.7266e-4);
+  std::size_t max_iterations = 50;
+  // Robust loss on whole captures: a capture whose cost exceeds this many
+  // times the median capture cost is down-weighted (Cauchy).
+  S capture_outlier_scale = S(9);
+};
+
+template <typename S>
+struct Calibration {
+  Transform<S> flange_T_sensor;       // refined
+  Transform<S> closed_form;           // before refinement
+  Vec3<S> rotation_sigma = Vec3<S>::Zero();     // rad, small rotation about the flange axes
+  Vec3<S> translation_sigma = Vec3<S>::Zero();  // mm
+  Plane<S> planes[kMaxStations];
+  std::uint32_t station_ids[kMaxStations] = {};
+  std::size_t station_count = 0;
+  std::size_t captures = 0;
+  std::size_t iterations = 0;
+  S residual_rms = S(0);                // RMS point-to-plane distance along the sensor z, mm
+  S weakest_direction_eigenvalue = S(0);  // of the reduced 6x6 normal matrix
+};
+
+template <typename S>
+class Engine {
+ public:
+  explicit Engine(const EngineConfig<S>& config = EngineConfig<S>()) : config_(config) {}
+
+  // Adds a capture. Returns kBadInput for a non-finite pose or a fit without
+  // points, kCapacityExceeded when kMaxCaptures captures or kMaxStations
+  // stations are already held.
+  Status AddCapture(std::uint32_t station_id, const Transform<S>& base_T_flange, const LineFit<S>& fit);
+
+  // The closed form alone. Returns kTooFewProfiles for fewer than six
+  // captures; kDegenerateTranslations when a station has no orientation
+  // group with three non-coplanar translations; kDegenerateOrientations when
+  // the plate normals seen from the flange span fewer than three directions;
+  // kDegenerateRotations when the captures do not fix the translation.
+  Status ClosedForm(Calibration<S>* out) const;
+
+  // Closed form, then refinement and uncertainty. The statuses of
+  // ClosedForm, and kNotConverged when the refinement diverged.
+  Status Solve(Calibration<S>* out) const;
+
+  std::size_t capture_count() const { return count_; }
+  std::size_t station_count() const { return station_count_; }
+  const Capture<S>& capture(std::size_t i) const { return captures_[i]; }
+  void Reset() {
+    count_ = 0;
+    station_count_ = 0;
+  }
+
+ private:
+  Status Refine(Calibration<S>* cal) const;
+
+  EngineConfig<S> config_;
+  Capture<S> captures_[kMaxCaptures];
+  std::uint32_t station_ids_[kMaxStations] = {};
+  std::size_t count_ = 0;
+  std::size_t station_count_ = 0;
+};
+
+}  // namespace planecal

@@ -1,0 +1,447 @@
+// The calibration engine: closed form from orientation groups, then
+// Levenberg-Marquardt on per-capture moments with stations eliminated.
+#include "planecal/engine.h"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "planecal/scalar.h"
+
+namespace planecal {
+namespace {
+
+template <typename S>
+using Vec6 = Eigen::Matrix<S, 6, 1>;
+template <typename S>
+using Mat6 = Eigen::Matrix<S, 6, 6>;
+template <typename S>
+using Mat63 = Eigen::Matrix<S, 6, 3>;
+
+// Smallest over largest eigenvalue of a symmetric 3x3 (0 for a zero matrix).
+template <typename S>
+S ConditionRatio(const Mat3<S>& a, S* smallest = nullptr) {
+  Eigen::SelfAdjointEigenSolver<Mat3<S>> es;
+  es.computeDirect(a, Eigen::EigenvaluesOnly);
+  const Vec3<S> ev = es.eigenvalues();
+  if (smallest != nullptr) *smallest = ev(0);
+  return ev(2) > S(0) ? ev(0) / ev(2) : S(0);
+}
+
+template <typename S>
+bool FiniteTransform(const Transform<S>& t) {
+  return AllFinite(t.rotation) && AllFinite(t.translation);
+}
+
+// Two unit vectors spanning the plane orthogonal to unit n.
+template <typename S>
+Eigen::Matrix<S, 3, 2> TangentBasis(const Vec3<S>& n) {
+  Vec3<S> e = Vec3<S>::Zero();
+  int i = 0;
+  n.cwiseAbs().minCoeff(&i);
+  e(i) = S(1);
+  const Vec3<S> b1 = n.cross(e).normalized();
+  Eigen::Matrix<S, 3, 2> b;
+  b.col(0) = b1;
+  b.col(1) = n.cross(b1);
+  return b;
+}
+
+// Relative thresholds of the rank tests.
+template <typename S>
+constexpr S kRankRatio = S(1e-6);
+constexpr double kMinTranslationSpreadMm = 0.5;  // RMS of a group's translation spread, smallest axis
+
+}  // namespace
+
+template <typename S>
+Status Engine<S>::AddCapture(std::uint32_t station_id, const Transform<S>& base_T_flange, const LineFit<S>& fit) {
+  if (!FiniteTransform(base_T_flange) || fit.moments.count() < 2 || !AllFinite(fit.line.normal) ||
+      !std::isfinite(fit.line.offset)) {
+    return Status::kBadInput;
+  }
+  std::size_t station = 0;
+  while (station < station_count_ && station_ids_[station] != station_id) ++station;
+  if (station == station_count_) {
+    if (station_count_ == kMaxStations) return Status::kCapacityExceeded;
+    station_ids_[station_count_++] = station_id;
+  }
+  if (count_ == kMaxCaptures) return Status::kCapacityExceeded;
+  Capture<S>& c = captures_[count_++];
+  c.base_T_flange = base_T_flange;
+  c.moments = fit.moments;
+  c.line = fit.line;
+  c.station = static_cast<std::uint8_t>(station);
+  return Status::kOk;
+}
+
+template <typename S>
+Status Engine<S>::ClosedForm(Calibration<S>* out) const {
+  if (count_ < 6) return Status::kTooFewProfiles;
+  // Steps 1 and 2: orientation groups give plate normals (station) and
+  // constraints r1 . m_g = k_x, r3 . m_g = k_z (m_g in the flange frame).
+  std::uint16_t group_of[kMaxCaptures];
+  for (std::size_t i = 0; i < count_; ++i) group_of[i] = 0xFFFF;
+  Vec3<S> station_normal_sum[kMaxStations];
+  for (std::size_t s = 0; s < station_count_; ++s) station_normal_sum[s].setZero();
+  Mat3<S> mtm = Mat3<S>::Zero();
+  Vec3<S> mk_x = Vec3<S>::Zero();
+  Vec3<S> mk_z = Vec3<S>::Zero();
+  std::size_t groups = 0;
+  std::size_t useful_groups = 0;
+  for (std::size_t ref = 0; ref < count_; ++ref) {
+    if (group_of[ref] != 0xFFFF) continue;
+    const Capture<S>& r = captures_[ref];
+    const std::uint16_t g = static_cast<std::uint16_t>(groups++);
+    Vec2<S> normal_sum = Vec2<S>::Zero();
+    std::size_t members = 0;
+    for (std::size_t j = ref; j < count_; ++j) {
+      const Capture<S>& c = captures_[j];
+      if (group_of[j] != 0xFFFF || c.station != r.station) continue;
+      if (RotationAngle(r.base_T_flange.rotation, c.base_T_flange.rotation) > config_.group_rotation_tolerance) continue;
+      group_of[j] = g;
+      normal_sum += static_cast<S>(c.moments.count()) * c.line.normal;
+      ++members;
+    }
+    if (members < 4) continue;  // three translations need four captures
+    const Vec2<S> l = normal_sum.normalized();
+    // (t_j - t_ref) . u = o_j - o_ref, with o_j through each capture's mean.
+    Mat3<S> a = Mat3<S>::Zero();
+    Vec3<S> b = Vec3<S>::Zero();
+    const S o_ref = -l.dot(r.moments.mean());
+    for (std::size_t j = ref + 1; j < count_; ++j) {
+      if (group_of[j] != g) continue;
+      const Capture<S>& c = captures_[j];
+      const Vec3<S> dt = c.base_T_flange.translation - r.base_T_flange.translation;
+      const S d_o = -l.dot(c.moments.mean()) - o_ref;
+      a += dt * dt.transpose();
+      b += dt * d_o;
+    }
+    S smallest = S(0);
+    const S ratio = ConditionRatio(a, &smallest);
+    const S min_spread = static_cast<S>(kMinTranslationSpreadMm);
+    if (ratio < kRankRatio<S> || smallest < min_spread * min_spread) continue;
+    const Vec3<S> u = a.ldlt().solve(b);
+    const S u_norm = u.norm();
+    if (!(u_norm > S(0)) || !std::isfinite(u_norm)) continue;
+    const Vec3<S> n = u / u_norm;
+    const S lambda = S(1) / u_norm;
+    const Vec3<S> m = r.base_T_flange.rotation.transpose() * n;
+    const Vec2<S> k = lambda * l;
+    mtm += m * m.transpose();
+    mk_x += m * k.x();
+    mk_z += m * k.y();
+    // The sign of n follows the line's sign convention; align per station.
+    Vec3<S>& sum = station_normal_sum[r.station];
+    sum += (sum.dot(n) < S(0) ? -n : n) * static_cast<S>(members);
+    ++useful_groups;
+  }
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    if (station_normal_sum[s].squaredNorm() == S(0)) return Status::kDegenerateTranslations;
+  }
+  if (useful_groups < 3 || ConditionRatio(mtm) < kRankRatio<S>) return Status::kDegenerateOrientations;
+  const Eigen::LDLT<Mat3<S>> mtm_ldlt(mtm);
+  const Vec3<S> r1 = mtm_ldlt.solve(mk_x);
+  const Vec3<S> r3 = mtm_ldlt.solve(mk_z);
+  Mat3<S> approx;
+  approx.col(0) = r1;
+  approx.col(1) = r3.cross(r1);
+  approx.col(2) = r3;
+  const Mat3<S> rot = NearestRotation(approx);
+
+  // Step 3: every capture gives (R_j^T n_s) . t + d_s = lambda_j o_j - n_s . t_j.
+  // The offsets d_s are eliminated per station as they are accumulated.
+  Vec3<S> normals[kMaxStations];
+  for (std::size_t s = 0; s < station_count_; ++s) normals[s] = station_normal_sum[s].normalized();
+  Mat3<S> gg[kMaxStations];
+  Vec3<S> g_sum[kMaxStations], g_rhs[kMaxStations];
+  S rhs_sum[kMaxStations];
+  S n_s[kMaxStations];
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    gg[s].setZero();
+    g_sum[s].setZero();
+    g_rhs[s].setZero();
+    rhs_sum[s] = S(0);
+    n_s[s] = S(0);
+  }
+  for (std::size_t j = 0; j < count_; ++j) {
+    const Capture<S>& c = captures_[j];
+    const Vec3<S>& n = normals[c.station];
+    const Mat3<S>& rj = c.base_T_flange.rotation;
+    const Vec2<S> a01(n.dot(rj * rot.col(0)), n.dot(rj * rot.col(2)));
+    const S lambda_j = a01.dot(c.line.normal);
+    const Vec3<S> g = rj.transpose() * n;
+    const S rhs = lambda_j * c.line.offset - n.dot(c.base_T_flange.translation);
+    gg[c.station] += g * g.transpose();
+    g_sum[c.station] += g;
+    g_rhs[c.station] += g * rhs;
+    rhs_sum[c.station] += rhs;
+    n_s[c.station] += S(1);
+  }
+  Mat3<S> a = Mat3<S>::Zero();
+  Vec3<S> b = Vec3<S>::Zero();
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    a += gg[s] - g_sum[s] * g_sum[s].transpose() / n_s[s];
+    b += g_rhs[s] - g_sum[s] * (rhs_sum[s] / n_s[s]);
+  }
+  if (ConditionRatio(a) < kRankRatio<S>) return Status::kDegenerateRotations;
+  const Vec3<S> t = a.ldlt().solve(b);
+
+  out->closed_form.rotation = rot;
+  out->closed_form.translation = t;
+  out->flange_T_sensor = out->closed_form;
+  out->station_count = station_count_;
+  out->captures = count_;
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    out->station_ids[s] = station_ids_[s];
+    out->planes[s].normal = normals[s];
+    out->planes[s].offset = (rhs_sum[s] - g_sum[s].dot(t)) / n_s[s];
+  }
+  if (!AllFinite(rot) || !AllFinite(t)) return Status::kDegenerateRotations;
+  return Status::kOk;
+}
+
+namespace {
+
+// Per-capture residual r (3) of method.md's moment form and its Jacobian
+// with respect to [hand-eye rotation (3), translation (3)] and the capture's
+// station [tangent (2), offset (1)].
+template <typename S>
+struct CaptureTerms {
+  Vec3<S> r;
+  Eigen::Matrix<S, 3, 6> j_c;
+  Eigen::Matrix<S, 3, 3> j_s;
+  bool ok;
+};
+
+template <typename S>
+CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane) {
+  CaptureTerms<S> out;
+  const Mat3<S>& rj = c.base_T_flange.rotation;
+  const Vec3<S>& n = plane.normal;
+  const Vec3<S> e1 = rj * he.rotation.col(0);
+  const Vec3<S> e3 = rj * he.rotation.col(2);
+  const Vec3<S> origin = rj * he.translation + c.base_T_flange.translation;
+  const S a0 = n.dot(e1);
+  const S a1 = n.dot(e3);
+  const S a2 = n.dot(origin) + plane.offset;
+  out.ok = std::abs(a1) > S(1e-3);
+  if (!out.ok) return out;
+  const S b0 = a0 / a1;
+  const S b2 = a2 / a1;
+  // Moments in the capture's line frame.
+  const Mat2<S>& cm = c.moments.frame_scatter();
+  const Vec2<S>& ax = c.moments.axis();
+  const Vec2<S>& mean = c.moments.mean();
+  const S l00 = std::sqrt(std::max(cm(0, 0), S(0)));
+  const S l10 = l00 > S(0) ? cm(0, 1) / l00 : S(0);
+  const S l11 = std::sqrt(std::max(cm(1, 1) - l10 * l10, S(0)));
+  const S sqrt_n = std::sqrt(static_cast<S>(c.moments.count()));
+  const S wu = ax.x() * b0 + ax.y();
+  const S wv = -ax.y() * b0 + ax.x();
+  out.r = Vec3<S>(sqrt_n * (b0 * mean.x() + mean.y() + b2), l00 * wu + l10 * wv, l11 * wv);
+  // d r / d (b0, b2)
+  Eigen::Matrix<S, 3, 2> dr_db;
+  dr_db << sqrt_n * mean.x(), sqrt_n, l00 * ax.x() - l10 * ax.y(), S(0), -l11 * ax.y(), S(0);
+  // d (b0, b2) / d (a0, a1, a2)
+  Eigen::Matrix<S, 2, 3> db_da;
+  db_da << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
+  // d a / d params
+  const Vec3<S> q = he.rotation.transpose() * (rj.transpose() * n);  // n in the sensor frame
+  Eigen::Matrix<S, 3, 6> da_dc = Eigen::Matrix<S, 3, 6>::Zero();
+  da_dc.template block<1, 3>(0, 0) = Vec3<S>::UnitX().cross(q).transpose();
+  da_dc.template block<1, 3>(1, 0) = Vec3<S>::UnitZ().cross(q).transpose();
+  da_dc.template block<1, 3>(2, 3) = (rj.transpose() * n).transpose();
+  const Eigen::Matrix<S, 3, 2> tb = TangentBasis(n);
+  Eigen::Matrix<S, 3, 3> da_ds;
+  da_ds.template block<1, 2>(0, 0) = e1.transpose() * tb;
+  da_ds.template block<1, 2>(1, 0) = e3.transpose() * tb;
+  da_ds.template block<1, 2>(2, 0) = origin.transpose() * tb;
+  da_ds(0, 2) = S(0);
+  da_ds(1, 2) = S(0);
+  da_ds(2, 2) = S(1);
+  const Eigen::Matrix<S, 3, 3> dr_da = dr_db * db_da;
+  out.j_c = dr_da * da_dc;
+  out.j_s = dr_da * da_ds;
+  return out;
+}
+
+template <typename S>
+struct StationBlocks {
+  Mat63<S> h_cs;
+  Mat3<S> h_ss;
+  Vec3<S> g_s;
+};
+
+}  // namespace
+
+template <typename S>
+Status Engine<S>::Refine(Calibration<S>* cal) const {
+  Transform<S> he = cal->flange_T_sensor;
+  Plane<S> planes[kMaxStations];
+  for (std::size_t s = 0; s < station_count_; ++s) planes[s] = cal->planes[s];
+  S weights[kMaxCaptures];
+  S scratch[kMaxCaptures];
+  StationBlocks<S> blocks[kMaxStations];
+  Mat6<S> h_cc;
+  Vec6<S> g_c;
+
+  // Costs and robust capture weights at a state.
+  auto cost_at = [&](const Transform<S>& x, const Plane<S>* p, const S* w) -> S {
+    S total = S(0);
+    for (std::size_t j = 0; j < count_; ++j) {
+      const CaptureTerms<S> t = EvaluateCapture(captures_[j], x, p[captures_[j].station]);
+      if (!t.ok) return std::numeric_limits<S>::infinity();
+      total += w[j] * t.r.squaredNorm();
+    }
+    return total;
+  };
+  auto update_weights = [&]() {
+    for (std::size_t j = 0; j < count_; ++j) {
+      const CaptureTerms<S> t = EvaluateCapture(captures_[j], he, planes[captures_[j].station]);
+      scratch[j] = t.ok ? t.r.squaredNorm() / static_cast<S>(captures_[j].moments.count()) : S(0);
+      weights[j] = scratch[j];
+    }
+    std::nth_element(scratch, scratch + count_ / 2, scratch + count_);
+    const S median = scratch[count_ / 2];
+    const S scale = config_.capture_outlier_scale * (median > S(0) ? median : S(1));
+    for (std::size_t j = 0; j < count_; ++j) weights[j] = S(1) / (S(1) + weights[j] / scale);
+  };
+  auto build = [&]() {
+    h_cc.setZero();
+    g_c.setZero();
+    for (std::size_t s = 0; s < station_count_; ++s) {
+      blocks[s].h_cs.setZero();
+      blocks[s].h_ss.setZero();
+      blocks[s].g_s.setZero();
+    }
+    for (std::size_t j = 0; j < count_; ++j) {
+      const Capture<S>& c = captures_[j];
+      const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
+      if (!t.ok) continue;
+      const S w = weights[j];
+      StationBlocks<S>& b = blocks[c.station];
+      h_cc += w * t.j_c.transpose() * t.j_c;
+      g_c += w * t.j_c.transpose() * t.r;
+      b.h_cs += w * t.j_c.transpose() * t.j_s;
+      b.h_ss += w * t.j_s.transpose() * t.j_s;
+      b.g_s += w * t.j_s.transpose() * t.r;
+    }
+  };
+
+  update_weights();
+  S cost = cost_at(he, planes, weights);
+  if (!std::isfinite(cost)) return Status::kNotConverged;
+  S mu = S(1e-4);
+  std::size_t iter = 0;
+  bool converged = false;
+  for (; iter < config_.max_iterations && !converged; ++iter) {
+    update_weights();
+    cost = cost_at(he, planes, weights);
+    build();
+    bool accepted = false;
+    for (int attempt = 0; attempt < 12 && !accepted; ++attempt) {
+      // Damped, Schur-reduced system.
+      Mat6<S> h_red = h_cc;
+      h_red.diagonal() += mu * (h_cc.diagonal().array() + S(1e-9)).matrix();
+      Vec6<S> g_red = g_c;
+      Mat3<S> hss_inv[kMaxStations];
+      for (std::size_t s = 0; s < station_count_; ++s) {
+        Mat3<S> hss = blocks[s].h_ss;
+        hss.diagonal() += mu * (blocks[s].h_ss.diagonal().array() + S(1e-9)).matrix();
+        hss_inv[s] = hss.inverse();
+        const Mat63<S> k = blocks[s].h_cs * hss_inv[s];
+        h_red -= k * blocks[s].h_cs.transpose();
+        g_red -= k * blocks[s].g_s;
+      }
+      const Vec6<S> dc = -h_red.ldlt().solve(g_red);
+      if (!AllFinite(dc)) {
+        mu *= S(10);
+        continue;
+      }
+      Transform<S> he_new = he;
+      he_new.rotation = he.rotation * ExpSO3<S>(dc.template head<3>());
+      he_new.translation = he.translation + dc.template tail<3>();
+      Plane<S> planes_new[kMaxStations];
+      for (std::size_t s = 0; s < station_count_; ++s) {
+        const Vec3<S> ds = -hss_inv[s] * (blocks[s].g_s + blocks[s].h_cs.transpose() * dc);
+        planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
+        planes_new[s].offset = planes[s].offset + ds(2);
+      }
+      const S new_cost = cost_at(he_new, planes_new, weights);
+      if (std::isfinite(new_cost) && new_cost <= cost) {
+        const S decrease = cost - new_cost;
+        he = he_new;
+        for (std::size_t s = 0; s < station_count_; ++s) planes[s] = planes_new[s];
+        mu = std::max(mu / S(3), S(1e-12));
+        accepted = true;
+        if (decrease <= ScalarTraits<S>::kEpsilon * S(1e-2) * cost || dc.norm() < ScalarTraits<S>::kEpsilon * S(1e-3)) {
+          converged = true;
+        }
+      } else {
+        mu *= S(4);
+      }
+    }
+    if (!accepted) converged = true;  // no step improves: at the minimum to rounding
+  }
+
+  // Uncertainty: cluster-robust sandwich of the Schur-reduced problem, one
+  // cluster per capture (all points of a capture share one pose error).
+  update_weights();
+  build();
+  Mat6<S> h_red = h_cc;
+  Mat3<S> hss_inv[kMaxStations];
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    hss_inv[s] = blocks[s].h_ss.inverse();
+    h_red -= blocks[s].h_cs * hss_inv[s] * blocks[s].h_cs.transpose();
+  }
+  Mat6<S> meat = Mat6<S>::Zero();
+  S point_cost = S(0);
+  S points = S(0);
+  for (std::size_t j = 0; j < count_; ++j) {
+    const Capture<S>& c = captures_[j];
+    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
+    if (!t.ok) continue;
+    const Vec6<S> gj = weights[j] * (t.j_c.transpose() * t.r -
+                                     blocks[c.station].h_cs * (hss_inv[c.station] * (t.j_s.transpose() * t.r)));
+    meat += gj * gj.transpose();
+    point_cost += t.r.squaredNorm();
+    points += static_cast<S>(c.moments.count());
+  }
+  const Eigen::LDLT<Mat6<S>> h_ldlt(h_red);
+  const Mat6<S> h_inv = h_ldlt.solve(Mat6<S>::Identity());
+  const S clusters = static_cast<S>(count_);
+  const S params = S(6) + S(3) * static_cast<S>(station_count_);
+  const S small_sample = clusters > params ? clusters / (clusters - params) : S(1);
+  const Mat6<S> cov = small_sample * h_inv * meat * h_inv;
+  // Rotation perturbation is about the sensor axes; report about the flange axes.
+  const Mat3<S> cov_rot = he.rotation * cov.template block<3, 3>(0, 0) * he.rotation.transpose();
+  Eigen::SelfAdjointEigenSolver<Mat6<S>> es(h_red, Eigen::EigenvaluesOnly);
+
+  cal->flange_T_sensor = he;
+  for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];
+  cal->rotation_sigma = cov_rot.diagonal().cwiseMax(S(0)).cwiseSqrt();
+  cal->translation_sigma = cov.template block<3, 3>(3, 3).diagonal().cwiseMax(S(0)).cwiseSqrt();
+  cal->residual_rms = points > S(0) ? std::sqrt(point_cost / points) : S(0);
+  cal->iterations = iter;
+  cal->weakest_direction_eigenvalue = es.eigenvalues()(0);
+  if (!FiniteTransform(he) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
+    return Status::kNotConverged;
+  }
+  return Status::kOk;
+}
+
+template <typename S>
+Status Engine<S>::Solve(Calibration<S>* out) const {
+  const Status cf = ClosedForm(out);
+  if (cf != Status::kOk) return cf;
+  return Refine(out);
+}
+
+template class Engine<float>;
+template class Engine<double>;
+
+}  // namespace planecal
