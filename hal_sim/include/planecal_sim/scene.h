@@ -1,0 +1,57 @@
+// A simulated calibration cell: the true hand-eye transform, the plate
+// placements, and the flange poses of a capture protocol. Fixed memory.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+#include "planecal/config.h"
+#include "planecal/engine.h"
+#include "planecal/geometry.h"
+#include "planecal/line_fit.h"
+#include "planecal/span.h"
+#include "planecal_sim/random.h"
+
+namespace planecal::sim {
+
+struct SceneCapture {
+  std::uint32_t station = 0;
+  Transform<double> base_T_flange;  // true pose
+};
+
+struct Scene {
+  Transform<double> flange_T_sensor;  // the truth
+  Plane<double> planes[kMaxStations];
+  std::size_t station_count = 0;
+  SceneCapture captures[kMaxCaptures];
+  std::size_t capture_count = 0;
+};
+
+struct SensorNoise {
+  std::size_t points = 800;   // per profile
+  double x_min = -25.0;       // field of view, mm
+  double x_max = 25.0;
+  double sigma_z = 0.02;      // mm
+  double sigma_x = 0.005;     // mm
+};
+
+// The seed paper's hand-eye result (section 4, r22 sign corrected, made
+// orthonormal) with t = (34.913, 0.147, 199.985) mm.
+Transform<double> SeedHandEye();
+
+// The seed's protocol: `stations` plate placements, each a base pose, five
+// non-coplanar translations and five rotations of 10-25 degrees about the
+// viewed point. Returns kCapacityExceeded when it does not fit.
+Status MakeSeedProtocolScene(Rng& rng, std::size_t stations, Scene* scene);
+
+// One fixed plate and robot-only motion: `orientations` wrist orientations,
+// each with a base pose and four non-coplanar translations.
+Status MakeFixedPlateScene(Rng& rng, std::size_t orientations, Scene* scene);
+
+// One noisy profile of a capture seen from its true pose. Returns kBadInput
+// when the laser line misses the plate or lies along the range axis.
+template <typename S>
+Status SimulateProfile(const Scene& scene, const SceneCapture& capture, const SensorNoise& noise, Rng& rng,
+                       Span<ProfilePoint<S>> out);
+
+}  // namespace planecal::sim

@@ -1,0 +1,154 @@
+// Capture protocols with known truth for the engine tests and the demo.
+#include "planecal_sim/scene.h"
+
+#include <cmath>
+
+namespace planecal::sim {
+namespace {
+
+constexpr double kDeg = 3.14159265358979323846 / 180.0;
+constexpr double kStandoffMm = 150.0;
+
+Vec3<double> RandomUnit(Rng& rng) {
+  Vec3<double> v(rng.Gaussian(), rng.Gaussian(), rng.Gaussian());
+  return v.normalized();
+}
+
+// A unit vector orthogonal to n, in a random direction.
+Vec3<double> RandomOrthogonal(Rng& rng, const Vec3<double>& n) {
+  Vec3<double> v = RandomUnit(rng);
+  v -= n * n.dot(v);
+  return v.normalized();
+}
+
+// A sensor pose that views point c on a plate with normal n from the
+// standoff, its optical (z) axis tilted from -n by `tilt`.
+Transform<double> ViewingSensor(Rng& rng, const Vec3<double>& c, const Vec3<double>& n, double tilt) {
+  const Vec3<double> axis = RandomOrthogonal(rng, n);
+  const Vec3<double> z = -(ExpSO3<double>(tilt * axis) * n);
+  Vec3<double> x = RandomOrthogonal(rng, z);
+  Transform<double> base_T_sensor;
+  base_T_sensor.rotation.col(0) = x;
+  base_T_sensor.rotation.col(1) = z.cross(x);
+  base_T_sensor.rotation.col(2) = z;
+  base_T_sensor.translation = c - kStandoffMm * z;
+  return base_T_sensor;
+}
+
+Status AddCapture(Scene* scene, std::uint32_t station, const Transform<double>& base_T_sensor) {
+  if (scene->capture_count == kMaxCaptures) return Status::kCapacityExceeded;
+  SceneCapture& c = scene->captures[scene->capture_count++];
+  c.station = station;
+  c.base_T_flange = base_T_sensor * scene->flange_T_sensor.Inverse();
+  return Status::kOk;
+}
+
+// Five translations that span 3-D, about 10 mm each, in random order of sign.
+void Translations(Rng& rng, Vec3<double> out[5]) {
+  const Vec3<double> base[5] = {{10, 0, 0}, {0, 10, 0}, {0, 0, 8}, {7, -7, 3}, {-6, 5, -5}};
+  for (int i = 0; i < 5; ++i) {
+    out[i] = base[i] + Vec3<double>(rng.Uniform(-2, 2), rng.Uniform(-2, 2), rng.Uniform(-2, 2));
+  }
+}
+
+Vec3<double> PlateNormal(Rng& rng, double max_tilt) {
+  const Vec3<double> up(0, 0, 1);
+  const Vec3<double> axis = RandomOrthogonal(rng, up);
+  return ExpSO3<double>(rng.Uniform(0.0, max_tilt) * axis) * up;
+}
+
+}  // namespace
+
+Transform<double> SeedHandEye() {
+  Mat3<double> printed;
+  printed << 0.0916, -0.1551, -0.9836, -0.9633, -0.2642, -0.0481, -0.2524, 0.9519, -0.1736;
+  Transform<double> t;
+  t.rotation = NearestRotation(printed);
+  t.translation = Vec3<double>(34.913, 0.147, 199.985);
+  return t;
+}
+
+Status MakeSeedProtocolScene(Rng& rng, std::size_t stations, Scene* scene) {
+  if (stations > kMaxStations || stations * 11 > kMaxCaptures) return Status::kCapacityExceeded;
+  scene->flange_T_sensor = SeedHandEye();
+  scene->station_count = stations;
+  scene->capture_count = 0;
+  for (std::size_t s = 0; s < stations; ++s) {
+    const Vec3<double> n = PlateNormal(rng, 35 * kDeg);
+    const Vec3<double> c(600 + rng.Uniform(-100, 100), rng.Uniform(-200, 200), rng.Uniform(-50, 50));
+    scene->planes[s].normal = n;
+    scene->planes[s].offset = -n.dot(c);
+    const Transform<double> base = ViewingSensor(rng, c, n, rng.Uniform(5, 20) * kDeg);
+    const std::uint32_t id = static_cast<std::uint32_t>(s);
+    Status st = AddCapture(scene, id, base);
+    Vec3<double> moves[5];
+    Translations(rng, moves);
+    for (const Vec3<double>& m : moves) {
+      Transform<double> moved = base;
+      moved.translation += m;
+      if (st == Status::kOk) st = AddCapture(scene, id, moved);
+    }
+    for (int k = 0; k < 5; ++k) {
+      // Turn the sensor about the viewed point, 10-25 degrees.
+      Transform<double> turn;
+      turn.rotation = ExpSO3<double>(rng.Uniform(10, 25) * kDeg * RandomUnit(rng));
+      turn.translation = c - turn.rotation * c;
+      if (st == Status::kOk) st = AddCapture(scene, id, turn * base);
+    }
+    if (st != Status::kOk) return st;
+  }
+  return Status::kOk;
+}
+
+Status MakeFixedPlateScene(Rng& rng, std::size_t orientations, Scene* scene) {
+  if (orientations * 5 > kMaxCaptures) return Status::kCapacityExceeded;
+  scene->flange_T_sensor = SeedHandEye();
+  scene->station_count = 1;
+  scene->capture_count = 0;
+  const Vec3<double> n = PlateNormal(rng, 10 * kDeg);
+  const Vec3<double> c(650, 0, 0);
+  scene->planes[0].normal = n;
+  scene->planes[0].offset = -n.dot(c);
+  for (std::size_t o = 0; o < orientations; ++o) {
+    // Wrist orientations tilted 10-30 degrees from the plate normal.
+    const Transform<double> base = ViewingSensor(rng, c, n, rng.Uniform(10, 30) * kDeg);
+    Status st = AddCapture(scene, 0, base);
+    Vec3<double> moves[5];
+    Translations(rng, moves);
+    for (int k = 0; k < 4; ++k) {
+      Transform<double> moved = base;
+      moved.translation += moves[k];
+      if (st == Status::kOk) st = AddCapture(scene, 0, moved);
+    }
+    if (st != Status::kOk) return st;
+  }
+  return Status::kOk;
+}
+
+template <typename S>
+Status SimulateProfile(const Scene& scene, const SceneCapture& capture, const SensorNoise& noise, Rng& rng,
+                       Span<ProfilePoint<S>> out) {
+  const Transform<double> base_T_sensor = capture.base_T_flange * scene.flange_T_sensor;
+  const Plane<double>& plane = scene.planes[capture.station];
+  const double a0 = plane.normal.dot(base_T_sensor.rotation.col(0));
+  const double a1 = plane.normal.dot(base_T_sensor.rotation.col(2));
+  const double a2 = plane.normal.dot(base_T_sensor.translation) + plane.offset;
+  if (std::abs(a1) < 0.1) return Status::kBadInput;
+  const std::size_t n = out.size();
+  const double step = n > 1 ? (noise.x_max - noise.x_min) / static_cast<double>(n - 1) : 0.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double x = noise.x_min + step * static_cast<double>(i);
+    const double z = -(a0 * x + a2) / a1;
+    if (!(z > 20.0 && z < 400.0)) return Status::kBadInput;  // outside any measuring range
+    out[i].x = static_cast<S>(x + noise.sigma_x * rng.Gaussian());
+    out[i].z = static_cast<S>(z + noise.sigma_z * rng.Gaussian());
+  }
+  return Status::kOk;
+}
+
+template Status SimulateProfile<float>(const Scene&, const SceneCapture&, const SensorNoise&, Rng&,
+                                       Span<ProfilePoint<float>>);
+template Status SimulateProfile<double>(const Scene&, const SceneCapture&, const SensorNoise&, Rng&,
+                                        Span<ProfilePoint<double>>);
+
+}  // namespace planecal::sim

@@ -1,0 +1,197 @@
+// The engine against simulation with known truth: the seed's protocol and a
+// fixed plate, closed form and refinement, float and double, and each named
+// degeneracy.
+#include "planecal/engine.h"
+
+#include <cmath>
+
+#include "planecal_sim/scene.h"
+#include "ptest.h"
+
+namespace planecal {
+namespace {
+
+using sim::Scene;
+using sim::SensorNoise;
+
+constexpr double kRadToDeg = 57.29577951308232;
+
+Scene g_scene;
+Engine<double> g_engine_d;
+Engine<float> g_engine_f;
+ProfilePoint<double> g_profile_d[800];
+ProfilePoint<float> g_profile_f[800];
+
+template <typename S>
+Transform<S> Cast(const Transform<double>& t) {
+  Transform<S> out;
+  out.rotation = t.rotation.cast<S>();
+  out.translation = t.translation.cast<S>();
+  return out;
+}
+
+template <typename S>
+ProfilePoint<S>* Buffer();
+template <>
+ProfilePoint<double>* Buffer<double>() { return g_profile_d; }
+template <>
+ProfilePoint<float>* Buffer<float>() { return g_profile_f; }
+
+// Feeds every capture of the scene through the line fitter into the engine.
+template <typename S>
+Status Feed(const Scene& scene, const SensorNoise& noise, std::size_t profiles, std::uint64_t seed, Engine<S>* engine) {
+  engine->Reset();
+  sim::Rng rng(seed);
+  Span<ProfilePoint<S>> buf(Buffer<S>(), noise.points);
+  for (std::size_t j = 0; j < scene.capture_count; ++j) {
+    CaptureLine<S> line;
+    for (std::size_t p = 0; p < profiles; ++p) {
+      const Status st = sim::SimulateProfile<S>(scene, scene.captures[j], noise, rng, buf);
+      if (st != Status::kOk) return st;
+      const Status fit = line.AddProfile(buf);
+      if (fit != Status::kOk) return fit;
+    }
+    const Status add = engine->AddCapture(scene.captures[j].station, Cast<S>(scene.captures[j].base_T_flange), line.fit());
+    if (add != Status::kOk) return add;
+  }
+  return Status::kOk;
+}
+
+template <typename S>
+double RotationErrorDeg(const Transform<S>& estimate, const Transform<double>& truth) {
+  return kRadToDeg * RotationAngle<double>(estimate.rotation.template cast<double>(), truth.rotation);
+}
+template <typename S>
+double TranslationErrorMm(const Transform<S>& estimate, const Transform<double>& truth) {
+  return (estimate.translation.template cast<double>() - truth.translation).norm();
+}
+
+PTEST(Engine, SeedProtocolRecoversTruthDouble) {
+  sim::Rng rng(1);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 7, &g_scene) == Status::kOk);
+  SensorNoise noise;
+#if !defined(PTEST_HOST)
+  noise.points = 200;  // a reduced scenario on the emulated cores
+#endif
+  PASSERT_TRUE(Feed<double>(g_scene, noise, 3, 11, &g_engine_d) == Status::kOk);
+  Calibration<double> cal;
+  PASSERT_TRUE(g_engine_d.Solve(&cal) == Status::kOk);
+  PEXPECT_EQ(cal.captures, 77u);
+  PEXPECT_EQ(cal.station_count, 7u);
+  PEXPECT_LT(RotationErrorDeg(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.01);
+  PEXPECT_LT(TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.05);
+  PEXPECT_LT(RotationErrorDeg(cal.closed_form, g_scene.flange_T_sensor), 0.1);
+  PEXPECT_LT(TranslationErrorMm(cal.closed_form, g_scene.flange_T_sensor), 1.0);
+  // The residual is the point noise along z.
+  PEXPECT_NEAR(cal.residual_rms, 0.02, 0.004);
+  // Planes recovered.
+  for (std::size_t s = 0; s < cal.station_count; ++s) {
+    const std::size_t id = cal.station_ids[s];
+    const double dot = cal.planes[s].normal.dot(g_scene.planes[id].normal);
+    PEXPECT_GT(std::abs(dot), 1.0 - 1e-8);
+    PEXPECT_NEAR(dot > 0 ? cal.planes[s].offset : -cal.planes[s].offset, g_scene.planes[id].offset, 0.05);
+  }
+  // Sigmas are finite and small but not zero.
+  for (int i = 0; i < 3; ++i) {
+    PEXPECT_GT(cal.rotation_sigma(i), 0.0);
+    PEXPECT_LT(cal.rotation_sigma(i) * kRadToDeg, 0.01);
+    PEXPECT_GT(cal.translation_sigma(i), 0.0);
+    PEXPECT_LT(cal.translation_sigma(i), 0.05);
+  }
+}
+
+PTEST(Engine, SeedProtocolFloat) {
+  sim::Rng rng(2);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 7, &g_scene) == Status::kOk);
+  SensorNoise noise;
+  noise.points = 400;
+  PASSERT_TRUE(Feed<float>(g_scene, noise, 2, 12, &g_engine_f) == Status::kOk);
+  Calibration<float> cal;
+  PASSERT_TRUE(g_engine_f.Solve(&cal) == Status::kOk);
+  PEXPECT_LT(RotationErrorDeg(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.02);
+  PEXPECT_LT(TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.1);
+}
+
+PTEST(Engine, FixedPlateRobotOnlyMotion) {
+  sim::Rng rng(3);
+  PASSERT_TRUE(sim::MakeFixedPlateScene(rng, 6, &g_scene) == Status::kOk);
+  SensorNoise noise;
+  noise.points = 400;
+  PASSERT_TRUE(Feed<double>(g_scene, noise, 2, 13, &g_engine_d) == Status::kOk);
+  Calibration<double> cal;
+  PASSERT_TRUE(g_engine_d.Solve(&cal) == Status::kOk);
+  PEXPECT_EQ(cal.station_count, 1u);
+  PEXPECT_LT(RotationErrorDeg(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.02);
+  PEXPECT_LT(TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.1);
+}
+
+// Keeps only the captures for which keep(index within station block) holds.
+template <typename Keep>
+void Filter(Scene* scene, Keep keep) {
+  std::size_t out = 0;
+  for (std::size_t j = 0; j < scene->capture_count; ++j) {
+    if (keep(j)) scene->captures[out++] = scene->captures[j];
+  }
+  scene->capture_count = out;
+}
+
+PTEST(Engine, NoTranslationsIsDegenerateTranslations) {
+  sim::Rng rng(4);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 4, &g_scene) == Status::kOk);
+  // Keep the base pose and the five rotations of each station: no translation group.
+  Filter(&g_scene, [](std::size_t j) { const std::size_t k = j % 11; return k == 0 || k >= 6; });
+  SensorNoise noise;
+  noise.points = 200;
+  PASSERT_TRUE(Feed<double>(g_scene, noise, 1, 14, &g_engine_d) == Status::kOk);
+  Calibration<double> cal;
+  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kDegenerateTranslations);
+}
+
+PTEST(Engine, OneOrientationIsDegenerateOrientations) {
+  sim::Rng rng(5);
+  PASSERT_TRUE(sim::MakeFixedPlateScene(rng, 3, &g_scene) == Status::kOk);
+  g_scene.capture_count = 5;  // one orientation group only
+  // Repeat it so there are enough captures.
+  for (std::size_t j = 0; j < 5; ++j) g_scene.captures[5 + j] = g_scene.captures[j];
+  g_scene.capture_count = 10;
+  SensorNoise noise;
+  noise.points = 200;
+  PASSERT_TRUE(Feed<double>(g_scene, noise, 1, 15, &g_engine_d) == Status::kOk);
+  Calibration<double> cal;
+  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kDegenerateOrientations);
+}
+
+PTEST(Engine, NoWristRotationIsDegenerateRotations) {
+  // Three plates at different tilts, one flange orientation, translations only.
+  sim::Rng rng(6);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 3, &g_scene) == Status::kOk);
+  const Mat3<double> common = g_scene.captures[0].base_T_flange.rotation;
+  Filter(&g_scene, [](std::size_t j) { return j % 11 < 6; });
+  for (std::size_t j = 0; j < g_scene.capture_count; ++j) g_scene.captures[j].base_T_flange.rotation = common;
+  SensorNoise noise;
+  noise.points = 200;
+  PASSERT_TRUE(Feed<double>(g_scene, noise, 1, 16, &g_engine_d) == Status::kOk);
+  Calibration<double> cal;
+  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kDegenerateRotations);
+}
+
+PTEST(Engine, TooFewAndCapacity) {
+  Calibration<double> cal;
+  g_engine_d.Reset();
+  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kTooFewProfiles);
+  LineFit<double> fit;
+  fit.moments.Add(0, 150);
+  fit.moments.Add(1, 151);
+  Transform<double> pose;
+  for (std::uint32_t s = 0; s < kMaxStations; ++s) PEXPECT_EQ(g_engine_d.AddCapture(s, pose, fit), Status::kOk);
+  PEXPECT_EQ(g_engine_d.AddCapture(kMaxStations, pose, fit), Status::kCapacityExceeded);
+  while (g_engine_d.capture_count() < kMaxCaptures) PEXPECT_EQ(g_engine_d.AddCapture(0, pose, fit), Status::kOk);
+  PEXPECT_EQ(g_engine_d.AddCapture(0, pose, fit), Status::kCapacityExceeded);
+  Transform<double> bad;
+  bad.translation.x() = std::numeric_limits<double>::quiet_NaN();
+  g_engine_d.Reset();
+  PEXPECT_EQ(g_engine_d.AddCapture(0, bad, fit), Status::kBadInput);
+}
+
+}  // namespace
+}  // namespace planecal
