@@ -5,6 +5,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
+#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -412,14 +413,20 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     points += static_cast<S>(c.moments.count());
   }
   const Eigen::LDLT<Mat6<S>> h_ldlt(h_red);
-  const Mat6<S> h_inv = h_ldlt.solve(Mat6<S>::Identity());
+  // Column by column: a matrix right-hand side takes Eigen's blocked
+  // triangular solver, which allocates its workspace.
+  Mat6<S> h_inv;
+  for (int i = 0; i < 6; ++i) h_inv.col(i) = h_ldlt.solve(Vec6<S>::Unit(i));
   const S clusters = static_cast<S>(count_);
   const S params = S(6) + S(3) * static_cast<S>(station_count_);
   const S small_sample = clusters > params ? clusters / (clusters - params) : S(1);
   const Mat6<S> cov = small_sample * h_inv * meat * h_inv;
   // Rotation perturbation is about the sensor axes; report about the flange axes.
   const Mat3<S> cov_rot = he.rotation * cov.template block<3, 3>(0, 0) * he.rotation.transpose();
-  Eigen::SelfAdjointEigenSolver<Mat6<S>> es(h_red, Eigen::EigenvaluesOnly);
+  // Singular values of the symmetric positive semi-definite reduced matrix
+  // are its eigenvalues (JacobiSVD is heap-free at fixed size; the iterative
+  // SelfAdjointEigenSolver is not at every optimisation level).
+  const Eigen::JacobiSVD<Mat6<S>> svd(h_red);
 
   cal->flange_T_sensor = he;
   for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];
@@ -427,7 +434,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   cal->translation_sigma = cov.template block<3, 3>(3, 3).diagonal().cwiseMax(S(0)).cwiseSqrt();
   cal->residual_rms = points > S(0) ? std::sqrt(point_cost / points) : S(0);
   cal->iterations = iter;
-  cal->weakest_direction_eigenvalue = es.eigenvalues()(0);
+  cal->weakest_direction_eigenvalue = svd.singularValues()(5);
   if (!FiniteTransform(he) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
     return Status::kNotConverged;
   }

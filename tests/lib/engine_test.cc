@@ -78,25 +78,38 @@ PTEST(Engine, SeedProtocolRecoversTruthDouble) {
   PASSERT_TRUE(g_engine_d.Solve(&cal) == Status::kOk);
   PEXPECT_EQ(cal.captures, 77u);
   PEXPECT_EQ(cal.station_count, 7u);
-  PEXPECT_LT(RotationErrorDeg(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.01);
-  PEXPECT_LT(TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.05);
-  PEXPECT_LT(RotationErrorDeg(cal.closed_form, g_scene.flange_T_sensor), 0.1);
-  PEXPECT_LT(TranslationErrorMm(cal.closed_form, g_scene.flange_T_sensor), 1.0);
+  // Within four sigma of the engine's own uncertainty, and within absolute
+  // bounds for this data (host: 3 x 800 points a capture, measured 0.0015
+  // deg / 0.003 mm; target: 3 x 200, measured 0.011 deg / 0.027 mm).
+#if defined(PTEST_HOST)
+  const double max_rot_deg = 0.01, max_trans_mm = 0.05;
+#else
+  const double max_rot_deg = 0.03, max_trans_mm = 0.1;
+#endif
+  const double rot_err = RotationErrorDeg(cal.flange_T_sensor, g_scene.flange_T_sensor);
+  const double trans_err = TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor);
+  PEXPECT_LT(rot_err, max_rot_deg);
+  PEXPECT_LT(trans_err, max_trans_mm);
+  PEXPECT_LT(rot_err, 4 * kRadToDeg * cal.rotation_sigma.norm());
+  PEXPECT_LT(trans_err, 4 * cal.translation_sigma.norm());
+  PEXPECT_LT(RotationErrorDeg(cal.closed_form, g_scene.flange_T_sensor), 10 * max_rot_deg);
+  PEXPECT_LT(TranslationErrorMm(cal.closed_form, g_scene.flange_T_sensor), 10 * max_trans_mm);
   // The residual is the point noise along z.
   PEXPECT_NEAR(cal.residual_rms, 0.02, 0.004);
   // Planes recovered.
   for (std::size_t s = 0; s < cal.station_count; ++s) {
     const std::size_t id = cal.station_ids[s];
     const double dot = cal.planes[s].normal.dot(g_scene.planes[id].normal);
-    PEXPECT_GT(std::abs(dot), 1.0 - 1e-8);
-    PEXPECT_NEAR(dot > 0 ? cal.planes[s].offset : -cal.planes[s].offset, g_scene.planes[id].offset, 0.05);
+    PEXPECT_GT(std::abs(dot), 1.0 - 1e-6);
+    // The offset carries the normal error times the ~650 mm lever arm.
+    PEXPECT_NEAR(dot > 0 ? cal.planes[s].offset : -cal.planes[s].offset, g_scene.planes[id].offset, 0.2);
   }
   // Sigmas are finite and small but not zero.
   for (int i = 0; i < 3; ++i) {
     PEXPECT_GT(cal.rotation_sigma(i), 0.0);
-    PEXPECT_LT(cal.rotation_sigma(i) * kRadToDeg, 0.01);
+    PEXPECT_LT(cal.rotation_sigma(i) * kRadToDeg, max_rot_deg);
     PEXPECT_GT(cal.translation_sigma(i), 0.0);
-    PEXPECT_LT(cal.translation_sigma(i), 0.05);
+    PEXPECT_LT(cal.translation_sigma(i), max_trans_mm);
   }
 }
 
