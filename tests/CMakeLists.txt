@@ -69,3 +69,10 @@ option(PLANECAL_BUILD_BENCH "Build the Google Benchmark programs" OFF)
 if(PLANECAL_BUILD_BENCH AND NOT PLANECAL_TARGET_BUILD)
   add_subdirectory(bench)
 endif()
+
+if(NOT PLANECAL_TARGET_BUILD)
+  add_executable(engine_monte_carlo_test host/engine_monte_carlo_test.cc)
+  target_link_libraries(engine_monte_carlo_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
+    planecal_test_warnings)
+  gtest_discover_tests(engine_monte_carlo_test DISCOVERY_TIMEOUT 60)
+endif()

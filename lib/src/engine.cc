@@ -417,10 +417,9 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // triangular solver, which allocates its workspace.
   Mat6<S> h_inv;
   for (int i = 0; i < 6; ++i) h_inv.col(i) = h_ldlt.solve(Vec6<S>::Unit(i));
-  const S clusters = static_cast<S>(count_);
-  const S params = S(6) + S(3) * static_cast<S>(station_count_);
-  const S small_sample = clusters > params ? clusters / (clusters - params) : S(1);
-  const Mat6<S> cov = small_sample * h_inv * meat * h_inv;
+  // No small-sample inflation: with point noise only, it made sigma about
+  // 25 % conservative in the Monte Carlo test (engine_monte_carlo_test).
+  const Mat6<S> cov = h_inv * meat * h_inv;
   // Rotation perturbation is about the sensor axes; report about the flange axes.
   const Mat3<S> cov_rot = he.rotation * cov.template block<3, 3>(0, 0) * he.rotation.transpose();
   // Singular values of the symmetric positive semi-definite reduced matrix
