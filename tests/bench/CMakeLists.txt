@@ -2,7 +2,7 @@
 find_package(benchmark REQUIRED)
 find_package(OpenCV QUIET COMPONENTS core imgproc)
 
-add_executable(planecal_bench line_fit_bench.cc)
+add_executable(planecal_bench line_fit_bench.cc engine_bench.cc)
 target_link_libraries(planecal_bench PRIVATE planecal planecal_sim benchmark::benchmark planecal_test_warnings)
 if(OpenCV_FOUND)
   target_compile_definitions(planecal_bench PRIVATE PLANECAL_BENCH_OPENCV=1)

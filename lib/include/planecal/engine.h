@@ -77,6 +77,11 @@ class Engine {
   // ClosedForm, and kNotConverged when the refinement diverged.
   Status Solve(Calibration<S>* out) const;
 
+  // Refines *cal in place from its flange_T_sensor and planes (as left by
+  // ClosedForm) and fills in the uncertainty. Returns kNotConverged when the
+  // result is not finite.
+  Status Refine(Calibration<S>* cal) const;
+
   std::size_t capture_count() const { return count_; }
   std::size_t station_count() const { return station_count_; }
   const Capture<S>& capture(std::size_t i) const { return captures_[i]; }
@@ -86,8 +91,6 @@ class Engine {
   }
 
  private:
-  Status Refine(Calibration<S>* cal) const;
-
   EngineConfig<S> config_;
   Capture<S> captures_[kMaxCaptures];
   std::uint32_t station_ids_[kMaxStations] = {};

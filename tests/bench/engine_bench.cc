@@ -1,0 +1,85 @@
+// Engine benchmarks on the seed's protocol (7 plates x 10 poses = 70
+// captures, 3 profiles of 800 points each): the closed form alone and the
+// refinement alone, from the same captures.
+#include <benchmark/benchmark.h>
+
+#include <memory>
+
+#include "planecal/engine.h"
+#include "planecal_sim/scene.h"
+
+namespace {
+
+using planecal::Calibration;
+using planecal::Engine;
+using planecal::Status;
+
+struct Fixture {
+  planecal::sim::Scene scene;
+  Engine<double> engine;
+  Calibration<double> closed_form;
+  bool ok = false;
+};
+
+Fixture& GetFixture() {
+  static std::unique_ptr<Fixture> f;
+  if (f) return *f;
+  f = std::make_unique<Fixture>();
+  planecal::sim::Rng rng(5);
+  if (planecal::sim::MakeSeedProtocolScene(rng, 7, &f->scene) != Status::kOk) return *f;
+  // Keep 10 poses a plate: the base, five translations, four rotations.
+  std::size_t out = 0;
+  for (std::size_t j = 0; j < f->scene.capture_count; ++j) {
+    if (j % 11 != 10) f->scene.captures[out++] = f->scene.captures[j];
+  }
+  f->scene.capture_count = out;
+  planecal::sim::SensorNoise noise;
+  static planecal::ProfilePoint<double> buf[800];
+  for (std::size_t j = 0; j < f->scene.capture_count; ++j) {
+    planecal::CaptureLine<double> line;
+    for (int p = 0; p < 3; ++p) {
+      planecal::Span<planecal::ProfilePoint<double>> span(buf, noise.points);
+      if (planecal::sim::SimulateProfile<double>(f->scene, f->scene.captures[j], noise, rng, span) != Status::kOk) return *f;
+      if (line.AddProfile(span) != Status::kOk) return *f;
+    }
+    if (f->engine.AddCapture(f->scene.captures[j].station, f->scene.captures[j].base_T_flange, line.fit()) != Status::kOk) {
+      return *f;
+    }
+  }
+  f->ok = f->engine.ClosedForm(&f->closed_form) == Status::kOk;
+  return *f;
+}
+
+void BM_ClosedForm(benchmark::State& state) {
+  Fixture& f = GetFixture();
+  if (!f.ok || static_cast<std::size_t>(state.range(0)) != f.engine.capture_count()) {
+    state.SkipWithError("fixture");
+    return;
+  }
+  for (auto _ : state) {
+    Calibration<double> cal;
+    benchmark::DoNotOptimize(f.engine.ClosedForm(&cal));
+    benchmark::DoNotOptimize(cal);
+  }
+}
+
+void BM_Refine(benchmark::State& state) {
+  Fixture& f = GetFixture();
+  if (!f.ok || static_cast<std::size_t>(state.range(0)) != f.engine.capture_count()) {
+    state.SkipWithError("fixture");
+    return;
+  }
+  std::size_t iterations = 0;
+  for (auto _ : state) {
+    Calibration<double> cal = f.closed_form;
+    benchmark::DoNotOptimize(f.engine.Refine(&cal));
+    iterations = cal.iterations;
+    benchmark::DoNotOptimize(cal);
+  }
+  state.counters["lm_iterations"] = static_cast<double>(iterations);
+}
+
+BENCHMARK(BM_ClosedForm)->Arg(70)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_Refine)->Arg(70)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
