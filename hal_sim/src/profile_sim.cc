@@ -32,7 +32,10 @@ std::size_t GenerateProfile(const ProfileSpec& spec, Rng& rng, Span<ProfilePoint
       x = std::numeric_limits<double>::quiet_NaN();
       z = std::numeric_limits<double>::quiet_NaN();
     } else if (u < spec.dropout_fraction + spec.spike_fraction) {
-      z += (rng.Uniform() < 0.5 ? -1.0 : 1.0) * rng.Uniform(0.5, 8.0);
+      // One draw per statement: the order of operand evaluation is unspecified,
+      // and host and target must produce the same profile from one seed.
+      const double sign = rng.Uniform() < 0.5 ? -1.0 : 1.0;
+      z += sign * rng.Uniform(0.5, 8.0);
     } else if (!background) {
       ++on_plate;
     }

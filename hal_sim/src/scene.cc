@@ -9,8 +9,17 @@ namespace {
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
 constexpr double kStandoffMm = 150.0;
 
+// Three draws in a fixed order (function arguments are evaluated in an
+// unspecified order, which differs between compilers and targets).
+Vec3<double> Draw3(Rng& rng, double lo, double hi) {
+  Vec3<double> v;
+  for (int i = 0; i < 3; ++i) v(i) = rng.Uniform(lo, hi);
+  return v;
+}
+
 Vec3<double> RandomUnit(Rng& rng) {
-  Vec3<double> v(rng.Gaussian(), rng.Gaussian(), rng.Gaussian());
+  Vec3<double> v;
+  for (int i = 0; i < 3; ++i) v(i) = rng.Gaussian();
   return v.normalized();
 }
 
@@ -47,7 +56,7 @@ Status AddCapture(Scene* scene, std::uint32_t station, const Transform<double>& 
 void Translations(Rng& rng, Vec3<double> out[5]) {
   const Vec3<double> base[5] = {{10, 0, 0}, {0, 10, 0}, {0, 0, 8}, {7, -7, 3}, {-6, 5, -5}};
   for (int i = 0; i < 5; ++i) {
-    out[i] = base[i] + Vec3<double>(rng.Uniform(-2, 2), rng.Uniform(-2, 2), rng.Uniform(-2, 2));
+    out[i] = base[i] + Draw3(rng, -2, 2);
   }
 }
 
@@ -75,7 +84,7 @@ Status MakeSeedProtocolScene(Rng& rng, std::size_t stations, Scene* scene) {
   scene->capture_count = 0;
   for (std::size_t s = 0; s < stations; ++s) {
     const Vec3<double> n = PlateNormal(rng, 35 * kDeg);
-    const Vec3<double> c(600 + rng.Uniform(-100, 100), rng.Uniform(-200, 200), rng.Uniform(-50, 50));
+    const Vec3<double> c = Vec3<double>(600, 0, 0) + Draw3(rng, -1, 1).cwiseProduct(Vec3<double>(100, 200, 50));
     scene->planes[s].normal = n;
     scene->planes[s].offset = -n.dot(c);
     const Transform<double> base = ViewingSensor(rng, c, n, rng.Uniform(5, 20) * kDeg);
@@ -91,7 +100,8 @@ Status MakeSeedProtocolScene(Rng& rng, std::size_t stations, Scene* scene) {
     for (int k = 0; k < 5; ++k) {
       // Turn the sensor about the viewed point, 10-25 degrees.
       Transform<double> turn;
-      turn.rotation = ExpSO3<double>(rng.Uniform(10, 25) * kDeg * RandomUnit(rng));
+      const double angle = rng.Uniform(10, 25) * kDeg;
+      turn.rotation = ExpSO3<double>(angle * RandomUnit(rng));
       turn.translation = c - turn.rotation * c;
       if (st == Status::kOk) st = AddCapture(scene, id, turn * base);
     }
@@ -146,6 +156,31 @@ Status SimulateProfile(const Scene& scene, const SceneCapture& capture, const Se
   return Status::kOk;
 }
 
+template <typename S>
+Status FeedScene(const Scene& scene, const SensorNoise& noise, std::size_t profiles, Rng& rng,
+                 Span<ProfilePoint<S>> buffer, Engine<S>* engine) {
+  engine->Reset();
+  for (std::size_t j = 0; j < scene.capture_count; ++j) {
+    CaptureLine<S> line;
+    for (std::size_t p = 0; p < profiles; ++p) {
+      const Status sim = SimulateProfile<S>(scene, scene.captures[j], noise, rng, buffer);
+      if (sim != Status::kOk) return sim;
+      const Status fit = line.AddProfile(buffer);
+      if (fit != Status::kOk) return fit;
+    }
+    Transform<S> pose;
+    pose.rotation = scene.captures[j].base_T_flange.rotation.cast<S>();
+    pose.translation = scene.captures[j].base_T_flange.translation.cast<S>();
+    const Status add = engine->AddCapture(scene.captures[j].station, pose, line.fit());
+    if (add != Status::kOk) return add;
+  }
+  return Status::kOk;
+}
+
+template Status FeedScene<float>(const Scene&, const SensorNoise&, std::size_t, Rng&, Span<ProfilePoint<float>>,
+                                 Engine<float>*);
+template Status FeedScene<double>(const Scene&, const SensorNoise&, std::size_t, Rng&, Span<ProfilePoint<double>>,
+                                  Engine<double>*);
 template Status SimulateProfile<float>(const Scene&, const SceneCapture&, const SensorNoise&, Rng&,
                                        Span<ProfilePoint<float>>);
 template Status SimulateProfile<double>(const Scene&, const SceneCapture&, const SensorNoise&, Rng&,

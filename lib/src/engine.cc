@@ -391,49 +391,76 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
 
   // Uncertainty: cluster-robust sandwich of the Schur-reduced problem, one
   // cluster per capture (all points of a capture share one pose error).
+  // Accumulated in double whatever S is: each capture's reduced gradient is
+  // a difference of nearly equal terms, which float does not resolve.
   update_weights();
-  build();
-  Mat6<S> h_red = h_cc;
-  Mat3<S> hss_inv[kMaxStations];
+  Mat6<double> h_cc_d = Mat6<double>::Zero();
+  StationBlocks<double> blocks_d[kMaxStations];
   for (std::size_t s = 0; s < station_count_; ++s) {
-    hss_inv[s] = blocks[s].h_ss.inverse();
-    h_red -= blocks[s].h_cs * hss_inv[s] * blocks[s].h_cs.transpose();
+    blocks_d[s].h_cs.setZero();
+    blocks_d[s].h_ss.setZero();
+    blocks_d[s].g_s.setZero();
   }
-  Mat6<S> meat = Mat6<S>::Zero();
-  S point_cost = S(0);
-  S points = S(0);
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
     const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
     if (!t.ok) continue;
-    const Vec6<S> gj = weights[j] * (t.j_c.transpose() * t.r -
-                                     blocks[c.station].h_cs * (hss_inv[c.station] * (t.j_s.transpose() * t.r)));
-    meat += gj * gj.transpose();
-    point_cost += t.r.squaredNorm();
-    points += static_cast<S>(c.moments.count());
+    const double w = static_cast<double>(weights[j]);
+    const Eigen::Matrix<double, 3, 6> jc = t.j_c.template cast<double>();
+    const Eigen::Matrix<double, 3, 3> js = t.j_s.template cast<double>();
+    h_cc_d += w * jc.transpose() * jc;
+    blocks_d[c.station].h_cs += w * jc.transpose() * js;
+    blocks_d[c.station].h_ss += w * js.transpose() * js;
   }
-  const Eigen::LDLT<Mat6<S>> h_ldlt(h_red);
+  Mat6<double> h_red = h_cc_d;
+  Mat3<double> hss_inv[kMaxStations];
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    hss_inv[s] = blocks_d[s].h_ss.inverse();
+    h_red -= blocks_d[s].h_cs * hss_inv[s] * blocks_d[s].h_cs.transpose();
+  }
+  Mat6<double> meat = Mat6<double>::Zero();
+  double point_cost = 0.0;
+  double points = 0.0;
+  for (std::size_t j = 0; j < count_; ++j) {
+    const Capture<S>& c = captures_[j];
+    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
+    if (!t.ok) continue;
+    const Vec3<double> r = t.r.template cast<double>();
+    const Vec6<double> gj =
+        static_cast<double>(weights[j]) *
+        (t.j_c.template cast<double>().transpose() * r -
+         blocks_d[c.station].h_cs * (hss_inv[c.station] * (t.j_s.template cast<double>().transpose() * r)));
+    meat += gj * gj.transpose();
+    point_cost += r.squaredNorm();
+    points += static_cast<double>(c.moments.count());
+  }
+  const Eigen::LDLT<Mat6<double>> h_ldlt(h_red);
   // Column by column: a matrix right-hand side takes Eigen's blocked
   // triangular solver, which allocates its workspace.
-  Mat6<S> h_inv;
-  for (int i = 0; i < 6; ++i) h_inv.col(i) = h_ldlt.solve(Vec6<S>::Unit(i));
-  // No small-sample inflation: with point noise only, it made sigma about
-  // 25 % conservative in the Monte Carlo test (engine_monte_carlo_test).
-  const Mat6<S> cov = h_inv * meat * h_inv;
+  Mat6<double> h_inv;
+  for (int i = 0; i < 6; ++i) h_inv.col(i) = h_ldlt.solve(Vec6<double>::Unit(i));
+  // CR1 small-sample correction: the captures' residuals have given up
+  // 6 + 3 per station degrees of freedom to the fit, which the plain
+  // sandwich ignores (it then understates sigma by 20-30 % at 77 captures).
+  const double clusters = static_cast<double>(count_);
+  const double params = 6.0 + 3.0 * static_cast<double>(station_count_);
+  const double small_sample = clusters > params ? clusters / (clusters - params) : 1.0;
+  const Mat6<double> cov = small_sample * (h_inv * meat * h_inv);
   // Rotation perturbation is about the sensor axes; report about the flange axes.
-  const Mat3<S> cov_rot = he.rotation * cov.template block<3, 3>(0, 0) * he.rotation.transpose();
+  const Mat3<double> he_rot = he.rotation.template cast<double>();
+  const Mat3<double> cov_rot = he_rot * cov.template block<3, 3>(0, 0) * he_rot.transpose();
   // Singular values of the symmetric positive semi-definite reduced matrix
   // are its eigenvalues (JacobiSVD is heap-free at fixed size; the iterative
   // SelfAdjointEigenSolver is not at every optimisation level).
-  const Eigen::JacobiSVD<Mat6<S>> svd(h_red);
+  const Eigen::JacobiSVD<Mat6<double>> svd(h_red);
 
   cal->flange_T_sensor = he;
   for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];
-  cal->rotation_sigma = cov_rot.diagonal().cwiseMax(S(0)).cwiseSqrt();
-  cal->translation_sigma = cov.template block<3, 3>(3, 3).diagonal().cwiseMax(S(0)).cwiseSqrt();
-  cal->residual_rms = points > S(0) ? std::sqrt(point_cost / points) : S(0);
+  cal->rotation_sigma = cov_rot.diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
+  cal->translation_sigma = cov.template block<3, 3>(3, 3).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
+  cal->residual_rms = static_cast<S>(points > 0.0 ? std::sqrt(point_cost / points) : 0.0);
   cal->iterations = iter;
-  cal->weakest_direction_eigenvalue = svd.singularValues()(5);
+  cal->weakest_direction_eigenvalue = static_cast<S>(svd.singularValues()(5));
   if (!FiniteTransform(he) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
     return Status::kNotConverged;
   }

@@ -34,20 +34,9 @@ int Calibrate(const char* label, planecal::Engine<S>* engine) {
   noise.points = 400;
   planecal::sim::Rng rng(2024);
   planecal::Span<planecal::ProfilePoint<S>> buf(Buffer<S>(), noise.points);
-  engine->Reset();
-  std::size_t profiles = 0;
-  for (std::size_t j = 0; j < g_scene.capture_count; ++j) {
-    planecal::CaptureLine<S> line;
-    for (int p = 0; p < 3; ++p) {
-      if (planecal::sim::SimulateProfile<S>(g_scene, g_scene.captures[j], noise, rng, buf) != Status::kOk) return 1;
-      if (line.AddProfile(buf) != Status::kOk) return 1;
-      ++profiles;
-    }
-    planecal::Transform<S> pose;
-    pose.rotation = g_scene.captures[j].base_T_flange.rotation.cast<S>();
-    pose.translation = g_scene.captures[j].base_T_flange.translation.cast<S>();
-    if (engine->AddCapture(g_scene.captures[j].station, pose, line.fit()) != Status::kOk) return 1;
-  }
+  constexpr std::size_t kProfilesPerCapture = 3;
+  if (planecal::sim::FeedScene<S>(g_scene, noise, kProfilesPerCapture, rng, buf, engine) != Status::kOk) return 1;
+  const std::size_t profiles = kProfilesPerCapture * g_scene.capture_count;
   planecal::Calibration<S> cal;
   const Status st = engine->Solve(&cal);
   if (st != Status::kOk) {

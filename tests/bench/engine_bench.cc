@@ -35,16 +35,9 @@ Fixture& GetFixture() {
   f->scene.capture_count = out;
   planecal::sim::SensorNoise noise;
   static planecal::ProfilePoint<double> buf[800];
-  for (std::size_t j = 0; j < f->scene.capture_count; ++j) {
-    planecal::CaptureLine<double> line;
-    for (int p = 0; p < 3; ++p) {
-      planecal::Span<planecal::ProfilePoint<double>> span(buf, noise.points);
-      if (planecal::sim::SimulateProfile<double>(f->scene, f->scene.captures[j], noise, rng, span) != Status::kOk) return *f;
-      if (line.AddProfile(span) != Status::kOk) return *f;
-    }
-    if (f->engine.AddCapture(f->scene.captures[j].station, f->scene.captures[j].base_T_flange, line.fit()) != Status::kOk) {
-      return *f;
-    }
+  if (planecal::sim::FeedScene<double>(f->scene, noise, 3, rng, planecal::Span<planecal::ProfilePoint<double>>(buf, 800),
+                                       &f->engine) != Status::kOk) {
+    return *f;
   }
   f->ok = f->engine.ClosedForm(&f->closed_form) == Status::kOk;
   return *f;

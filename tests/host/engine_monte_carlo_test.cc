@@ -18,7 +18,7 @@ Engine<double> g_engine;
 ProfilePoint<double> g_buf[400];
 
 TEST(EngineMonteCarlo, RefinedBeatsClosedFormAndSigmaIsHonest) {
-  constexpr int kSeeds = 24;
+  constexpr int kSeeds = 48;
   double sq_ref[6] = {}, sq_cf[6] = {}, sq_z[6] = {};
   for (int seed = 0; seed < kSeeds; ++seed) {
     sim::Rng scene_rng(100 + static_cast<std::uint64_t>(seed));
@@ -26,17 +26,8 @@ TEST(EngineMonteCarlo, RefinedBeatsClosedFormAndSigmaIsHonest) {
     sim::SensorNoise noise;
     noise.points = 400;
     sim::Rng rng(900 + static_cast<std::uint64_t>(seed));
-    g_engine.Reset();
-    for (std::size_t j = 0; j < g_scene.capture_count; ++j) {
-      CaptureLine<double> line;
-      for (int p = 0; p < 3; ++p) {
-        Span<ProfilePoint<double>> buf(g_buf, noise.points);
-        ASSERT_EQ(sim::SimulateProfile<double>(g_scene, g_scene.captures[j], noise, rng, buf), Status::kOk);
-        ASSERT_EQ(line.AddProfile(buf), Status::kOk);
-      }
-      ASSERT_EQ(g_engine.AddCapture(g_scene.captures[j].station, g_scene.captures[j].base_T_flange, line.fit()),
-                Status::kOk);
-    }
+    ASSERT_EQ(sim::FeedScene<double>(g_scene, noise, 3, rng, Span<ProfilePoint<double>>(g_buf, noise.points), &g_engine),
+              Status::kOk);
     Calibration<double> cal;
     ASSERT_EQ(g_engine.Solve(&cal), Status::kOk);
     const Transform<double>& truth = g_scene.flange_T_sensor;

@@ -23,14 +23,6 @@ ProfilePoint<double> g_profile_d[800];
 ProfilePoint<float> g_profile_f[800];
 
 template <typename S>
-Transform<S> Cast(const Transform<double>& t) {
-  Transform<S> out;
-  out.rotation = t.rotation.cast<S>();
-  out.translation = t.translation.cast<S>();
-  return out;
-}
-
-template <typename S>
 ProfilePoint<S>* Buffer();
 template <>
 ProfilePoint<double>* Buffer<double>() { return g_profile_d; }
@@ -40,21 +32,8 @@ ProfilePoint<float>* Buffer<float>() { return g_profile_f; }
 // Feeds every capture of the scene through the line fitter into the engine.
 template <typename S>
 Status Feed(const Scene& scene, const SensorNoise& noise, std::size_t profiles, std::uint64_t seed, Engine<S>* engine) {
-  engine->Reset();
   sim::Rng rng(seed);
-  Span<ProfilePoint<S>> buf(Buffer<S>(), noise.points);
-  for (std::size_t j = 0; j < scene.capture_count; ++j) {
-    CaptureLine<S> line;
-    for (std::size_t p = 0; p < profiles; ++p) {
-      const Status st = sim::SimulateProfile<S>(scene, scene.captures[j], noise, rng, buf);
-      if (st != Status::kOk) return st;
-      const Status fit = line.AddProfile(buf);
-      if (fit != Status::kOk) return fit;
-    }
-    const Status add = engine->AddCapture(scene.captures[j].station, Cast<S>(scene.captures[j].base_T_flange), line.fit());
-    if (add != Status::kOk) return add;
-  }
-  return Status::kOk;
+  return sim::FeedScene<S>(scene, noise, profiles, rng, Span<ProfilePoint<S>>(Buffer<S>(), noise.points), engine);
 }
 
 template <typename S>

@@ -54,4 +54,12 @@ template <typename S>
 Status SimulateProfile(const Scene& scene, const SceneCapture& capture, const SensorNoise& noise, Rng& rng,
                        Span<ProfilePoint<S>> out);
 
+// Runs every capture of the scene through the line fitter into the engine
+// (after engine->Reset()): `profiles` noisy profiles a capture, each
+// buffer.size() points, poses as the truth. Returns the first failing status
+// of the simulation, the fitter or the engine.
+template <typename S>
+Status FeedScene(const Scene& scene, const SensorNoise& noise, std::size_t profiles, Rng& rng,
+                 Span<ProfilePoint<S>> buffer, Engine<S>* engine);
+
 }  // namespace planecal::sim
