@@ -290,7 +290,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   Mat6<S> h_cc;
   Vec6<S> g_c;
 
-  // Costs and robust capture weights at a state.
+  // Weighted cost at a trial state (the weights stay those of the current one).
   auto cost_at = [&](const Transform<S>& x, const Plane<S>* p, const S* w) -> S {
     S total = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
@@ -300,6 +300,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     }
     return total;
   };
+  // Cauchy weights on whole captures from their per-point cost at the
+  // current state, against the median capture.
   auto update_weights = [&]() {
     for (std::size_t j = 0; j < count_; ++j) {
       const CaptureTerms<S> t = EvaluateCapture(captures_[j], he, planes[captures_[j].station]);
@@ -311,7 +313,10 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     const S scale = config_.capture_outlier_scale * (median > S(0) ? median : S(1));
     for (std::size_t j = 0; j < count_; ++j) weights[j] = S(1) / (S(1) + weights[j] / scale);
   };
-  auto build = [&]() {
+  // Normal equations and the weighted cost at the current state, from one
+  // evaluation of each capture; infinite when a capture cannot be evaluated.
+  auto build = [&]() -> S {
+    S total = S(0);
     h_cc.setZero();
     g_c.setZero();
     for (std::size_t s = 0; s < station_count_; ++s) {
@@ -322,27 +327,26 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
-      if (!t.ok) continue;
+      if (!t.ok) return std::numeric_limits<S>::infinity();
       const S w = weights[j];
       StationBlocks<S>& b = blocks[c.station];
+      total += w * t.r.squaredNorm();
       h_cc += w * t.j_c.transpose() * t.j_c;
       g_c += w * t.j_c.transpose() * t.r;
       b.h_cs += w * t.j_c.transpose() * t.j_s;
       b.h_ss += w * t.j_s.transpose() * t.j_s;
       b.g_s += w * t.j_s.transpose() * t.r;
     }
+    return total;
   };
 
-  update_weights();
-  S cost = cost_at(he, planes, weights);
-  if (!std::isfinite(cost)) return Status::kNotConverged;
   S mu = S(1e-4);
   std::size_t iter = 0;
   bool converged = false;
   for (; iter < config_.max_iterations && !converged; ++iter) {
     update_weights();
-    cost = cost_at(he, planes, weights);
-    build();
+    const S cost = build();
+    if (!std::isfinite(cost)) return Status::kNotConverged;
     bool accepted = false;
     for (int attempt = 0; attempt < 12 && !accepted; ++attempt) {
       // Damped, Schur-reduced system.
