@@ -270,11 +270,59 @@ CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, con
   return out;
 }
 
-template <typename S>
-struct StationBlocks {
-  Mat63<S> h_cs;
-  Mat3<S> h_ss;
-  Vec3<S> g_s;
+// The arrowhead normal equations of the refinement: the hand-eye block,
+// and per station its block and coupling. Accumulated in T from terms
+// evaluated in S (T = double for the covariance of a float engine).
+template <typename T>
+struct NormalEquations {
+  struct Station {
+    Mat63<T> h_cs;
+    Mat3<T> h_ss;
+    Vec3<T> g_s;
+  };
+  Mat6<T> h_cc;
+  Vec6<T> g_c;
+  Station stations[kMaxStations];
+
+  void Clear(std::size_t station_count) {
+    h_cc.setZero();
+    g_c.setZero();
+    for (std::size_t s = 0; s < station_count; ++s) {
+      stations[s].h_cs.setZero();
+      stations[s].h_ss.setZero();
+      stations[s].g_s.setZero();
+    }
+  }
+
+  template <typename S>
+  void Add(const CaptureTerms<S>& t, std::size_t station, T w) {
+    const Eigen::Matrix<T, 3, 6> jc = t.j_c.template cast<T>();
+    const Eigen::Matrix<T, 3, 3> js = t.j_s.template cast<T>();
+    const Vec3<T> r = t.r.template cast<T>();
+    Station& b = stations[station];
+    h_cc += w * jc.transpose() * jc;
+    g_c += w * jc.transpose() * r;
+    b.h_cs += w * jc.transpose() * js;
+    b.h_ss += w * js.transpose() * js;
+    b.g_s += w * js.transpose() * r;
+  }
+
+  // The stations eliminated by a Schur complement, with Marquardt damping mu
+  // (0: the undamped system). Fills the reduced 6x6 system and each
+  // station's damped inverse block.
+  void Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red, Mat3<T>* hss_inv) const {
+    *h_red = h_cc;
+    h_red->diagonal() += mu * (h_cc.diagonal().array() + T(1e-9)).matrix();
+    *g_red = g_c;
+    for (std::size_t s = 0; s < station_count; ++s) {
+      Mat3<T> hss = stations[s].h_ss;
+      hss.diagonal() += mu * (stations[s].h_ss.diagonal().array() + T(1e-9)).matrix();
+      hss_inv[s] = hss.inverse();
+      const Mat63<T> k = stations[s].h_cs * hss_inv[s];
+      *h_red -= k * stations[s].h_cs.transpose();
+      *g_red -= k * stations[s].g_s;
+    }
+  }
 };
 
 }  // namespace
@@ -286,9 +334,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   for (std::size_t s = 0; s < station_count_; ++s) planes[s] = cal->planes[s];
   S weights[kMaxCaptures];
   S scratch[kMaxCaptures];
-  StationBlocks<S> blocks[kMaxStations];
-  Mat6<S> h_cc;
-  Vec6<S> g_c;
+  NormalEquations<S> normal;
 
   // Weighted cost at a trial state (the weights stay those of the current one).
   auto cost_at = [&](const Transform<S>& x, const Plane<S>* p, const S* w) -> S {
@@ -317,25 +363,13 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // evaluation of each capture; infinite when a capture cannot be evaluated.
   auto build = [&]() -> S {
     S total = S(0);
-    h_cc.setZero();
-    g_c.setZero();
-    for (std::size_t s = 0; s < station_count_; ++s) {
-      blocks[s].h_cs.setZero();
-      blocks[s].h_ss.setZero();
-      blocks[s].g_s.setZero();
-    }
+    normal.Clear(station_count_);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
       if (!t.ok) return std::numeric_limits<S>::infinity();
-      const S w = weights[j];
-      StationBlocks<S>& b = blocks[c.station];
-      total += w * t.r.squaredNorm();
-      h_cc += w * t.j_c.transpose() * t.j_c;
-      g_c += w * t.j_c.transpose() * t.r;
-      b.h_cs += w * t.j_c.transpose() * t.j_s;
-      b.h_ss += w * t.j_s.transpose() * t.j_s;
-      b.g_s += w * t.j_s.transpose() * t.r;
+      total += weights[j] * t.r.squaredNorm();
+      normal.Add(t, c.station, weights[j]);
     }
     return total;
   };
@@ -350,18 +384,10 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     bool accepted = false;
     for (int attempt = 0; attempt < 12 && !accepted; ++attempt) {
       // Damped, Schur-reduced system.
-      Mat6<S> h_red = h_cc;
-      h_red.diagonal() += mu * (h_cc.diagonal().array() + S(1e-9)).matrix();
-      Vec6<S> g_red = g_c;
+      Mat6<S> h_red;
+      Vec6<S> g_red;
       Mat3<S> hss_inv[kMaxStations];
-      for (std::size_t s = 0; s < station_count_; ++s) {
-        Mat3<S> hss = blocks[s].h_ss;
-        hss.diagonal() += mu * (blocks[s].h_ss.diagonal().array() + S(1e-9)).matrix();
-        hss_inv[s] = hss.inverse();
-        const Mat63<S> k = blocks[s].h_cs * hss_inv[s];
-        h_red -= k * blocks[s].h_cs.transpose();
-        g_red -= k * blocks[s].g_s;
-      }
+      normal.Reduce(mu, station_count_, &h_red, &g_red, hss_inv);
       const Vec6<S> dc = -h_red.ldlt().solve(g_red);
       if (!AllFinite(dc)) {
         mu *= S(10);
@@ -372,7 +398,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       he_new.translation = he.translation + dc.template tail<3>();
       Plane<S> planes_new[kMaxStations];
       for (std::size_t s = 0; s < station_count_; ++s) {
-        const Vec3<S> ds = -hss_inv[s] * (blocks[s].g_s + blocks[s].h_cs.transpose() * dc);
+        const Vec3<S> ds = -hss_inv[s] * (normal.stations[s].g_s + normal.stations[s].h_cs.transpose() * dc);
         planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
         planes_new[s].offset = planes[s].offset + ds(2);
       }
@@ -398,30 +424,17 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // Accumulated in double whatever S is: each capture's reduced gradient is
   // a difference of nearly equal terms, which float does not resolve.
   update_weights();
-  Mat6<double> h_cc_d = Mat6<double>::Zero();
-  StationBlocks<double> blocks_d[kMaxStations];
-  for (std::size_t s = 0; s < station_count_; ++s) {
-    blocks_d[s].h_cs.setZero();
-    blocks_d[s].h_ss.setZero();
-    blocks_d[s].g_s.setZero();
-  }
+  NormalEquations<double> normal_d;
+  normal_d.Clear(station_count_);
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
     const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
-    if (!t.ok) continue;
-    const double w = static_cast<double>(weights[j]);
-    const Eigen::Matrix<double, 3, 6> jc = t.j_c.template cast<double>();
-    const Eigen::Matrix<double, 3, 3> js = t.j_s.template cast<double>();
-    h_cc_d += w * jc.transpose() * jc;
-    blocks_d[c.station].h_cs += w * jc.transpose() * js;
-    blocks_d[c.station].h_ss += w * js.transpose() * js;
+    if (t.ok) normal_d.Add(t, c.station, static_cast<double>(weights[j]));
   }
-  Mat6<double> h_red = h_cc_d;
+  Mat6<double> h_red;
+  Vec6<double> g_red;
   Mat3<double> hss_inv[kMaxStations];
-  for (std::size_t s = 0; s < station_count_; ++s) {
-    hss_inv[s] = blocks_d[s].h_ss.inverse();
-    h_red -= blocks_d[s].h_cs * hss_inv[s] * blocks_d[s].h_cs.transpose();
-  }
+  normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv);
   Mat6<double> meat = Mat6<double>::Zero();
   double point_cost = 0.0;
   double points = 0.0;
@@ -433,7 +446,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     const Vec6<double> gj =
         static_cast<double>(weights[j]) *
         (t.j_c.template cast<double>().transpose() * r -
-         blocks_d[c.station].h_cs * (hss_inv[c.station] * (t.j_s.template cast<double>().transpose() * r)));
+         normal_d.stations[c.station].h_cs * (hss_inv[c.station] * (t.j_s.template cast<double>().transpose() * r)));
     meat += gj * gj.transpose();
     point_cost += r.squaredNorm();
     points += static_cast<double>(c.moments.count());
