@@ -68,38 +68,55 @@ void Accumulate(const Line<double>& truth, double nx, double nz, double offset, 
   *z_sq += dz * dz;
 }
 
-void BM_LineFitPlain(benchmark::State& state) {
+// A fitted line as normal (nx, nz) and offset; ok is false for no line.
+struct FittedLine {
+  bool ok = false;
+  double nx = 0, nz = 1, offset = 0;
+};
+
+// Times fit over the cycled profiles of state.range(0) points and reports
+// the error of the first 10,000 fits against the true line.
+template <typename Fit>
+void RunFits(benchmark::State& state, Fit fit) {
   const Profiles& p = GetProfiles(static_cast<std::size_t>(state.range(0)));
   double a2 = 0, z2 = 0;
   int fits = 0, i = 0;
   for (auto _ : state) {
     const auto& pts = p.points[static_cast<std::size_t>(i++ % Profiles::kCount)];
-    planecal::Moments<float> m;
-    m.AddPoints(planecal::Span<const ProfilePoint<float>>(pts.data(), pts.size()));
-    const auto fit = planecal::FitLine(m);
-    benchmark::DoNotOptimize(fit);
-    if (fit.ok() && fits < 10000) {
-      Accumulate(p.truth, fit->line.normal.x(), fit->line.normal.y(), fit->line.offset, &a2, &z2);
+    const FittedLine line = fit(planecal::Span<const ProfilePoint<float>>(pts.data(), pts.size()));
+    benchmark::DoNotOptimize(line);
+    if (line.ok && fits < 10000) {
+      Accumulate(p.truth, line.nx, line.nz, line.offset, &a2, &z2);
       ++fits;
     }
   }
   ReportErrors(state, a2, z2, fits > 0 ? fits : 1);
 }
 
-void BM_LineFitRobust(benchmark::State& state) {
-  const Profiles& p = GetProfiles(static_cast<std::size_t>(state.range(0)));
-  double a2 = 0, z2 = 0;
-  int fits = 0, i = 0;
-  for (auto _ : state) {
-    const auto& pts = p.points[static_cast<std::size_t>(i++ % Profiles::kCount)];
-    const auto fit = planecal::FitLineRobust<float>(planecal::Span<const ProfilePoint<float>>(pts.data(), pts.size()));
-    benchmark::DoNotOptimize(fit);
-    if (fit.ok() && fits < 10000) {
-      Accumulate(p.truth, fit->line.normal.x(), fit->line.normal.y(), fit->line.offset, &a2, &z2);
-      ++fits;
-    }
+template <typename Estimate>
+FittedLine FromPlanecal(const planecal::Result<Estimate>& fit) {
+  FittedLine out;
+  out.ok = fit.ok();
+  if (out.ok) {
+    out.nx = fit->line.normal.x();
+    out.nz = fit->line.normal.y();
+    out.offset = fit->line.offset;
   }
-  ReportErrors(state, a2, z2, fits > 0 ? fits : 1);
+  return out;
+}
+
+void BM_LineFitPlain(benchmark::State& state) {
+  RunFits(state, [](planecal::Span<const ProfilePoint<float>> pts) {
+    planecal::Moments<float> m;
+    m.AddPoints(pts);
+    return FromPlanecal(planecal::FitLine(m));
+  });
+}
+
+void BM_LineFitRobust(benchmark::State& state) {
+  RunFits(state, [](planecal::Span<const ProfilePoint<float>> pts) {
+    return FromPlanecal(planecal::FitLineRobust<float>(pts));
+  });
 }
 
 BENCHMARK(BM_LineFitPlain)->Arg(800)->Arg(3200);
@@ -109,27 +126,22 @@ BENCHMARK(BM_LineFitRobust)->Arg(800)->Arg(3200);
 // cv::fitLine wants finite points: the caller removes dropouts first, as a
 // PC tool would; that copy is part of the measured time.
 void CvFit(benchmark::State& state, int distance) {
-  const Profiles& p = GetProfiles(static_cast<std::size_t>(state.range(0)));
-  double a2 = 0, z2 = 0;
-  int fits = 0, i = 0;
   std::vector<cv::Point2f> buf;
-  for (auto _ : state) {
-    const auto& pts = p.points[static_cast<std::size_t>(i++ % Profiles::kCount)];
+  RunFits(state, [&](planecal::Span<const ProfilePoint<float>> pts) {
     buf.clear();
     for (const auto& q : pts) {
       if (std::isfinite(q.x) && std::isfinite(q.z)) buf.emplace_back(q.x, q.z);
     }
     cv::Vec4f line;
     cv::fitLine(buf, line, distance, 0, 0.01, 0.01);
-    benchmark::DoNotOptimize(line);
-    if (fits < 10000) {
-      // Direction (vx, vz) through (x0, z0): normal (-vz, vx).
-      const double nx = -line[1], nz = line[0];
-      Accumulate(p.truth, nx, nz, -(nx * line[2] + nz * line[3]), &a2, &z2);
-      ++fits;
-    }
-  }
-  ReportErrors(state, a2, z2, fits > 0 ? fits : 1);
+    // Direction (vx, vz) through (x0, z0): normal (-vz, vx).
+    FittedLine out;
+    out.ok = true;
+    out.nx = -line[1];
+    out.nz = line[0];
+    out.offset = -(out.nx * line[2] + out.nz * line[3]);
+    return out;
+  });
 }
 void BM_CvFitLineL2(benchmark::State& state) { CvFit(state, cv::DIST_L2); }
 void BM_CvFitLineHuber(benchmark::State& state) { CvFit(state, cv::DIST_HUBER); }
