@@ -102,8 +102,10 @@ S TruncatedVarianceFactor(S k) {
   return factor > S(0.05) ? factor : S(0.05);
 }
 
-bool IsFinitePoint(float x, float z) { return std::isfinite(x) && std::isfinite(z); }
-bool IsFinitePoint(double x, double z) { return std::isfinite(x) && std::isfinite(z); }
+template <typename S>
+bool IsFinitePoint(S x, S z) {
+  return std::isfinite(x) && std::isfinite(z);
+}
 
 // Deterministic pseudo-random index stream for the consensus search.
 class IndexStream {
@@ -354,9 +356,7 @@ Status CaptureLine<S>::AddChunk(Span<const ProfilePoint<S>> points) {
   }
   Moments<S> chunk(Direction(fit_.line));
   const PointCounts c = GateIntoMoments(points, fit_.line, fit_.moments.mean(), fit_.band, &chunk);
-  profile_counts_.valid += c.valid;
-  profile_counts_.invalid += c.invalid;
-  profile_counts_.inliers += c.inliers;
+  profile_counts_ += c;
   if (in_first_profile_) {
     fit_.moments.Merge(chunk);
     Refit();
@@ -394,9 +394,7 @@ Status CaptureLine<S>::EndProfile() {
     return Status::kTooFewInliers;
   }
   fit_.moments.Merge(pending);
-  fit_.counts.valid += c.valid;
-  fit_.counts.invalid += c.invalid;
-  fit_.counts.inliers += c.inliers;
+  fit_.counts += c;
   ++accepted_profiles_;
   Refit();
   return Status::kOk;

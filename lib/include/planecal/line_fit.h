@@ -100,6 +100,13 @@ struct PointCounts {
   std::size_t valid = 0;    // finite points
   std::size_t invalid = 0;  // non-finite points, skipped
   std::size_t inliers = 0;  // valid points inside the band
+
+  PointCounts& operator+=(const PointCounts& other) {
+    valid += other.valid;
+    invalid += other.invalid;
+    inliers += other.inliers;
+    return *this;
+  }
 };
 
 // The result of fitting one profile (or one capture) robustly.
