@@ -36,6 +36,17 @@ Status Feed(const Scene& scene, const SensorNoise& noise, std::size_t profiles, 
   return sim::FeedScene<S>(scene, noise, profiles, rng, Span<ProfilePoint<S>>(Buffer<S>(), noise.points), engine);
 }
 
+// Feeds one 200-point profile a capture and solves; the feed must succeed,
+// so the status is the engine's verdict on the motion.
+Status FeedAndSolve(const Scene& scene, std::uint64_t seed) {
+  SensorNoise noise;
+  noise.points = 200;
+  const Status fed = Feed<double>(scene, noise, 1, seed, &g_engine_d);
+  if (fed != Status::kOk) return fed;
+  Calibration<double> cal;
+  return g_engine_d.Solve(&cal);
+}
+
 template <typename S>
 double RotationErrorDeg(const Transform<S>& estimate, const Transform<double>& truth) {
   return kRadToDeg * RotationAngle<double>(estimate.rotation.template cast<double>(), truth.rotation);
@@ -132,11 +143,7 @@ PTEST(Engine, NoTranslationsIsDegenerateTranslations) {
   PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 4, &g_scene) == Status::kOk);
   // Keep the base pose and the five rotations of each station: no translation group.
   Filter(&g_scene, [](std::size_t j) { const std::size_t k = j % 11; return k == 0 || k >= 6; });
-  SensorNoise noise;
-  noise.points = 200;
-  PASSERT_TRUE(Feed<double>(g_scene, noise, 1, 14, &g_engine_d) == Status::kOk);
-  Calibration<double> cal;
-  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kDegenerateTranslations);
+  PEXPECT_EQ(FeedAndSolve(g_scene, 14), Status::kDegenerateTranslations);
 }
 
 PTEST(Engine, OneOrientationIsDegenerateOrientations) {
@@ -146,11 +153,7 @@ PTEST(Engine, OneOrientationIsDegenerateOrientations) {
   // Repeat it so there are enough captures.
   for (std::size_t j = 0; j < 5; ++j) g_scene.captures[5 + j] = g_scene.captures[j];
   g_scene.capture_count = 10;
-  SensorNoise noise;
-  noise.points = 200;
-  PASSERT_TRUE(Feed<double>(g_scene, noise, 1, 15, &g_engine_d) == Status::kOk);
-  Calibration<double> cal;
-  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kDegenerateOrientations);
+  PEXPECT_EQ(FeedAndSolve(g_scene, 15), Status::kDegenerateOrientations);
 }
 
 PTEST(Engine, NoWristRotationIsDegenerateRotations) {
@@ -160,11 +163,7 @@ PTEST(Engine, NoWristRotationIsDegenerateRotations) {
   const Mat3<double> common = g_scene.captures[0].base_T_flange.rotation;
   Filter(&g_scene, [](std::size_t j) { return j % 11 < 6; });
   for (std::size_t j = 0; j < g_scene.capture_count; ++j) g_scene.captures[j].base_T_flange.rotation = common;
-  SensorNoise noise;
-  noise.points = 200;
-  PASSERT_TRUE(Feed<double>(g_scene, noise, 1, 16, &g_engine_d) == Status::kOk);
-  Calibration<double> cal;
-  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kDegenerateRotations);
+  PEXPECT_EQ(FeedAndSolve(g_scene, 16), Status::kDegenerateRotations);
 }
 
 PTEST(Engine, TooFewAndCapacity) {
