@@ -54,7 +54,11 @@ Eigen::Matrix<S, 3, 2> TangentBasis(const Vec3<S>& n) {
 // Relative thresholds of the rank tests.
 template <typename S>
 constexpr S kRankRatio = S(1e-6);
-constexpr double kMinTranslationSpreadMm = 0.5;  // RMS of a group's translation spread, smallest axis
+constexpr double kMinTranslationSpreadMm = 0.5;
+// The line-direction initialiser's lifted 18x18 system: rank test and the
+// least gap between its two smallest singular values.
+constexpr double kLiftedRankRatio = 1e-10;
+constexpr double kLiftedGap = 0.25;  // RMS of a group's translation spread, smallest axis
 
 }  // namespace
 
@@ -153,10 +157,16 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
   approx.col(2) = r3;
   const Mat3<S> rot = NearestRotation(approx);
 
-  // Step 3: every capture gives (R_j^T n_s) . t + d_s = lambda_j o_j - n_s . t_j.
-  // The offsets d_s are eliminated per station as they are accumulated.
   Vec3<S> normals[kMaxStations];
   for (std::size_t s = 0; s < station_count_; ++s) normals[s] = station_normal_sum[s].normalized();
+  out->method = InitMethod::kSeedClosedForm;
+  return TranslationStep(rot, normals, out);
+}
+
+template <typename S>
+Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, Calibration<S>* out) const {
+  // Every capture gives (R_j^T n_s) . t + d_s = lambda_j o_j - n_s . t_j.
+  // The offsets d_s are eliminated per station as they are accumulated.
   Mat3<S> gg[kMaxStations];
   Vec3<S> g_sum[kMaxStations], g_rhs[kMaxStations];
   S rhs_sum[kMaxStations];
@@ -328,6 +338,119 @@ struct NormalEquations {
 }  // namespace
 
 template <typename S>
+Status Engine<S>::LineDirections(Calibration<S>* out) const {
+  if (count_ < 6) return Status::kTooFewProfiles;
+  // n_s . R_j X u_j = 0 for every capture, X = [r1 r3] and u_j the line's
+  // direction in the sensor's (x, z): bilinear in (n_s, X), linear in the
+  // 18 products Y = n_s vec(X)^T. The station whose null vector is best
+  // separated gives X. The lifted system is poorly conditioned (its
+  // singular values span 1e6 at 10-30 degree tilts), so it is solved in
+  // double whatever S is.
+  constexpr int kLifted = 18;
+  using MatL = Eigen::Matrix<double, kLifted, kLifted>;
+  using VecL = Eigen::Matrix<double, kLifted, 1>;
+  double best_separation = 0.0;
+  VecL best = VecL::Zero();
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    MatL a = MatL::Zero();
+    std::size_t members = 0;
+    for (std::size_t j = 0; j < count_; ++j) {
+      const Capture<S>& c = captures_[j];
+      if (c.station != s) continue;
+      const Vec2<double> u(-static_cast<double>(c.line.normal.y()), static_cast<double>(c.line.normal.x()));
+      const Mat3<double> rj = c.base_T_flange.rotation.template cast<double>();
+      VecL phi;
+      for (int i = 0; i < 3; ++i) {
+        for (int k = 0; k < 3; ++k) {
+          phi(i * 6 + k * 2) = rj(i, k) * u.x();
+          phi(i * 6 + k * 2 + 1) = rj(i, k) * u.y();
+        }
+      }
+      a += phi * phi.transpose();
+      ++members;
+    }
+    if (members < kLifted - 1) continue;
+    const Eigen::JacobiSVD<MatL> svd(a, Eigen::ComputeFullV);
+    const VecL sv = svd.singularValues();
+    if (!(sv(0) > 0.0)) continue;
+    // A null space of one dimension: the second-smallest singular value is
+    // resolvable and well above the smallest (which noise lifts off zero).
+    const double separation = sv(kLifted - 2) / sv(0);
+    if (separation > kLiftedRankRatio && sv(kLifted - 1) < kLiftedGap * sv(kLifted - 2) &&
+        separation > best_separation) {
+      best_separation = separation;
+      best = svd.matrixV().col(kLifted - 1);
+    }
+  }
+  if (best_separation == 0.0) return Status::kDegenerateOrientations;
+  Eigen::Matrix<double, 3, 6> y;
+  for (int i = 0; i < 3; ++i) y.row(i) = best.template segment<6>(i * 6).transpose();
+  // Y's right factor is the top singular vector of Y^T Y (square: a
+  // non-square JacobiSVD takes a QR preconditioner that allocates).
+  const Eigen::JacobiSVD<Mat6<double>> rank1(y.transpose() * y, Eigen::ComputeFullV);
+  const Vec6<double> xd = rank1.matrixV().col(0);
+  const Vec6<S> x = (xd * (std::sqrt(2.0) / xd.norm())).template cast<S>();
+  // X and -X fit the directions alike (the sensor turned half a turn about
+  // its y axis); the offsets tell them apart.
+  Status status = Status::kDegenerateOrientations;
+  S best_cost = std::numeric_limits<S>::infinity();
+  for (int sign = 0; sign < 2; ++sign) {
+    const Vec3<S> r1 = (sign == 0 ? S(1) : S(-1)) * Vec3<S>(x(0), x(2), x(4));
+    const Vec3<S> r3 = (sign == 0 ? S(1) : S(-1)) * Vec3<S>(x(1), x(3), x(5));
+    Mat3<S> approx;
+    approx.col(0) = r1;
+    approx.col(1) = r3.cross(r1);
+    approx.col(2) = r3;
+    const Mat3<S> rot = NearestRotation(approx);
+    // Each plate's normal is orthogonal to every line it showed, now in the
+    // base frame.
+    Vec3<S> normals[kMaxStations];
+    bool planar = true;
+    for (std::size_t s = 0; s < station_count_ && planar; ++s) {
+      Mat3<S> scatter = Mat3<S>::Zero();
+      for (std::size_t j = 0; j < count_; ++j) {
+        const Capture<S>& c = captures_[j];
+        if (c.station != s) continue;
+        const Vec3<S> d = c.base_T_flange.rotation * rot * Vec3<S>(-c.line.normal.y(), S(0), c.line.normal.x());
+        scatter += d * d.transpose();
+      }
+      Eigen::SelfAdjointEigenSolver<Mat3<S>> es;
+      es.computeDirect(scatter);
+      const Vec3<S> ev = es.eigenvalues();
+      planar = ev(2) > S(0) && ev(1) / ev(2) >= kRankRatio<S>;
+      normals[s] = es.eigenvectors().col(0);
+    }
+    if (!planar) continue;
+    Calibration<S> trial;
+    const Status st = TranslationStep(rot, normals, &trial);
+    if (st != Status::kOk) {
+      if (status == Status::kDegenerateOrientations) status = st;
+      continue;
+    }
+    S cost = S(0);
+    for (std::size_t j = 0; j < count_; ++j) {
+      const Capture<S>& c = captures_[j];
+      const CaptureTerms<S> t = EvaluateCapture(c, trial.flange_T_sensor, trial.planes[c.station]);
+      cost += t.ok ? t.r.squaredNorm() : std::numeric_limits<S>::infinity();
+    }
+    if (status != Status::kOk || cost < best_cost) {
+      best_cost = cost;
+      *out = trial;
+      status = Status::kOk;
+    }
+  }
+  out->method = InitMethod::kLineDirections;
+  return status;
+}
+
+template <typename S>
+Status Engine<S>::Initialise(Calibration<S>* out) const {
+  const Status cf = ClosedForm(out);
+  if (cf != Status::kDegenerateTranslations && cf != Status::kDegenerateOrientations) return cf;
+  return LineDirections(out) == Status::kOk ? Status::kOk : cf;
+}
+
+template <typename S>
 Status Engine<S>::Refine(Calibration<S>* cal) const {
   Transform<S> he = cal->flange_T_sensor;
   Plane<S> planes[kMaxStations];
@@ -486,8 +609,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
 
 template <typename S>
 Status Engine<S>::Solve(Calibration<S>* out) const {
-  const Status cf = ClosedForm(out);
-  if (cf != Status::kOk) return cf;
+  const Status init = Initialise(out);
+  if (init != Status::kOk) return init;
   return Refine(out);
 }
 

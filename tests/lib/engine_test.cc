@@ -128,6 +128,44 @@ PTEST(Engine, FixedPlateRobotOnlyMotion) {
   PEXPECT_LT(TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.1);
 }
 
+// No two captures share a rotation: the seed's closed form cannot start, the
+// line-direction initialiser does, and the refinement finishes the job.
+template <typename S>
+void RichOrientations(std::uint64_t seed, Engine<S>* engine) {
+  sim::Rng rng(seed);
+  PASSERT_TRUE(sim::MakeRichOrientationScene(rng, 30, &g_scene) == Status::kOk);
+  SensorNoise noise;
+  noise.points = 400;
+  PASSERT_TRUE(Feed<S>(g_scene, noise, 2, seed + 10, engine) == Status::kOk);
+  Calibration<S> cal;
+  PEXPECT_EQ(engine->ClosedForm(&cal), Status::kDegenerateTranslations);
+  PASSERT_TRUE(engine->Solve(&cal) == Status::kOk);
+  PEXPECT_TRUE(cal.method == InitMethod::kLineDirections);
+  // The initialiser is algebraic (measured 0.05 deg / 0.3 mm); the
+  // refinement reaches the noise level (measured 0.003 deg / 0.01 mm).
+  PEXPECT_LT(RotationErrorDeg(cal.closed_form, g_scene.flange_T_sensor), 1.0);
+  PEXPECT_LT(TranslationErrorMm(cal.closed_form, g_scene.flange_T_sensor), 5.0);
+  PEXPECT_LT(RotationErrorDeg(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.03);
+  PEXPECT_LT(TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.1);
+}
+
+PTEST(Engine, RichOrientationsWithoutTranslationGroupsDouble) { RichOrientations<double>(21, &g_engine_d); }
+PTEST(Engine, RichOrientationsWithoutTranslationGroupsFloat) { RichOrientations<float>(22, &g_engine_f); }
+
+PTEST(Engine, LineDirectionsAgreesWithClosedFormWhereBothApply) {
+  // 20 wrist orientations with four translations each: both initialisers apply.
+  sim::Rng rng(23);
+  PASSERT_TRUE(sim::MakeFixedPlateScene(rng, 20, &g_scene) == Status::kOk);
+  SensorNoise noise;
+  noise.points = 200;
+  PASSERT_TRUE(Feed<double>(g_scene, noise, 1, 33, &g_engine_d) == Status::kOk);
+  Calibration<double> cal;
+  PASSERT_TRUE(g_engine_d.LineDirections(&cal) == Status::kOk);
+  PEXPECT_TRUE(cal.method == InitMethod::kLineDirections);
+  PEXPECT_LT(RotationErrorDeg(cal.closed_form, g_scene.flange_T_sensor), 1.0);
+  PEXPECT_LT(TranslationErrorMm(cal.closed_form, g_scene.flange_T_sensor), 5.0);
+}
+
 // Keeps only the captures for which keep(index within station block) holds.
 template <typename Keep>
 void Filter(Scene* scene, Keep keep) {

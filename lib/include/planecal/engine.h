@@ -41,10 +41,17 @@ struct EngineConfig {
   S capture_outlier_scale = S(9);
 };
 
+// Which initialiser produced Calibration::closed_form.
+enum class InitMethod : std::uint8_t {
+  kSeedClosedForm,  // the seed paper's closed form (orientation groups with translations)
+  kLineDirections,  // the lifted linear solve on line directions (no translation groups needed)
+};
+
 template <typename S>
 struct Calibration {
   Transform<S> flange_T_sensor;       // refined
   Transform<S> closed_form;           // before refinement
+  InitMethod method = InitMethod::kSeedClosedForm;
   Vec3<S> rotation_sigma = Vec3<S>::Zero();     // rad, small rotation about the flange axes
   Vec3<S> translation_sigma = Vec3<S>::Zero();  // mm
   Plane<S> planes[kMaxStations];
@@ -73,8 +80,23 @@ class Engine {
   // kDegenerateRotations when the captures do not fix the translation.
   Status ClosedForm(Calibration<S>* out) const;
 
-  // Closed form, then refinement and uncertainty. The statuses of
-  // ClosedForm, and kNotConverged when the refinement diverged.
+  // The initialiser for captures without translation groups: every plate
+  // normal is orthogonal to every line it shows, which is linear in the
+  // products of the normal with r1 and r3. Needs 17 captures at one station
+  // with varied wrist orientations. Returns kTooFewProfiles for fewer than
+  // six captures; kDegenerateOrientations when no station has 17 captures
+  // whose orientations fix the lines' directions, or a plate shows lines of
+  // one direction only; kDegenerateRotations when the captures do not fix
+  // the translation.
+  Status LineDirections(Calibration<S>* out) const;
+
+  // ClosedForm where the data have its structure; when it fails for want of
+  // translation groups (kDegenerateTranslations, kDegenerateOrientations),
+  // LineDirections. Returns ClosedForm's status when both fail.
+  Status Initialise(Calibration<S>* out) const;
+
+  // Initialise, then refinement and uncertainty. The statuses of
+  // Initialise, and kNotConverged when the refinement diverged.
   Status Solve(Calibration<S>* out) const;
 
   // Refines *cal in place from its flange_T_sensor and planes (as left by
@@ -91,6 +113,11 @@ class Engine {
   }
 
  private:
+  // Step 3 of the closed form: t and the plate offsets from the rotation
+  // and the plate normals; fills *out. kDegenerateRotations when the
+  // captures do not fix t.
+  Status TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, Calibration<S>* out) const;
+
   EngineConfig<S> config_;
   Capture<S> captures_[kMaxCaptures];
   std::uint32_t station_ids_[kMaxStations] = {};
