@@ -4,7 +4,8 @@ set(PLANECAL_FREESTANDING_TESTS
   lib/status_test.cc
   lib/geometry_test.cc
   lib/line_fit_test.cc
-  lib/engine_test.cc)
+  lib/engine_test.cc
+  lib/session_test.cc)
 list(TRANSFORM PLANECAL_FREESTANDING_TESTS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 
 if(NOT PLANECAL_TARGET_BUILD)

@@ -1,0 +1,141 @@
+// Scripted test doubles of the HAL: each plays back a caller-owned span of
+// expected transactions and reports kUnavailable once it runs out, so a test
+// states every interleaving and timing edge explicitly.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <cstring>
+
+#include "planecal/hal.h"
+
+namespace planecal::sim {
+
+// One scripted profile: its timestamp and points, or the status the head
+// reports instead (kDeviceError, kCapacityExceeded, kUnavailable).
+template <typename S>
+struct ScriptedProfile {
+  std::int64_t t_us = 0;
+  Span<const ProfilePoint<S>> points;
+  Status status = Status::kOk;
+};
+
+template <typename S>
+class ScriptedLaserHead final : public LaserHead<S> {
+ public:
+  explicit ScriptedLaserHead(Span<const ScriptedProfile<S>> script) : script_(script) {}
+  // Lets the next `count` entries through (a test releases them step by step).
+  void Release(std::size_t count) { released_ += count; }
+  void ReleaseAll() { released_ = script_.size(); }
+  std::size_t consumed() const { return next_; }
+
+ private:
+  Status DoReadProfile(Span<ProfilePoint<S>> points, ProfileFrame* frame) override {
+    if (next_ >= script_.size() || next_ >= released_) return Status::kUnavailable;
+    const ScriptedProfile<S>& entry = script_[next_++];
+    if (entry.status != Status::kOk) return entry.status;
+    if (entry.points.size() > points.size()) return Status::kCapacityExceeded;
+    for (std::size_t i = 0; i < entry.points.size(); ++i) points[i] = entry.points[i];
+    frame->t_us = entry.t_us;
+    frame->count = entry.points.size();
+    return Status::kOk;
+  }
+
+  Span<const ScriptedProfile<S>> script_;
+  std::size_t next_ = 0;
+  std::size_t released_ = 0;
+};
+
+// One scripted pose sample, or the status the feed reports instead.
+template <typename S>
+struct ScriptedSample {
+  PoseSample<S> sample;
+  Status status = Status::kOk;
+};
+
+template <typename S>
+class ScriptedPoseFeed final : public PoseFeed<S> {
+ public:
+  explicit ScriptedPoseFeed(Span<const ScriptedSample<S>> script) : script_(script) {}
+  void Release(std::size_t count) { released_ += count; }
+  void ReleaseAll() { released_ = script_.size(); }
+  std::size_t consumed() const { return next_; }
+
+ private:
+  Status DoReadSample(PoseSample<S>* sample) override {
+    if (next_ >= script_.size() || next_ >= released_) return Status::kUnavailable;
+    const ScriptedSample<S>& entry = script_[next_++];
+    if (entry.status != Status::kOk) return entry.status;
+    *sample = entry.sample;
+    return Status::kOk;
+  }
+
+  Span<const ScriptedSample<S>> script_;
+  std::size_t next_ = 0;
+  std::size_t released_ = 0;
+};
+
+// A clock that moves only when the test advances it.
+class ManualClock final : public Clock {
+ public:
+  void Advance(std::int64_t dt_us) { now_us_ += dt_us; }
+  void Set(std::int64_t t_us) { now_us_ = t_us; }
+  std::int64_t now_us() const { return now_us_; }
+
+ private:
+  Status DoNow(std::int64_t* t_us) override {
+    *t_us = now_us_;
+    return Status::kOk;
+  }
+  std::int64_t now_us_ = 0;
+};
+
+// NOR flash in caller RAM: erase sets a sector to 0xFF, programming ANDs
+// bits in (it can only clear them), as real flash does. fail_after_writes
+// makes the n-th erase or program from now fail with kDeviceError after
+// writing half of its bytes (a power cut in the middle of a write).
+class SimNvStore final : public NvStore {
+ public:
+  SimNvStore(Span<std::uint8_t> memory, std::size_t sector_size) : memory_(memory), sector_size_(sector_size) {
+    std::memset(memory_.data(), 0xFF, memory_.size());
+  }
+  void FailAfterWrites(std::size_t writes) { fail_countdown_ = writes + 1; }
+  std::size_t writes() const { return writes_; }
+
+ private:
+  std::size_t DoSize() const override { return memory_.size(); }
+  std::size_t DoSectorSize() const override { return sector_size_; }
+  bool InRange(std::size_t offset, std::size_t count) const {
+    return offset <= memory_.size() && count <= memory_.size() - offset;
+  }
+  bool Interrupted() {
+    ++writes_;
+    if (fail_countdown_ == 0) return false;
+    return --fail_countdown_ == 0;
+  }
+  Status DoRead(std::size_t offset, Span<std::uint8_t> out) override {
+    if (!InRange(offset, out.size())) return Status::kBadInput;
+    std::memcpy(out.data(), memory_.data() + offset, out.size());
+    return Status::kOk;
+  }
+  Status DoErase(std::size_t offset) override {
+    if (sector_size_ == 0 || offset % sector_size_ != 0 || !InRange(offset, sector_size_)) return Status::kBadInput;
+    const bool cut = Interrupted();
+    std::memset(memory_.data() + offset, 0xFF, cut ? sector_size_ / 2 : sector_size_);
+    return cut ? Status::kDeviceError : Status::kOk;
+  }
+  Status DoProgram(std::size_t offset, Span<const std::uint8_t> data) override {
+    if (!InRange(offset, data.size())) return Status::kBadInput;
+    const bool cut = Interrupted();
+    const std::size_t count = cut ? data.size() / 2 : data.size();
+    for (std::size_t i = 0; i < count; ++i) memory_[offset + i] &= data[i];
+    return cut ? Status::kDeviceError : Status::kOk;
+  }
+
+  Span<std::uint8_t> memory_;
+  std::size_t sector_size_;
+  std::size_t writes_ = 0;
+  std::size_t fail_countdown_ = 0;
+};
+
+}  // namespace planecal::sim

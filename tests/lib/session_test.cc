@@ -1,0 +1,280 @@
+// The session against scripted HAL doubles: pose association, every timing
+// edge, motion rejection, capture forming, joint feeds, and the HAL pump.
+#include "planecal/session.h"
+
+#include <cmath>
+#include <new>
+
+#include "planecal_sim/profile_sim.h"
+#include "planecal_sim/scripted.h"
+#include "ptest.h"
+
+namespace planecal {
+namespace {
+
+constexpr double kDeg = 3.14159265358979323846 / 180.0;
+
+ProfilePoint<double> g_line_a[200];  // z = 150 + 0.2 x
+ProfilePoint<double> g_line_b[200];  // the same line, 5 mm further
+PendingProfile<double> g_pending[8];
+
+void MakeProfiles() {
+  sim::Rng rng(7);
+  sim::ProfileSpec spec;
+  sim::GenerateProfile<double>(spec, rng, Span<ProfilePoint<double>>(g_line_a));
+  spec.z0 += 5.0;
+  sim::GenerateProfile<double>(spec, rng, Span<ProfilePoint<double>>(g_line_b));
+}
+
+Transform<double> PoseAt(double x_mm, double turn_deg = 0.0) {
+  Transform<double> t;
+  t.rotation = RotZ<double>(turn_deg * kDeg) * RotX<double>(0.3);
+  t.translation = Vec3<double>(500.0 + x_mm, 20.0, 300.0);
+  return t;
+}
+
+// Records every outcome the session reports.
+class Recorder final : public SessionObserver<double> {
+ public:
+  void OnProfile(std::uint32_t sequence, ProfileOutcome outcome, const LineFit<double>&, std::size_t capture) override {
+    if (count < 16) {
+      sequences[count] = sequence;
+      outcomes[count] = outcome;
+      captures[count] = capture;
+    }
+    ++count;
+  }
+  std::size_t count = 0;
+  std::uint32_t sequences[16] = {};
+  ProfileOutcome outcomes[16] = {};
+  std::size_t captures[16] = {};
+};
+
+Session<double>* NewSession(const SessionConfig<double>& config = SessionConfig<double>()) {
+  static Session<double>* session = nullptr;
+  alignas(Session<double>) static unsigned char storage[sizeof(Session<double>)];
+  if (session != nullptr) session->~Session<double>();
+  session = new (storage) Session<double>(Span<PendingProfile<double>>(g_pending), config);
+  return session;
+}
+
+PTEST(Session, ProfileBeforeItsLaterSampleWaits) {
+  MakeProfiles();
+  Session<double>& s = *NewSession();
+  Recorder rec;
+  s.set_observer(&rec);
+  PEXPECT_EQ(s.AddPose(0, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(100, g_line_a), Status::kOk);
+  PEXPECT_EQ(rec.count, 0u);  // waits for the sample after t = 100
+  PEXPECT_EQ(s.AddPose(4000, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(rec.count, 1u);
+  PEXPECT_TRUE(rec.outcomes[0] == ProfileOutcome::kUsed);
+  PEXPECT_EQ(s.Finish(), Status::kOk);
+  PEXPECT_EQ(s.engine().capture_count(), 1u);
+  PEXPECT_EQ(s.counts().used, 1u);
+}
+
+PTEST(Session, InterleavingDoesNotChangeTheCapture) {
+  MakeProfiles();
+  Vec2<double> mean[2];
+  Vec3<double> translation[2];
+  for (int order = 0; order < 2; ++order) {
+    Session<double>& s = *NewSession();
+    if (order == 0) {
+      PEXPECT_EQ(s.AddPose(0, PoseAt(0)), Status::kOk);
+      PEXPECT_EQ(s.AddPose(1000, PoseAt(0.02)), Status::kOk);
+      PEXPECT_EQ(s.AddProfile(250, g_line_a), Status::kOk);
+      PEXPECT_EQ(s.AddProfile(750, g_line_a), Status::kOk);
+    } else {
+      PEXPECT_EQ(s.AddProfile(250, g_line_a), Status::kOk);
+      PEXPECT_EQ(s.AddProfile(750, g_line_a), Status::kOk);
+      PEXPECT_EQ(s.AddPose(0, PoseAt(0)), Status::kOk);
+      PEXPECT_EQ(s.AddPose(1000, PoseAt(0.02)), Status::kOk);
+    }
+    PEXPECT_EQ(s.Finish(), Status::kOk);
+    PASSERT_TRUE(s.engine().capture_count() == 1u);
+    mean[order] = s.engine().capture(0).moments.mean();
+    translation[order] = s.engine().capture(0).base_T_flange.translation;
+    PEXPECT_GT(s.engine().capture(0).moments.count(), 390u);  // two profiles' inliers
+  }
+  PEXPECT_EQ(mean[0].x(), mean[1].x());
+  PEXPECT_EQ(mean[0].y(), mean[1].y());
+  PEXPECT_EQ(translation[0].x(), translation[1].x());
+  // Interpolated at 1/4 and 3/4 of 0.02 mm, pooled: the mean is 0.01 mm.
+  PEXPECT_NEAR(translation[0].x(), 500.01, 1e-9);
+}
+
+PTEST(Session, MotionThresholds) {
+  MakeProfiles();
+  struct Case {
+    double dx_mm, turn_deg;
+    bool used;
+  };
+  const Case cases[] = {{0.049, 0, true}, {0.051, 0, false}, {0, 0.0049, true}, {0, 0.0051, false}};
+  for (const Case& c : cases) {
+    Session<double>& s = *NewSession();
+    PEXPECT_EQ(s.AddPose(0, PoseAt(0)), Status::kOk);
+    PEXPECT_EQ(s.AddProfile(500, g_line_a), Status::kOk);
+    PEXPECT_EQ(s.AddPose(1000, PoseAt(c.dx_mm, c.turn_deg)), Status::kOk);
+    PEXPECT_EQ(s.counts().used, c.used ? 1u : 0u);
+    PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kRobotMoving)], c.used ? 0u : 1u);
+  }
+}
+
+PTEST(Session, BeforeFirstAfterLastAndExactlyAtASample) {
+  MakeProfiles();
+  Session<double>& s = *NewSession();
+  PEXPECT_EQ(s.AddProfile(0, g_line_a), Status::kOk);     // before the first sample
+  PEXPECT_EQ(s.AddPose(10, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddPose(20, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(20, g_line_a), Status::kOk);    // exactly at the last sample
+  PEXPECT_EQ(s.AddProfile(30, g_line_a), Status::kOk);    // after it
+  PEXPECT_EQ(s.Finish(), Status::kOk);
+  const SessionCounts& n = s.counts();
+  PEXPECT_EQ(n.by_outcome[static_cast<int>(ProfileOutcome::kBeforeFirstPose)], 1u);
+  PEXPECT_EQ(n.by_outcome[static_cast<int>(ProfileOutcome::kAfterLastPose)], 1u);
+  PEXPECT_EQ(n.used, 1u);
+  PEXPECT_EQ(n.rejected, 2u);
+}
+
+PTEST(Session, GapTooLongAndHistoryLost) {
+  MakeProfiles();
+  SessionConfig<double> config;
+  config.max_pose_gap_us = 10000;
+  Session<double>& s = *NewSession(config);
+  PEXPECT_EQ(s.AddPose(0, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddPose(20000, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(10000, g_line_a), Status::kOk);  // between samples 20 ms apart
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kPoseGap)], 1u);
+  // A profile so late that its earlier sample has left the history.
+  for (std::int64_t k = 1; k <= static_cast<std::int64_t>(kPoseHistory); ++k) {
+    PEXPECT_EQ(s.AddPose(20000 + 1000 * k, PoseAt(0)), Status::kOk);
+  }
+  PEXPECT_EQ(s.AddProfile(20500, g_line_a), Status::kOk);
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kPoseHistoryLost)], 1u);
+}
+
+PTEST(Session, BadTimesAndFullPendingStorage) {
+  MakeProfiles();
+  Session<double>& s = *NewSession();
+  PEXPECT_EQ(s.AddPose(100, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddPose(50, PoseAt(0)), Status::kBadInput);  // time runs backwards
+  Transform<double> nan_pose = PoseAt(0);
+  nan_pose.translation.y() = std::nan("");
+  PEXPECT_EQ(s.AddPose(200, nan_pose), Status::kBadInput);
+  for (std::size_t i = 0; i < 8; ++i) PEXPECT_EQ(s.AddProfile(1000, g_line_a), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(1000, g_line_a), Status::kCapacityExceeded);  // nothing dropped silently
+  PEXPECT_EQ(s.AddPose(2000, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 8u);
+  PEXPECT_EQ(s.AddProfile(999, g_line_a), Status::kBadInput);
+}
+
+PTEST(Session, CapturesSplitByPoseAndStationAndGateOtherLines) {
+  MakeProfiles();
+  Session<double>& s = *NewSession();
+  Recorder rec;
+  s.set_observer(&rec);
+  PEXPECT_EQ(s.AddPose(0, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddPose(1000, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(100, g_line_a), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(200, g_line_b), Status::kOk);  // same pose, another line: not pooled
+  PEXPECT_EQ(s.AddProfile(300, g_line_a), Status::kOk);
+  PEXPECT_EQ(s.SetStation(4), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(400, g_line_a), Status::kOk);  // the plate moved: a new capture
+  PEXPECT_EQ(s.AddPose(2000, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddPose(3000, PoseAt(10)), Status::kOk);
+  PEXPECT_EQ(s.AddPose(4000, PoseAt(10)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(3500, g_line_a), Status::kOk);  // the robot moved: a new capture
+  PEXPECT_EQ(s.Finish(), Status::kOk);
+  PEXPECT_EQ(s.engine().capture_count(), 3u);
+  PEXPECT_EQ(s.engine().station_count(), 2u);
+  PEXPECT_GT(s.engine().capture(0).moments.count(), 390u);
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kInconsistent)], 1u);
+  PASSERT_TRUE(rec.count == 5u);
+  const std::size_t expected_capture[5] = {0, 0, 0, 1, 2};
+  for (std::size_t i = 0; i < 5; ++i) {
+    PEXPECT_EQ(rec.sequences[i], static_cast<std::uint32_t>(i));
+    PEXPECT_EQ(rec.captures[i], expected_capture[i]);
+  }
+  PEXPECT_TRUE(rec.outcomes[1] == ProfileOutcome::kInconsistent);
+}
+
+PTEST(Session, JointFeedThroughDh) {
+  MakeProfiles();
+  // A UR10-like table (standard DH).
+  const DhJoint<double> table[6] = {{0, 1.5707963267948966, 127.3, 0}, {-612, 0, 0, 0},  {-572.3, 0, 0, 0},
+                                    {0, 1.5707963267948966, 163.9, 0}, {0, -1.5707963267948966, 115.7, 0},
+                                    {0, 0, 92.2, 0}};
+  Session<double>& s = *NewSession();
+  const double q[6] = {0.1, -1.2, 1.4, -0.3, 1.2, 0.4};
+  PEXPECT_EQ(s.AddJoints(0, Span<const double>(q)), Status::kBadInput);  // no table yet
+  PEXPECT_EQ(s.SetKinematics(Span<const DhJoint<double>>(table)), Status::kOk);
+  PEXPECT_EQ(s.AddJoints(0, Span<const double>(q, 5)), Status::kBadInput);
+  PEXPECT_EQ(s.AddJoints(0, Span<const double>(q)), Status::kOk);
+  PEXPECT_EQ(s.AddJoints(1000, Span<const double>(q)), Status::kOk);
+  PEXPECT_EQ(s.SetKinematics(Span<const DhJoint<double>>(table)), Status::kBadInput);  // too late
+  PEXPECT_EQ(s.AddProfile(500, g_line_a), Status::kOk);
+  PEXPECT_EQ(s.Finish(), Status::kOk);
+  PASSERT_TRUE(s.engine().capture_count() == 1u);
+  const Result<Transform<double>> fk =
+      ForwardKinematics<double>(Span<const DhJoint<double>>(table), Span<const double>(q));
+  PASSERT_TRUE(fk.ok());
+  PEXPECT_LT((s.engine().capture(0).base_T_flange.translation - fk->translation).norm(), 1e-9);
+  PEXPECT_LT(RotationAngle<double>(s.engine().capture(0).base_T_flange.rotation, fk->rotation), 1e-9);
+}
+
+PTEST(Session, PumpDrainsScriptedDevicesWithLatency) {
+  MakeProfiles();
+  sim::ScriptedSample<double> samples[3];
+  for (int i = 0; i < 3; ++i) {
+    samples[i].sample.t_us = 1000 * i;
+    samples[i].sample.base_T_flange = PoseAt(0);
+  }
+  samples[2].status = Status::kDeviceError;
+  sim::ScriptedProfile<double> profiles[3] = {{500, Span<const ProfilePoint<double>>(g_line_a), Status::kOk},
+                                              {600, Span<const ProfilePoint<double>>(g_line_a), Status::kOk},
+                                              {700, Span<const ProfilePoint<double>>(g_line_a), Status::kOk}};
+  sim::ScriptedPoseFeed<double> feed{Span<const sim::ScriptedSample<double>>(samples)};
+  sim::ScriptedLaserHead<double> head{Span<const sim::ScriptedProfile<double>>(profiles)};
+  ProfilePoint<double> buffer[200];
+  ProfilePoint<double> small[100];
+  Session<double>& s = *NewSession();
+  // The profiles arrive first; the pose feed lags.
+  head.Release(2);
+  feed.Release(1);
+  PEXPECT_EQ(s.Pump(head, feed, Span<ProfilePoint<double>>(buffer)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 0u);
+  feed.Release(1);
+  PEXPECT_EQ(s.Pump(head, feed, Span<ProfilePoint<double>>(buffer)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 2u);
+  // An oversize profile is counted, not written past the buffer.
+  head.Release(1);
+  PEXPECT_EQ(s.Pump(head, feed, Span<ProfilePoint<double>>(small)), Status::kOk);
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kFitFailed)], 1u);
+  // A device error reaches the caller.
+  feed.Release(1);
+  PEXPECT_EQ(s.Pump(head, feed, Span<ProfilePoint<double>>(buffer)), Status::kDeviceError);
+}
+
+PTEST(Session, NvStoreDoubleHasFlashSemantics) {
+  std::uint8_t memory[64];
+  sim::SimNvStore store(Span<std::uint8_t>(memory), 16);
+  const std::uint8_t a[2] = {0xF0, 0x0F};
+  const std::uint8_t b[2] = {0x3C, 0xFF};
+  std::uint8_t out[2];
+  PEXPECT_EQ(store.Program(16, Span<const std::uint8_t>(a)), Status::kOk);
+  PEXPECT_EQ(store.Program(16, Span<const std::uint8_t>(b)), Status::kOk);
+  PEXPECT_EQ(store.Read(16, Span<std::uint8_t>(out)), Status::kOk);
+  PEXPECT_EQ(out[0], 0x30);  // bits only clear
+  PEXPECT_EQ(out[1], 0x0F);
+  PEXPECT_EQ(store.Erase(8), Status::kBadInput);
+  PEXPECT_EQ(store.Erase(16), Status::kOk);
+  PEXPECT_EQ(store.Read(16, Span<std::uint8_t>(out)), Status::kOk);
+  PEXPECT_EQ(out[0], 0xFF);
+  PEXPECT_EQ(store.Read(63, Span<std::uint8_t>(out)), Status::kBadInput);
+  store.FailAfterWrites(0);
+  PEXPECT_EQ(store.Program(0, Span<const std::uint8_t>(a)), Status::kDeviceError);
+}
+
+}  // namespace
+}  // namespace planecal
