@@ -1,0 +1,74 @@
+// End to end through the HAL: the simulated cell (robot timeline, pose feed
+// with latency, profiler with background, spikes and dropouts) pumped into
+// a session, Cartesian and joint feeds, float and double.
+#include <cmath>
+#include <new>
+
+#include "planecal/session.h"
+#include "planecal_sim/cell.h"
+#include "ptest.h"
+
+namespace planecal {
+namespace {
+
+constexpr double kRadToDeg = 57.29577951308232;
+
+sim::Scene g_cell_scene;
+ProfilePoint<double> g_buf_d[640];
+ProfilePoint<float> g_buf_f[640];
+PendingProfile<double> g_pend_d[32];
+PendingProfile<float> g_pend_f[32];
+alignas(Session<double>) unsigned char g_session_d[sizeof(Session<double>)];
+alignas(Session<float>) unsigned char g_session_f[sizeof(Session<float>)];
+
+template <typename S>
+struct Buffers;
+template <>
+struct Buffers<double> {
+  static Span<ProfilePoint<double>> profile() { return Span<ProfilePoint<double>>(g_buf_d); }
+  static Session<double>* session() {
+    return new (g_session_d) Session<double>(Span<PendingProfile<double>>(g_pend_d));
+  }
+};
+template <>
+struct Buffers<float> {
+  static Span<ProfilePoint<float>> profile() { return Span<ProfilePoint<float>>(g_buf_f); }
+  static Session<float>* session() { return new (g_session_f) Session<float>(Span<PendingProfile<float>>(g_pend_f)); }
+};
+
+template <typename S>
+void RunSeedCell(bool joints, std::int64_t latency_us, double max_rot_deg, double max_trans_mm) {
+  sim::Rng rng(41);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 7, &g_cell_scene) == Status::kOk);
+  sim::CellConfig config;
+  config.joint_feed = joints;
+  config.pose_latency_us = latency_us;
+#if !defined(PTEST_HOST)
+  config.points = 200;  // a reduced scenario on the emulated cores
+  config.profiles_per_capture = 2;
+#endif
+  sim::SimCell cell(g_cell_scene, config, 42);
+  Session<S>* session = Buffers<S>::session();
+  PASSERT_TRUE(sim::RunCell<S>(cell, session, Buffers<S>::profile()) == Status::kOk);
+  // Every dwell profile used, every mid-move profile rejected as moving (the
+  // first capture's "move" profile sees a robot at rest and is used).
+  PEXPECT_EQ(session->counts().used, 77u * config.profiles_per_capture + 1u);
+  PEXPECT_EQ(session->counts().by_outcome[static_cast<int>(ProfileOutcome::kRobotMoving)], 76u);
+  PEXPECT_EQ(session->engine().capture_count(), 77u);
+  Calibration<S> cal;
+  PASSERT_TRUE(session->Solve(&cal) == Status::kOk);
+  const double rot = kRadToDeg * RotationAngle<double>(cal.flange_T_sensor.rotation.template cast<double>(),
+                                                       g_cell_scene.flange_T_sensor.rotation);
+  const double trans =
+      (cal.flange_T_sensor.translation.template cast<double>() - g_cell_scene.flange_T_sensor.translation).norm();
+  PEXPECT_LT(rot, max_rot_deg);
+  PEXPECT_LT(trans, max_trans_mm);
+  session->~Session<S>();
+}
+
+PTEST(CellSession, SeedProtocolCartesianFeedDouble) { RunSeedCell<double>(false, 0, 0.02, 0.05); }
+PTEST(CellSession, SeedProtocolLaggingFeedFloat) { RunSeedCell<float>(false, 9000, 0.03, 0.08); }
+PTEST(CellSession, SeedProtocolJointFeedDouble) { RunSeedCell<double>(true, 4000, 0.02, 0.05); }
+
+}  // namespace
+}  // namespace planecal
