@@ -29,7 +29,7 @@ Eigen::Matrix<double, 6, 1> PoseError(const Transform<double>& target, const Tra
 // Damped least squares inverse kinematics from q (numerical Jacobian).
 bool SolveIk(const Transform<double>& target, double q[6]) {
   const Span<const DhJoint<double>> arm(kArm);
-  for (int iter = 0; iter < 100; ++iter) {
+  for (int iter = 0; iter < 200; ++iter) {
     const Result<Transform<double>> at = ForwardKinematics<double>(arm, Span<const double>(q, 6));
     if (!at.ok()) return false;
     const Eigen::Matrix<double, 6, 1> e = PoseError(target, at.value());
@@ -156,9 +156,23 @@ Status SimCell::JointsOf(std::size_t j, double q[6]) {
     for (int k = 0; k < 6; ++k) q[k] = ik_prev_q_[k];
     return Status::kOk;
   }
+  // From the previous capture's solution (the arm moves the short way),
+  // else from a fixed set of arm configurations.
+  const Transform<double> target = ReportedPose(j);
   double solved[6];
   for (int k = 0; k < 6; ++k) solved[k] = ik_q_[k];
-  if (!SolveIk(ReportedPose(j), solved)) return Status::kBadInput;
+  bool found = SolveIk(target, solved);
+  const double base_turn = std::atan2(target.translation.y(), target.translation.x());
+  for (int start = 0; start < 48 && !found; ++start) {
+    const double shoulder[3] = {-0.6, -1.2, -1.9};
+    const double elbow[2] = {1.4, -1.4};
+    const double wrist[4] = {-1.6, 0.0, 1.6, 3.1};
+    const double q0[6] = {base_turn + 3.14159265358979323846, shoulder[start % 3], elbow[(start / 3) % 2],
+                          wrist[(start / 6) % 4], (start / 24) % 2 == 0 ? -1.5708 : 1.5708, 0.0};
+    for (int k = 0; k < 6; ++k) solved[k] = q0[k];
+    found = SolveIk(target, solved);
+  }
+  if (!found) return Status::kBadInput;
   for (int k = 0; k < 6; ++k) {
     ik_prev_q_[k] = ik_q_[k];
     ik_q_[k] = solved[k];
@@ -255,6 +269,51 @@ Status RunCell(SimCell& cell, Session<S>* session, Span<ProfilePoint<S>> buffer,
     if (st != Status::kOk) return st;
   }
   return session->Finish();
+}
+
+namespace {
+const char* const kScenarioNames[] = {"seed",        "seed-noisy-robot", "seed-joints", "fixed-plate",
+                                      "rich-orientations", "no-rotation", nullptr};
+
+bool Same(const char* a, const char* b) {
+  while (*a != 0 && *a == *b) {
+    ++a;
+    ++b;
+  }
+  return *a == *b;
+}
+}  // namespace
+
+const char* const* ScenarioNames() { return kScenarioNames; }
+
+Status MakeScenario(const char* name, Rng& rng, Scene* scene, CellConfig* config) {
+  *config = CellConfig();
+  if (Same(name, "seed") || Same(name, "seed-noisy-robot") || Same(name, "seed-joints")) {
+    if (Same(name, "seed-noisy-robot")) {
+      config->pose_sigma_mm = 0.02;
+      config->pose_sigma_rad = 0.002 * 3.14159265358979323846 / 180.0;
+    }
+    config->joint_feed = Same(name, "seed-joints");
+    return MakeSeedProtocolScene(rng, 7, scene);
+  }
+  if (Same(name, "fixed-plate")) return MakeFixedPlateScene(rng, 6, scene);
+  if (Same(name, "rich-orientations")) return MakeRichOrientationScene(rng, 30, scene);
+  if (Same(name, "no-rotation")) {
+    const Status st = MakeSeedProtocolScene(rng, 3, scene);
+    if (st != Status::kOk) return st;
+    // Keep each placement's base pose and translations, all at one flange rotation.
+    const Mat3<double> common = scene->captures[0].base_T_flange.rotation;
+    std::size_t out = 0;
+    for (std::size_t j = 0; j < scene->capture_count; ++j) {
+      if (j % 11 >= 6) continue;
+      scene->captures[out] = scene->captures[j];
+      scene->captures[out].base_T_flange.rotation = common;
+      ++out;
+    }
+    scene->capture_count = out;
+    return Status::kOk;
+  }
+  return Status::kNotFound;
 }
 
 template Status RunCell<float>(SimCell&, Session<float>*, Span<ProfilePoint<float>>, std::int64_t);

@@ -321,6 +321,7 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   fit.moments = Moments<S>(Direction(line1));
   fit.counts = GateIntoMoments(points, line1, anchor, band1, &fit.moments);
   fit.band = band1;
+  fit.gate = line1;
   if (fit.counts.valid < 2) return Status::kTooFewPoints;
   const S needed = std::max(static_cast<S>(config.min_inliers),
                             config.min_inlier_fraction * static_cast<S>(fit.counts.valid));

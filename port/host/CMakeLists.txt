@@ -1,3 +1,12 @@
 # Host port: the assert backend for programs that run on the build machine.
 add_library(planecal_port_host STATIC assert_host.cc)
 target_link_libraries(planecal_port_host PUBLIC planecal PRIVATE planecal_strict_warnings)
+
+# The host tool of docs/session-format.md.
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+add_executable(planecal_tool tool/planecal_main.cc tool/session_file.cc)
+set_target_properties(planecal_tool PROPERTIES OUTPUT_NAME planecal RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+target_include_directories(planecal_tool PRIVATE tool)
+target_link_libraries(planecal_tool PRIVATE planecal planecal_sim planecal_port_host nlohmann_json::nlohmann_json
+  CLI11::CLI11 planecal_test_warnings)

@@ -138,3 +138,19 @@ template <typename S>
 Status RunCell(SimCell& cell, Session<S>* session, Span<ProfilePoint<S>> buffer, std::int64_t step_us = 1000);
 
 }  // namespace planecal::sim
+
+namespace planecal::sim {
+
+// The named scenarios of `planecal simulate` and the firmware demo.
+//   seed               the seed paper's protocol, 7 plate placements (default)
+//   seed-noisy-robot   the same with robot pose noise 0.02 mm / 0.002 deg
+//   seed-joints        the same through a joint feed of the 6-axis arm
+//   fixed-plate        one plate, 6 wrist orientations x 5 translations
+//   rich-orientations  one plate, 30 poses, no two share a rotation
+//   no-rotation        translations only: the translation is undetermined
+// Returns kNotFound for an unknown name, else the scene builder's status.
+Status MakeScenario(const char* name, Rng& rng, Scene* scene, CellConfig* config);
+// The scenario names, for help texts; null-terminated.
+const char* const* ScenarioNames();
+
+}  // namespace planecal::sim

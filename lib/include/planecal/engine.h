@@ -106,6 +106,8 @@ class Engine {
 
   std::size_t capture_count() const { return count_; }
   std::size_t station_count() const { return station_count_; }
+  // The caller's id of station index s (< station_count()).
+  std::uint32_t station_id(std::size_t s) const { return station_ids_[s]; }
   const Capture<S>& capture(std::size_t i) const { return captures_[i]; }
   void Reset() {
     count_ = 0;

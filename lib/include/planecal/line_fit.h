@@ -116,6 +116,7 @@ struct LineFit {
   Moments<S> moments;   // of the inliers, in a frame aligned with the line
   S sigma = S(0);       // noise estimate of the inliers (truncation corrected), mm
   S band = S(0);        // inlier half-width that was used, mm
+  Line<S> gate;         // the line the inliers were selected against (within band)
   PointCounts counts;
 };
 
