@@ -73,6 +73,13 @@ if(PLANECAL_BUILD_BENCH AND NOT PLANECAL_TARGET_BUILD)
 endif()
 
 if(NOT PLANECAL_TARGET_BUILD)
+  find_package(nlohmann_json 3 REQUIRED)
+  add_executable(tool_test host/tool_test.cc)
+  target_compile_definitions(tool_test PRIVATE PLANECAL_TOOL="$<TARGET_FILE:planecal_tool>")
+  target_link_libraries(tool_test PRIVATE planecal nlohmann_json::nlohmann_json GTest::gtest_main planecal_test_warnings)
+  add_dependencies(tool_test planecal_tool)
+  gtest_discover_tests(tool_test DISCOVERY_TIMEOUT 60)
+
   add_executable(engine_monte_carlo_test host/engine_monte_carlo_test.cc)
   target_link_libraries(engine_monte_carlo_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
     planecal_test_warnings)

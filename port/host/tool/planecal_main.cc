@@ -19,7 +19,7 @@
 namespace planecal::tool {
 namespace {
 
-using nlohmann::json;
+using json = nlohmann::ordered_json;  // fields in the contract's order
 
 constexpr double kRadToDeg = 57.29577951308232;
 constexpr int kExitOk = 0;

@@ -1,0 +1,223 @@
+// The host tool through its outside interface (docs/session-format.md):
+// exit codes, one JSON object on stdout, line numbers in errors, accuracy
+// against the simulation's truth.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+
+#include "planecal/geometry.h"
+
+namespace {
+
+using nlohmann::json;
+using planecal::Mat3;
+using planecal::Vec3;
+
+struct ToolRun {
+  int exit_code = -1;
+  std::string out;
+};
+
+ToolRun Tool(const std::string& args) {
+  ToolRun r;
+  const std::string command = std::string(PLANECAL_TOOL) + " " + args + " 2>/dev/null";
+  std::FILE* pipe = popen(command.c_str(), "r");
+  if (pipe == nullptr) return r;
+  char buf[4096];
+  std::size_t n = 0;
+  while ((n = std::fread(buf, 1, sizeof buf, pipe)) > 0) r.out.append(buf, n);
+  const int status = pclose(pipe);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+std::string TempPath(const std::string& name) { return ::testing::TempDir() + "planecal_tool_" + name; }
+
+void Write(const std::string& path, const std::string& text) { std::ofstream(path) << text; }
+
+// The truth comment lines that `simulate` writes.
+struct Truth {
+  Mat3<double> rotation;
+  Vec3<double> translation;
+};
+Truth ReadTruth(const std::string& path) {
+  Truth t;
+  std::ifstream in(path);
+  std::string line;
+  while (std::getline(in, line)) {
+    std::istringstream s(line);
+    std::string hash, truth, what, kind;
+    s >> hash >> truth >> what >> kind;
+    if (truth != "truth" || what != "hand_eye") continue;
+    if (kind == "rotation") {
+      for (int i = 0; i < 9; ++i) s >> t.rotation(i / 3, i % 3);
+    } else if (kind == "quaternion_wxyz") {
+      double q[4];
+      std::string label;
+      s >> q[0] >> q[1] >> q[2] >> q[3] >> label >> t.translation.x() >> t.translation.y() >> t.translation.z();
+    }
+  }
+  return t;
+}
+
+Mat3<double> RotationOf(const json& rows) {
+  Mat3<double> r;
+  for (int i = 0; i < 3; ++i) {
+    for (int k = 0; k < 3; ++k) r(i, k) = rows.at(i).at(k).get<double>();
+  }
+  return r;
+}
+Vec3<double> VectorOf(const json& v) { return Vec3<double>(v.at(0), v.at(1), v.at(2)); }
+
+TEST(Tool, SimulateCalibrateVerifySeedProtocol) {
+  const std::string session = TempPath("seed.txt");
+  ASSERT_EQ(Tool("simulate --scenario seed --seed 5 --out " + session).exit_code, 0);
+  const ToolRun cal = Tool("calibrate --json " + session);
+  ASSERT_EQ(cal.exit_code, 0) << cal.out;
+  const json j = json::parse(cal.out);  // exactly one object: parse fails on trailing text
+  EXPECT_EQ(j.at("status"), "ok");
+  const Truth truth = ReadTruth(session);
+  const Mat3<double> r = RotationOf(j.at("hand_eye").at("rotation"));
+  const Vec3<double> t = VectorOf(j.at("hand_eye").at("translation_mm"));
+  EXPECT_LT((r.transpose() * r - Mat3<double>::Identity()).norm(), 1e-9);
+  // Measured 0.002 deg / 0.005 mm for this seed.
+  EXPECT_LT(planecal::RotationAngle<double>(r, truth.rotation) * 57.2958, 0.01);
+  EXPECT_LT((t - truth.translation).norm(), 0.05);
+  const json& q = j.at("hand_eye").at("quaternion_wxyz");
+  const planecal::Quat<double> quat(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>(),
+                                    q.at(3).get<double>());
+  EXPECT_LT((quat.toRotationMatrix() - r).norm(), 1e-9);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_GT(j.at("std").at("rotation_deg").at(i).get<double>(), 0.0);
+    EXPECT_GT(j.at("std").at("translation_mm").at(i).get<double>(), 0.0);
+  }
+  EXPECT_EQ(j.at("closed_form").at("method"), "seed_closed_form");
+  EXPECT_EQ(j.at("captures"), 77);
+  EXPECT_EQ(j.at("profiles").at("used"), 386);  // 77 x 5 dwell profiles and the first, resting "move" one
+  EXPECT_EQ(j.at("profiles").at("rejected"), 76);  // one mid-move profile between captures
+  EXPECT_NEAR(j.at("residual_rms_mm").get<double>(), 0.02, 0.003);
+  ASSERT_EQ(j.at("stations").size(), 7u);
+  for (const json& s : j.at("stations")) EXPECT_NEAR(VectorOf(s.at("normal")).norm(), 1.0, 1e-12);
+
+  const std::string result = TempPath("seed.json");
+  Write(result, cal.out);
+  const ToolRun verify = Tool("verify --calibration " + result + " " + session);
+  ASSERT_EQ(verify.exit_code, 0) << verify.out;
+  const json v = json::parse(verify.out);
+  EXPECT_EQ(v.at("status"), "ok");
+  ASSERT_EQ(v.at("stations").size(), 7u);
+  for (const json& s : v.at("stations")) {
+    EXPECT_GT(s.at("points").get<int>(), 10000);
+    EXPECT_NEAR(s.at("plane_rms_mm").get<double>(), 0.02, 0.004);  // the range noise
+    EXPECT_LT(s.at("plane_max_mm").get<double>(), 0.2);
+  }
+  // A wrong calibration shows: 1 degree off makes the plates bend.
+  json off = j;
+  off["hand_eye"].erase("rotation");
+  off["hand_eye"]["quaternion_wxyz"] = {0.99996192306, 0.0087265354983, 0.0, 0.0};
+  Write(result, off.dump());
+  const json bent = json::parse(Tool("verify --calibration " + result + " " + session).out);
+  EXPECT_GT(bent.at("stations").at(0).at("plane_rms_mm").get<double>(), 0.1);
+}
+
+TEST(Tool, RichOrientationsNeedNoTranslationGroups) {
+  const std::string session = TempPath("rich.txt");
+  ASSERT_EQ(Tool("simulate --scenario rich-orientations --seed 2 --out " + session).exit_code, 0);
+  const ToolRun cal = Tool("calibrate --json " + session);
+  ASSERT_EQ(cal.exit_code, 0) << cal.out;
+  const json j = json::parse(cal.out);
+  EXPECT_EQ(j.at("closed_form").at("method"), "line_directions");
+  const Truth truth = ReadTruth(session);
+  EXPECT_LT(planecal::RotationAngle<double>(RotationOf(j.at("hand_eye").at("rotation")), truth.rotation) * 57.2958,
+            0.02);
+  EXPECT_LT((VectorOf(j.at("hand_eye").at("translation_mm")) - truth.translation).norm(), 0.1);
+}
+
+TEST(Tool, JointFeedMatchesTruth) {
+  const std::string session = TempPath("joints.txt");
+  ASSERT_EQ(Tool("simulate --scenario seed-joints --seed 4 --out " + session).exit_code, 0);
+  const ToolRun cal = Tool("calibrate --json " + session);
+  ASSERT_EQ(cal.exit_code, 0) << cal.out;
+  const json j = json::parse(cal.out);
+  const Truth truth = ReadTruth(session);
+  EXPECT_LT(planecal::RotationAngle<double>(RotationOf(j.at("hand_eye").at("rotation")), truth.rotation) * 57.2958,
+            0.01);
+  EXPECT_LT((VectorOf(j.at("hand_eye").at("translation_mm")) - truth.translation).norm(), 0.05);
+}
+
+TEST(Tool, DegenerateMotionExitsThree) {
+  const std::string session = TempPath("norot.txt");
+  ASSERT_EQ(Tool("simulate --scenario no-rotation --seed 1 --out " + session).exit_code, 0);
+  const ToolRun cal = Tool("calibrate --json " + session);
+  EXPECT_EQ(cal.exit_code, 3);
+  const json j = json::parse(cal.out);
+  EXPECT_EQ(j.at("status"), "error");
+  EXPECT_EQ(j.at("code"), "degenerate_rotations");
+  EXPECT_FALSE(j.at("message").get<std::string>().empty());
+}
+
+TEST(Tool, TooFewProfilesExitsThree) {
+  const std::string session = TempPath("few.txt");
+  Write(session,
+        "planecal-session 1\npose 0 0 0 0 1 0 0 0\nprofile 5 3 0 150 1 150 2 150\npose 10 0 0 0 1 0 0 0\n");
+  const ToolRun cal = Tool("calibrate --json " + session);
+  EXPECT_EQ(cal.exit_code, 3);
+  EXPECT_EQ(json::parse(cal.out).at("code"), "too_few_profiles");
+}
+
+// Each malformed session names the offending line.
+TEST(Tool, MalformedSessionsExitTwoWithTheLine) {
+  const std::string good_pose = "pose 0 1 2 3 1 0 0 0\n";
+  const struct {
+    std::string text;
+    int line;
+  } cases[] = {
+      {"", 1},
+      {"# only a comment\nstation 0\n", 2},
+      {"planecal-session 2\n", 1},
+      {"planecal-session 1\n" + good_pose + "bogus 1 2\n", 3},
+      {"planecal-session 1\npose 0 1 2 3 1 0 0\n", 2},
+      {"planecal-session 1\npose 0 1 2 3 1.01 0 0 0\n", 2},
+      {"planecal-session 1\npose 0 1 2 x 1 0 0 0\n", 2},
+      {"planecal-session 1\npose 0 1 2 nan 1 0 0 0\n", 2},
+      {"planecal-session 1\npose 10 1 2 3 1 0 0 0\npose 5 1 2 3 1 0 0 0\n", 3},
+      {"planecal-session 1\n" + good_pose + "profile 1 2 0 150\n", 3},
+      {"planecal-session 1\n" + good_pose + "profile 1.5 1 0 150\n", 3},
+      {"planecal-session 1\nstation -1\n", 2},
+      {"planecal-session 1\n\n# gap\njoints 0 0.1\n", 4},
+      {"planecal-session 1\ndh 0 0 0 0\n" + good_pose + "joints 1 0.1\n", 4},
+      {"planecal-session 1\ndh 0 0 0 0\njoints 1 0.1 0.2\n", 3},
+  };
+  const std::string session = TempPath("bad.txt");
+  for (const auto& c : cases) {
+    Write(session, c.text);
+    const ToolRun cal = Tool("calibrate --json " + session);
+    EXPECT_EQ(cal.exit_code, 2) << c.text;
+    const json j = json::parse(cal.out);
+    EXPECT_EQ(j.at("code"), "bad_input") << c.text;
+    EXPECT_NE(j.at("message").get<std::string>().find("line " + std::to_string(c.line)), std::string::npos)
+        << c.text << " -> " << j.at("message");
+  }
+  EXPECT_EQ(Tool("calibrate --json /nonexistent/session.txt").exit_code, 2);
+  EXPECT_EQ(Tool("calibrate").exit_code, 2);
+  EXPECT_EQ(Tool("simulate --scenario nonesuch").exit_code, 2);
+  EXPECT_EQ(Tool("verify --calibration /nonexistent.json " + session).exit_code, 2);
+}
+
+TEST(Tool, InvalidPointsAndCommentsAreAccepted) {
+  // nan points are skipped, comments and tabs are fine; too few captures still.
+  const std::string session = TempPath("nan.txt");
+  Write(session, "# header next\nplanecal-session 1  # trailing comment\n\tpose 0 0 0 0 1 0 0 0\n"
+                 "profile 5 4 nan nan 0 150 1 150.2 2 150.4\npose 10 0 0 0 1 0 0 0\n");
+  const ToolRun cal = Tool("calibrate --json " + session);
+  EXPECT_EQ(cal.exit_code, 3);
+  EXPECT_EQ(json::parse(cal.out).at("code"), "too_few_profiles");
+}
+
+}  // namespace
