@@ -42,6 +42,10 @@ else()
   add_test(NAME target_tests
     COMMAND ${expect} 0 "^[1-9][0-9]* passed, 0 failed$" ${run} 300 $<TARGET_FILE:target_tests>)
 
+  # The demo firmware (session, HAL, engine) on the emulated core.
+  add_test(NAME demo_firmware
+    COMMAND ${expect} 0 "^double: error [0-9.]+ deg" ${run} 300 $<TARGET_FILE:planecal_demo>)
+
   # The harness proves each failure mode turns a target test red.
   planecal_target_image(harness_fail harness/fail_image.cc support/target_main.cc)
   add_test(NAME harness_failed_assertion_is_red
@@ -74,6 +78,7 @@ endif()
 
 if(NOT PLANECAL_TARGET_BUILD)
   find_package(nlohmann_json 3 REQUIRED)
+  add_test(NAME demo_host COMMAND planecal_demo)
   add_executable(tool_test host/tool_test.cc)
   target_compile_definitions(tool_test PRIVATE PLANECAL_TOOL="$<TARGET_FILE:planecal_tool>")
   target_link_libraries(tool_test PRIVATE planecal nlohmann_json::nlohmann_json GTest::gtest_main planecal_test_warnings)

@@ -125,6 +125,10 @@ std::size_t StackSizeBytes() {
                                   reinterpret_cast<char*>(&__stack_limit__));
 }
 
+std::size_t StaticRamBytes() {
+  return static_cast<std::size_t>(reinterpret_cast<char*>(&__bss_end__) - reinterpret_cast<char*>(&__data_start__));
+}
+
 std::size_t StackHighWaterBytes() {
   const std::uint32_t* p = &__stack_limit__;
   while (p < &__stack_top__ && *p == kStackPaint) ++p;

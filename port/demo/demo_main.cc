@@ -1,10 +1,13 @@
-// The demo: a simulated calibration end to end (profiles -> robust line fits
-// -> captures -> closed form -> refinement), the same source on the host and
-// on the Cortex-M images, printing the result beside the truth.
+// The demo firmware: hal_sim's cell behind the HAL (laser head, pose feed,
+// clock), the session, the engine; the same source on the host and on the
+// Cortex-M images. It calibrates the scenario `planecal simulate --scenario
+// seed --seed 1` describes, in float and in double, and prints the result
+// beside the truth (and, on target, its static RAM and stack high-water).
 #include <cstdio>
+#include <new>
 
-#include "planecal/engine.h"
-#include "planecal_sim/scene.h"
+#include "planecal/session.h"
+#include "planecal_sim/cell.h"
 
 #if defined(__arm__)
 #include "planecal_port/cortex_m.h"
@@ -13,32 +16,28 @@
 namespace {
 
 constexpr double kRadToDeg = 57.29577951308232;
+constexpr std::uint64_t kSeed = 1;  // planecal simulate's default seed
 
 planecal::sim::Scene g_scene;
-planecal::Engine<float> g_engine_f;
-planecal::Engine<double> g_engine_d;
-planecal::ProfilePoint<float> g_buf_f[400];
-planecal::ProfilePoint<double> g_buf_d[400];
+planecal::sim::CellConfig g_config;
+planecal::ProfilePoint<float> g_buf_f[640];
+planecal::ProfilePoint<double> g_buf_d[640];
+planecal::PendingProfile<float> g_pending_f[32];
+planecal::PendingProfile<double> g_pending_d[32];
+alignas(planecal::Session<float>) unsigned char g_session_f[sizeof(planecal::Session<float>)];
+alignas(planecal::Session<double>) unsigned char g_session_d[sizeof(planecal::Session<double>)];
 
 template <typename S>
-planecal::ProfilePoint<S>* Buffer();
-template <>
-planecal::ProfilePoint<float>* Buffer<float>() { return g_buf_f; }
-template <>
-planecal::ProfilePoint<double>* Buffer<double>() { return g_buf_d; }
-
-template <typename S>
-int Calibrate(const char* label, planecal::Engine<S>* engine) {
+int Calibrate(const char* label, planecal::Session<S>* session, planecal::Span<planecal::ProfilePoint<S>> buffer) {
   using planecal::Status;
-  planecal::sim::SensorNoise noise;
-  noise.points = 400;
-  planecal::sim::Rng rng(2024);
-  planecal::Span<planecal::ProfilePoint<S>> buf(Buffer<S>(), noise.points);
-  constexpr std::size_t kProfilesPerCapture = 3;
-  if (planecal::sim::FeedScene<S>(g_scene, noise, kProfilesPerCapture, rng, buf, engine) != Status::kOk) return 1;
-  const std::size_t profiles = kProfilesPerCapture * g_scene.capture_count;
+  planecal::sim::SimCell cell(g_scene, g_config, kSeed);
+  const Status run = planecal::sim::RunCell<S>(cell, session, buffer);
+  if (run != Status::kOk) {
+    std::printf("%s: session failed: %s\n", label, planecal::StatusName(run));
+    return 1;
+  }
   planecal::Calibration<S> cal;
-  const Status st = engine->Solve(&cal);
+  const Status st = session->Solve(&cal);
   if (st != Status::kOk) {
     std::printf("%s: calibration failed: %s\n", label, planecal::StatusName(st));
     return 1;
@@ -51,33 +50,45 @@ int Calibrate(const char* label, planecal::Engine<S>* engine) {
     return (t.translation.template cast<double>() - truth.translation).norm();
   };
   const auto& t = cal.flange_T_sensor.translation;
-  std::printf("%s: %u profiles, %u captures, %u stations, %u iterations\n", label, static_cast<unsigned>(profiles),
+  std::printf("%s: profiles used %u, rejected %u; %u captures, %u stations, %u iterations\n", label,
+              static_cast<unsigned>(session->counts().used), static_cast<unsigned>(session->counts().rejected),
               static_cast<unsigned>(cal.captures), static_cast<unsigned>(cal.station_count),
               static_cast<unsigned>(cal.iterations));
   std::printf("%s: translation (%.4f, %.4f, %.4f) mm, truth (%.4f, %.4f, %.4f) mm\n", label,
               static_cast<double>(t.x()), static_cast<double>(t.y()), static_cast<double>(t.z()), truth.translation.x(),
               truth.translation.y(), truth.translation.z());
-  std::printf("%s: refined error %.5f deg / %.5f mm (1-sigma %.5f deg / %.5f mm); closed form error %.5f deg / %.5f mm\n",
+  std::printf("%s: error %.5f deg / %.5f mm (1-sigma %.5f deg / %.5f mm); closed form error %.5f deg / %.5f mm\n",
               label, rot_err(cal.flange_T_sensor), trans_err(cal.flange_T_sensor),
               kRadToDeg * static_cast<double>(cal.rotation_sigma.norm()), static_cast<double>(cal.translation_sigma.norm()),
               rot_err(cal.closed_form), trans_err(cal.closed_form));
-  std::printf("%s: residual RMS %.4f mm (simulated z noise 0.02 mm)\n", label, static_cast<double>(cal.residual_rms));
+  // The demo is also a test: this scenario's errors are 0.0026 deg / 0.007 mm.
+  if (!(rot_err(cal.flange_T_sensor) < 0.02 && trans_err(cal.flange_T_sensor) < 0.05)) {
+    std::printf("%s: error above the demo's bound (0.02 deg / 0.05 mm)\n", label);
+    return 1;
+  }
   return 0;
 }
 
 }  // namespace
 
 int main() {
-  planecal::sim::Rng rng(7);
-  if (planecal::sim::MakeSeedProtocolScene(rng, 7, &g_scene) != planecal::Status::kOk) return 1;
-  std::printf("scene: the seed protocol, 7 plates x (base + 5 translations + 5 rotations), 3 profiles of 400 points each\n");
-  int failures = Calibrate<float>("float ", &g_engine_f);
-  failures += Calibrate<double>("double", &g_engine_d);
+  using namespace planecal;
+  sim::Rng rng(kSeed);
+  if (sim::MakeScenario("seed", rng, &g_scene, &g_config) != Status::kOk) return 1;
+  std::printf("scenario seed, seed %u: %u captures at %u plates, %u profiles of %u points a capture, pose feed %u Hz\n",
+              static_cast<unsigned>(kSeed), static_cast<unsigned>(g_scene.capture_count),
+              static_cast<unsigned>(g_scene.station_count), static_cast<unsigned>(g_config.profiles_per_capture),
+              static_cast<unsigned>(g_config.points), static_cast<unsigned>(1000000 / g_config.pose_period_us));
+  auto* session_f = new (g_session_f) Session<float>(Span<PendingProfile<float>>(g_pending_f));
+  auto* session_d = new (g_session_d) Session<double>(Span<PendingProfile<double>>(g_pending_d));
+  int failures = Calibrate<float>("float ", session_f, Span<ProfilePoint<float>>(g_buf_f));
+  failures += Calibrate<double>("double", session_d, Span<ProfilePoint<double>>(g_buf_d));
+  std::printf("session object: %u bytes (float), %u bytes (double)\n", static_cast<unsigned>(sizeof(Session<float>)),
+              static_cast<unsigned>(sizeof(Session<double>)));
 #if defined(__arm__)
-  std::printf("engine object: %u bytes (float), %u bytes (double); stack high-water %u of %u bytes\n",
-              static_cast<unsigned>(sizeof(g_engine_f)), static_cast<unsigned>(sizeof(g_engine_d)),
-              static_cast<unsigned>(planecal::port::StackHighWaterBytes()),
-              static_cast<unsigned>(planecal::port::StackSizeBytes()));
+  std::printf("static RAM %u bytes; stack high-water %u of %u bytes\n",
+              static_cast<unsigned>(port::StaticRamBytes()), static_cast<unsigned>(port::StackHighWaterBytes()),
+              static_cast<unsigned>(port::StackSizeBytes()));
 #endif
   return failures == 0 ? 0 : 1;
 }

@@ -22,4 +22,7 @@ std::size_t StackHighWaterBytes();
 // Size of the main stack region from the linker script.
 std::size_t StackSizeBytes();
 
+// Bytes of .data and .bss: the image's static RAM.
+std::size_t StaticRamBytes();
+
 }  // namespace planecal::port
