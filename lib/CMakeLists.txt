@@ -5,7 +5,8 @@ add_library(planecal STATIC
   src/geometry.cc
   src/line_fit.cc
   src/engine.cc
-  src/session.cc)
+  src/session.cc
+  src/c_api.cc)
 target_include_directories(planecal PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(planecal PUBLIC planecal_eigen PRIVATE planecal_strict_warnings)
 target_compile_options(planecal PRIVATE -fno-exceptions -fno-rtti)
