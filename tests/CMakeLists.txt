@@ -89,7 +89,7 @@ if(NOT PLANECAL_TARGET_BUILD)
   add_test(NAME c_api_test COMMAND c_api_test)
   add_executable(tool_test host/tool_test.cc)
   target_compile_definitions(tool_test PRIVATE PLANECAL_TOOL="$<TARGET_FILE:planecal_tool>")
-  target_link_libraries(tool_test PRIVATE planecal nlohmann_json::nlohmann_json GTest::gtest_main planecal_test_warnings)
+  target_link_libraries(tool_test PRIVATE planecal planecal_sim planecal_port_host nlohmann_json::nlohmann_json GTest::gtest_main planecal_test_warnings)
   add_dependencies(tool_test planecal_tool)
   gtest_discover_tests(tool_test DISCOVERY_TIMEOUT 60)
 

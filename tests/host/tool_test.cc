@@ -9,9 +9,13 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <memory>
 #include <string>
+#include <vector>
 
 #include "planecal/geometry.h"
+#include "planecal/session.h"
+#include "planecal_sim/cell.h"
 
 namespace {
 
@@ -124,6 +128,39 @@ TEST(Tool, SimulateCalibrateVerifySeedProtocol) {
   Write(result, off.dump());
   const json bent = json::parse(Tool("verify --calibration " + result + " " + session).out);
   EXPECT_GT(bent.at("stations").at(0).at("plane_rms_mm").get<double>(), 0.1);
+}
+
+// The firmware path (hal_sim behind the HAL, pumped into a session, as the
+// demo firmware runs on target) and the tool on the file `simulate` writes of
+// the same seed agree; they differ only by the file's printed digits
+// (0.1 um in points, 1 nm and 1e-12 in poses).
+TEST(Tool, HostToolAndFirmwarePathAgreeOnOneSeed) {
+  const std::string session = TempPath("agree.txt");
+  ASSERT_EQ(Tool("simulate --scenario seed --seed 1 --out " + session).exit_code, 0);
+  const ToolRun cal = Tool("calibrate --json " + session);
+  ASSERT_EQ(cal.exit_code, 0) << cal.out;
+  const json j = json::parse(cal.out);
+
+  auto scene = std::make_unique<planecal::sim::Scene>();
+  planecal::sim::CellConfig config;
+  planecal::sim::Rng rng(1);
+  ASSERT_EQ(planecal::sim::MakeScenario("seed", rng, scene.get(), &config), planecal::Status::kOk);
+  planecal::sim::SimCell cell(*scene, config, 1);
+  std::vector<planecal::PendingProfile<double>> pending(32);
+  auto firmware = std::make_unique<planecal::Session<double>>(
+      planecal::Span<planecal::PendingProfile<double>>(pending.data(), pending.size()));
+  std::vector<planecal::ProfilePoint<double>> buffer(config.points);
+  ASSERT_EQ(planecal::sim::RunCell<double>(
+                cell, firmware.get(), planecal::Span<planecal::ProfilePoint<double>>(buffer.data(), buffer.size())),
+            planecal::Status::kOk);
+  planecal::Calibration<double> result;
+  ASSERT_EQ(firmware->Solve(&result), planecal::Status::kOk);
+  EXPECT_EQ(j.at("profiles").at("used").get<std::size_t>(), firmware->counts().used);
+  EXPECT_EQ(j.at("profiles").at("rejected").get<std::size_t>(), firmware->counts().rejected);
+  EXPECT_LT(planecal::RotationAngle<double>(RotationOf(j.at("hand_eye").at("rotation")),
+                                            result.flange_T_sensor.rotation) * 57.2958,
+            1e-4);
+  EXPECT_LT((VectorOf(j.at("hand_eye").at("translation_mm")) - result.flange_T_sensor.translation).norm(), 1e-3);
 }
 
 TEST(Tool, RichOrientationsNeedNoTranslationGroups) {

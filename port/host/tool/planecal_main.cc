@@ -183,6 +183,14 @@ int Calibrate(const std::string& path, bool as_json) {
                 cal.translation_sigma.z());
     std::printf("  residual RMS %.4f mm; profiles used %zu, rejected %zu\n", residual_rms, session.counts().used,
                 session.counts().rejected);
+    if (data.has_truth) {
+      const Transform<double>& truth = data.truth_flange_T_sensor;
+      std::printf("  error against the file's truth: %.5f deg / %.5f mm (closed form %.5f deg / %.5f mm)\n",
+                  kRadToDeg * RotationAngle<double>(cal.flange_T_sensor.rotation, truth.rotation),
+                  (cal.flange_T_sensor.translation - truth.translation).norm(),
+                  kRadToDeg * RotationAngle<double>(cal.closed_form.rotation, truth.rotation),
+                  (cal.closed_form.translation - truth.translation).norm());
+    }
   }
   return kExitOk;
 }

@@ -184,6 +184,24 @@ class UseRecorder final : public SessionObserver<double> {
   std::vector<ProfileUse>* uses_;
 };
 
+// `# truth hand_eye quaternion_wxyz w x y z translation_mm x y z`, as
+// simulate writes it: a comment to the format, a reference to the tool.
+void ReadTruth(std::string_view line, SessionData* out) {
+  constexpr std::string_view kPrefix = "# truth hand_eye quaternion_wxyz ";
+  if (line.substr(0, kPrefix.size()) != kPrefix) return;
+  std::vector<std::string_view> f = Fields(line.substr(1));
+  double v[7];
+  if (f.size() != 11 || f[7] != "translation_mm") return;
+  for (int i = 0; i < 7; ++i) {
+    if (!ToDouble(f[i < 4 ? 3 + i : 4 + i], &v[i])) return;
+  }
+  const Result<Quat<double>> q = QuaternionFromWxyz<double>(v[0], v[1], v[2], v[3]);
+  if (!q.ok()) return;
+  out->has_truth = true;
+  out->truth_flange_T_sensor.rotation = q->toRotationMatrix();
+  out->truth_flange_T_sensor.translation = Vec3<double>(v[4], v[5], v[6]);
+}
+
 }  // namespace
 
 bool ParseSession(const std::string& text, SessionData* out, ReadError* error) {
@@ -195,7 +213,9 @@ bool ParseSession(const std::string& text, SessionData* out, ReadError* error) {
     std::size_t end = text.find('\n', start);
     if (end == std::string::npos) end = text.size();
     ++n;
-    const std::vector<std::string_view> fields = Fields(std::string_view(text).substr(start, end - start));
+    const std::string_view line = std::string_view(text).substr(start, end - start);
+    ReadTruth(line, out);
+    const std::vector<std::string_view> fields = Fields(line);
     if (!fields.empty() && !reader.Line(n, fields)) return false;
     start = end + 1;
   }

@@ -29,6 +29,9 @@ struct SessionData {
   std::vector<double> joints;
   std::vector<ProfilePoint<double>> points;
   std::size_t profiles = 0;
+  // The truth `planecal simulate` writes as a comment, when the file has it.
+  bool has_truth = false;
+  Transform<double> truth_flange_T_sensor;
 };
 
 // Why a file could not be read: the 1-based line (0: the file itself).
