@@ -190,9 +190,17 @@ Status FeedScene(const Scene& scene, const SensorNoise& noise, std::size_t profi
       const Status fit = line.AddProfile(buffer);
       if (fit != Status::kOk) return fit;
     }
+    Transform<double> reported = scene.captures[j].base_T_flange;
+    if (noise.pose_sigma_mm > 0.0 || noise.pose_sigma_rad > 0.0) {
+      Vec3<double> dt, dr;
+      for (int i = 0; i < 3; ++i) dt(i) = noise.pose_sigma_mm * rng.Gaussian();
+      for (int i = 0; i < 3; ++i) dr(i) = noise.pose_sigma_rad * rng.Gaussian();
+      reported.translation += dt;
+      reported.rotation = ExpSO3<double>(dr) * reported.rotation;
+    }
     Transform<S> pose;
-    pose.rotation = scene.captures[j].base_T_flange.rotation.cast<S>();
-    pose.translation = scene.captures[j].base_T_flange.translation.cast<S>();
+    pose.rotation = reported.rotation.cast<S>();
+    pose.translation = reported.translation.cast<S>();
     const Status add = engine->AddCapture(scene.captures[j].station, pose, line.fit());
     if (add != Status::kOk) return add;
   }

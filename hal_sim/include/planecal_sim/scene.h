@@ -33,6 +33,10 @@ struct SensorNoise {
   double x_max = 25.0;
   double sigma_z = 0.02;      // mm
   double sigma_x = 0.005;     // mm
+  // The robot's pose error, one draw per capture and axis (the reported pose
+  // is the truth perturbed in the base frame); 0: poses are exact.
+  double pose_sigma_mm = 0.0;
+  double pose_sigma_rad = 0.0;
 };
 
 // The seed paper's hand-eye result (section 4, r22 sign corrected, made

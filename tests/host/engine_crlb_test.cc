@@ -1,0 +1,215 @@
+// The engine against the Cramer-Rao bound of its own measurement model, by
+// Monte Carlo over seeds: (a) the seed's protocol, (b) one fixed plate with
+// robot-only motion. The bound is derived here independently of the engine
+// (numerical derivatives of the line coefficients), with point noise only
+// or with robot pose noise added to each capture's line covariance.
+#undef EIGEN_NO_MALLOC  // a host test: the bound uses dynamic-size matrices
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <cstdio>
+#include <memory>
+#include <vector>
+
+#include "planecal/engine.h"
+#include "planecal_sim/scene.h"
+
+namespace planecal {
+namespace {
+
+constexpr double kRadToDeg = 57.29577951308232;
+
+// Line coefficients a = (n.Rj R e1, n.Rj R e3, n.(Rj t + tj) + d) of a
+// capture seen through hand-eye he and plane (n, d), as z-form b = (a0/a1, a2/a1).
+Eigen::Vector2d LineB(const Transform<double>& pose, const Transform<double>& he, const Vec3<double>& n, double d) {
+  const double a0 = n.dot(pose.rotation * he.rotation.col(0));
+  const double a1 = n.dot(pose.rotation * he.rotation.col(2));
+  const double a2 = n.dot(pose.rotation * he.translation + pose.translation) + d;
+  return Eigen::Vector2d(a0 / a1, a2 / a1);
+}
+
+Eigen::Matrix<double, 3, 2> Tangents(const Vec3<double>& n) {
+  Vec3<double> e = Vec3<double>::UnitX();
+  if (std::abs(n.x()) > 0.8) e = Vec3<double>::UnitY();
+  const Vec3<double> b1 = n.cross(e).normalized();
+  Eigen::Matrix<double, 3, 2> b;
+  b << b1, n.cross(b1);
+  return b;
+}
+
+struct Noise {
+  double sigma_z, sigma_x, pose_mm, pose_rad;
+};
+
+// The bound on [hand-eye rotation about the flange axes (rad), translation
+// (mm)] for the scene's true geometry and the engine's captured point sets.
+Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<double>& engine, const Noise& noise) {
+  const int stations = static_cast<int>(scene.station_count);
+  const int p = 6 + 3 * stations;
+  Eigen::MatrixXd fisher = Eigen::MatrixXd::Zero(p, p);
+  const Transform<double>& he = scene.flange_T_sensor;
+  const double h = 1e-6;
+  for (std::size_t j = 0; j < engine.capture_count(); ++j) {
+    const Capture<double>& c = engine.capture(j);
+    const std::uint32_t sid = engine.station_id(c.station);
+    const int s = static_cast<int>(c.station);
+    const Transform<double>& pose = scene.captures[j].base_T_flange;
+    const Vec3<double>& n = scene.planes[sid].normal;
+    const double d = scene.planes[sid].offset;
+    auto b_at = [&](const Eigen::VectorXd& dp) {
+      Transform<double> x = he;
+      x.rotation = he.rotation * ExpSO3<double>(Vec3<double>(dp.head<3>()));
+      x.translation = he.translation + dp.segment<3>(3);
+      const Vec3<double> nn = (n + Tangents(n) * dp.segment<2>(6 + 3 * s)).normalized();
+      return LineB(pose, x, nn, d + dp(8 + 3 * s));
+    };
+    Eigen::MatrixXd jb(2, p);
+    for (int k = 0; k < p; ++k) {
+      Eigen::VectorXd dp = Eigen::VectorXd::Zero(p);
+      dp(k) = h;
+      const Eigen::Vector2d plus = b_at(dp);
+      dp(k) = -h;
+      jb.col(k) = (plus - b_at(dp)) / (2 * h);
+    }
+    // Point noise: b-hat is the least-squares z-line of the capture's points.
+    const std::size_t count = c.moments.count();
+    const Mat2<double> sc = c.moments.Scatter();
+    const double mx = c.moments.mean().x();
+    Eigen::Matrix2d hth;
+    hth << sc(0, 0) + static_cast<double>(count) * mx * mx, static_cast<double>(count) * mx,
+        static_cast<double>(count) * mx, static_cast<double>(count);
+    const Eigen::Vector2d b = LineB(pose, he, n, d);
+    const double var = noise.sigma_z * noise.sigma_z + b(0) * b(0) * noise.sigma_x * noise.sigma_x;
+    Eigen::Matrix2d cov = var * hth.inverse();
+    if (noise.pose_mm > 0 || noise.pose_rad > 0) {
+      Eigen::Matrix<double, 2, 6> jp;
+      for (int k = 0; k < 6; ++k) {
+        Transform<double> plus = pose, minus = pose;
+        Vec3<double> dv = Vec3<double>::Zero();
+        dv(k % 3) = h;
+        if (k < 3) {
+          plus.translation += dv;
+          minus.translation -= dv;
+        } else {
+          plus.rotation = ExpSO3<double>(dv) * pose.rotation;
+          minus.rotation = ExpSO3<double>(Vec3<double>(-dv)) * pose.rotation;
+        }
+        jp.col(k) = (LineB(plus, he, n, d) - LineB(minus, he, n, d)) / (2 * h);
+      }
+      Eigen::Matrix<double, 6, 1> sigma2;
+      sigma2 << Vec3<double>::Constant(noise.pose_mm * noise.pose_mm), Vec3<double>::Constant(noise.pose_rad * noise.pose_rad);
+      cov += jp * sigma2.asDiagonal() * jp.transpose();
+    }
+    fisher += jb.transpose() * cov.inverse() * jb;
+  }
+  const Eigen::MatrixXd full = fisher.inverse();
+  Eigen::Matrix<double, 6, 6> out = full.topLeftCorner<6, 6>();
+  // Rotation perturbation is about the sensor axes; express about the flange's.
+  Eigen::Matrix<double, 6, 6> t = Eigen::Matrix<double, 6, 6>::Identity();
+  t.topLeftCorner<3, 3>() = he.rotation;
+  return t * out * t.transpose();
+}
+
+struct Tally {
+  double err_rot = 0, err_t = 0, cf_rot = 0, cf_t = 0, crlb_rot = 0, crlb_t = 0;
+  double z[6] = {};
+  int seeds = 0;
+  void Print(const char* label) const {
+    std::printf("%s, %d seeds: CRLB %.5f deg / %.5f mm, refined %.5f deg / %.5f mm (x%.3f / x%.3f), "
+                "closed form %.5f deg / %.5f mm\n",
+                label, seeds, kRadToDeg * std::sqrt(crlb_rot / seeds), std::sqrt(crlb_t / seeds),
+                kRadToDeg * std::sqrt(err_rot / seeds), std::sqrt(err_t / seeds), RatioRot(), RatioT(),
+                kRadToDeg * std::sqrt(cf_rot / seeds), std::sqrt(cf_t / seeds));
+    std::printf("%s: error/sigma RMS rot %.2f %.2f %.2f, trans %.2f %.2f %.2f\n", label, Z(0), Z(1), Z(2), Z(3), Z(4),
+                Z(5));
+  }
+  double RatioRot() const { return std::sqrt(err_rot / crlb_rot); }
+  double RatioT() const { return std::sqrt(err_t / crlb_t); }
+  double Z(int i) const { return std::sqrt(z[i] / seeds); }
+};
+
+sim::Scene g_scene;
+Engine<double> g_engine;
+ProfilePoint<double> g_buf[800];
+
+#if defined(NDEBUG)
+constexpr int kSeeds = 100;
+constexpr std::size_t kPoints = 800, kProfiles = 10;  // the protocol
+#else
+constexpr int kSeeds = 50;  // sanitizer build: fewer points, the same ratios
+constexpr std::size_t kPoints = 200, kProfiles = 2;
+#endif
+
+template <typename MakeScene>
+Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> config = EngineConfig<double>()) {
+  Tally tally;
+  g_engine = Engine<double>(config);
+  for (int seed = 0; seed < kSeeds; ++seed) {
+    sim::Rng scene_rng(300 + static_cast<std::uint64_t>(seed));
+    EXPECT_EQ(make(scene_rng, &g_scene), Status::kOk);
+    sim::SensorNoise sn;
+    sn.points = kPoints;
+    sn.sigma_z = noise.sigma_z;
+    sn.sigma_x = noise.sigma_x;
+    sn.pose_sigma_mm = noise.pose_mm;
+    sn.pose_sigma_rad = noise.pose_rad;
+    sim::Rng rng(7000 + static_cast<std::uint64_t>(seed));
+    EXPECT_EQ(sim::FeedScene<double>(g_scene, sn, kProfiles, rng, Span<ProfilePoint<double>>(g_buf, kPoints), &g_engine),
+              Status::kOk);
+    Calibration<double> cal;
+    EXPECT_EQ(g_engine.Solve(&cal), Status::kOk);
+    const Transform<double>& truth = g_scene.flange_T_sensor;
+    const Vec3<double> e_rot = truth.rotation * LogSO3<double>(truth.rotation.transpose() * cal.flange_T_sensor.rotation);
+    const Vec3<double> e_cf = truth.rotation * LogSO3<double>(truth.rotation.transpose() * cal.closed_form.rotation);
+    const Vec3<double> e_t = cal.flange_T_sensor.translation - truth.translation;
+    const Eigen::Matrix<double, 6, 6> bound = CramerRao(g_scene, g_engine, noise);
+    tally.err_rot += e_rot.squaredNorm();
+    tally.err_t += e_t.squaredNorm();
+    tally.cf_rot += e_cf.squaredNorm();
+    tally.cf_t += (cal.closed_form.translation - truth.translation).squaredNorm();
+    tally.crlb_rot += bound.topLeftCorner<3, 3>().trace();
+    tally.crlb_t += bound.bottomRightCorner<3, 3>().trace();
+    for (int i = 0; i < 3; ++i) {
+      tally.z[i] += std::pow(e_rot(i) / cal.rotation_sigma(i), 2);
+      tally.z[3 + i] += std::pow(e_t(i) / cal.translation_sigma(i), 2);
+    }
+    ++tally.seeds;
+  }
+  return tally;
+}
+
+Status SeedProtocol(sim::Rng& rng, sim::Scene* scene) { return sim::MakeSeedProtocolScene(rng, 7, scene); }
+Status FixedPlate(sim::Rng& rng, sim::Scene* scene) { return sim::MakeFixedPlateScene(rng, 8, scene); }
+
+void ExpectHonestSigma(const Tally& t) {
+  for (int i = 0; i < 6; ++i) {
+    EXPECT_GT(t.Z(i), 0.7) << "axis " << i;
+    EXPECT_LT(t.Z(i), 1.5) << "axis " << i;
+  }
+}
+
+const Noise kPointNoise{0.02, 0.005, 0.0, 0.0};
+
+TEST(EngineCrlb, SeedProtocolPointNoiseReachesTheBound) {
+  const Tally t = RunMonteCarlo(SeedProtocol, kPointNoise);
+  t.Print("seed protocol, point noise");
+  EXPECT_NEAR(t.RatioRot(), 1.0, 0.1);
+  EXPECT_NEAR(t.RatioT(), 1.0, 0.1);
+  EXPECT_LT(t.err_rot, t.cf_rot);
+  EXPECT_LT(t.err_t, t.cf_t);
+  ExpectHonestSigma(t);
+}
+
+TEST(EngineCrlb, FixedPlatePointNoiseReachesTheBound) {
+  const Tally t = RunMonteCarlo(FixedPlate, kPointNoise);
+  t.Print("fixed plate, point noise");
+  EXPECT_NEAR(t.RatioRot(), 1.0, 0.1);
+  EXPECT_NEAR(t.RatioT(), 1.0, 0.1);
+  EXPECT_LT(t.err_rot, t.cf_rot);
+  EXPECT_LT(t.err_t, t.cf_t);
+  ExpectHonestSigma(t);
+}
+
+}  // namespace
+}  // namespace planecal
