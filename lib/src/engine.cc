@@ -228,8 +228,40 @@ struct CaptureTerms {
   bool ok;
 };
 
+// The square root of a capture's information about its line b = (b0, b2)
+// (W = L L^T, L lower triangular), for the pose-weighted residual L^T (b - b_hat).
 template <typename S>
-CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane) {
+struct LineWeight {
+  S l00 = S(0);
+  S l10 = S(0);
+  S l11 = S(0);
+};
+
+// The least-squares z-line of a capture's points, b_hat = (b0, b2) with
+// b0 x + z + b2 = 0, and (H^T H)^-1 of its regressors (x, 1).
+template <typename S>
+struct ObservedLine {
+  Vec2<S> b;
+  Mat2<S> inv_hth;
+  S rss;  // residual sum of squares along z
+};
+
+template <typename S>
+ObservedLine<S> ObserveLine(const Moments<S>& m) {
+  const Mat2<S> sc = m.Scatter();
+  const S n = static_cast<S>(m.count());
+  const S mx = m.mean().x();
+  ObservedLine<S> o;
+  const S b0 = -sc(0, 1) / sc(0, 0);
+  o.b = Vec2<S>(b0, -(m.mean().y() + b0 * mx));
+  o.inv_hth << S(1) / sc(0, 0), -mx / sc(0, 0), -mx / sc(0, 0), S(1) / n + mx * mx / sc(0, 0);
+  o.rss = std::max(sc(1, 1) - sc(0, 1) * sc(0, 1) / sc(0, 0), S(0));
+  return o;
+}
+
+template <typename S>
+CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane,
+                                const LineWeight<S>* weight = nullptr) {
   CaptureTerms<S> out;
   const Mat3<S>& rj = c.base_T_flange.rotation;
   const Vec3<S>& n = plane.normal;
@@ -243,20 +275,6 @@ CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, con
   if (!out.ok) return out;
   const S b0 = a0 / a1;
   const S b2 = a2 / a1;
-  // Moments in the capture's line frame.
-  const Mat2<S>& cm = c.moments.frame_scatter();
-  const Vec2<S>& ax = c.moments.axis();
-  const Vec2<S>& mean = c.moments.mean();
-  const S l00 = std::sqrt(std::max(cm(0, 0), S(0)));
-  const S l10 = l00 > S(0) ? cm(0, 1) / l00 : S(0);
-  const S l11 = std::sqrt(std::max(cm(1, 1) - l10 * l10, S(0)));
-  const S sqrt_n = std::sqrt(static_cast<S>(c.moments.count()));
-  const S wu = ax.x() * b0 + ax.y();
-  const S wv = -ax.y() * b0 + ax.x();
-  out.r = Vec3<S>(sqrt_n * (b0 * mean.x() + mean.y() + b2), l00 * wu + l10 * wv, l11 * wv);
-  // d r / d (b0, b2)
-  Eigen::Matrix<S, 3, 2> dr_db;
-  dr_db << sqrt_n * mean.x(), sqrt_n, l00 * ax.x() - l10 * ax.y(), S(0), -l11 * ax.y(), S(0);
   // d (b0, b2) / d (a0, a1, a2)
   Eigen::Matrix<S, 2, 3> db_da;
   db_da << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
@@ -274,10 +292,60 @@ CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, con
   da_ds(0, 2) = S(0);
   da_ds(1, 2) = S(0);
   da_ds(2, 2) = S(1);
+  if (weight != nullptr) {
+    // Pose-weighted form: r = L^T (b - b_hat), one zero row to keep the shape.
+    const ObservedLine<S> seen = ObserveLine(c.moments);
+    Eigen::Matrix<S, 3, 2> lt = Eigen::Matrix<S, 3, 2>::Zero();
+    lt << weight->l00, weight->l10, S(0), weight->l11, S(0), S(0);
+    out.r = lt * (Vec2<S>(b0, b2) - seen.b);
+    const Eigen::Matrix<S, 3, 3> dr_da = lt * db_da;
+    out.j_c = dr_da * da_dc;
+    out.j_s = dr_da * da_ds;
+    return out;
+  }
+  // Moments in the capture's line frame.
+  const Mat2<S>& cm = c.moments.frame_scatter();
+  const Vec2<S>& ax = c.moments.axis();
+  const Vec2<S>& mean = c.moments.mean();
+  const S l00 = std::sqrt(std::max(cm(0, 0), S(0)));
+  const S l10 = l00 > S(0) ? cm(0, 1) / l00 : S(0);
+  const S l11 = std::sqrt(std::max(cm(1, 1) - l10 * l10, S(0)));
+  const S sqrt_n = std::sqrt(static_cast<S>(c.moments.count()));
+  const S wu = ax.x() * b0 + ax.y();
+  const S wv = -ax.y() * b0 + ax.x();
+  out.r = Vec3<S>(sqrt_n * (b0 * mean.x() + mean.y() + b2), l00 * wu + l10 * wv, l11 * wv);
+  // d r / d (b0, b2)
+  Eigen::Matrix<S, 3, 2> dr_db;
+  dr_db << sqrt_n * mean.x(), sqrt_n, l00 * ax.x() - l10 * ax.y(), S(0), -l11 * ax.y(), S(0);
   const Eigen::Matrix<S, 3, 3> dr_da = dr_db * db_da;
   out.j_c = dr_da * da_dc;
   out.j_s = dr_da * da_ds;
   return out;
+}
+
+// d b / d (robot pose error: base-frame translation (3), base-frame rotation
+// (3)) of a capture: how the robot's pose error moves the line the sensor
+// sees. False when the line is edge-on.
+template <typename S>
+bool PoseJacobian(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane, Eigen::Matrix<S, 2, 6>* jp) {
+  const Mat3<S>& rj = c.base_T_flange.rotation;
+  const Vec3<S>& n = plane.normal;
+  const Vec3<S> e1 = rj * he.rotation.col(0);
+  const Vec3<S> e3 = rj * he.rotation.col(2);
+  const Vec3<S> lever = rj * he.translation;
+  const S a0 = n.dot(e1);
+  const S a1 = n.dot(e3);
+  const S a2 = n.dot(lever + c.base_T_flange.translation) + plane.offset;
+  if (!(std::abs(a1) > S(1e-3))) return false;
+  Eigen::Matrix<S, 2, 3> db_da;
+  db_da << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
+  Eigen::Matrix<S, 3, 6> da_dp = Eigen::Matrix<S, 3, 6>::Zero();
+  da_dp.template block<1, 3>(0, 3) = e1.cross(n).transpose();
+  da_dp.template block<1, 3>(1, 3) = e3.cross(n).transpose();
+  da_dp.template block<1, 3>(2, 0) = n.transpose();
+  da_dp.template block<1, 3>(2, 3) = lever.cross(n).transpose();
+  *jp = db_da * da_dp;
+  return true;
 }
 
 // The arrowhead normal equations of the refinement: the hand-eye block,
@@ -459,22 +527,99 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   S scratch[kMaxCaptures];
   NormalEquations<S> normal;
 
+  // Pose-noise weighting (method.md): each capture's line b carries the
+  // point noise sigma_pt^2 (H^T H)^-1 plus the robot's pose error projected
+  // onto it, J_pose Sigma_pose J_pose^T, and is weighted by the inverse.
+  const bool pose_weighted = config_.pose_noise != PoseNoise::kIgnore;
+  LineWeight<S> line_weight[kMaxCaptures];
+  auto weight_of = [&](std::size_t j) -> const LineWeight<S>* { return pose_weighted ? &line_weight[j] : nullptr; };
+  S point_var = S(0);
+  if (pose_weighted) {
+    S rss = S(0);
+    S dof = S(0);
+    for (std::size_t j = 0; j < count_; ++j) {
+      rss += ObserveLine(captures_[j].moments).rss;
+      dof += static_cast<S>(captures_[j].moments.count()) - S(2);
+    }
+    point_var = dof > S(0) ? rss / dof : S(0);
+  }
+  S var_t = config_.pose_noise == PoseNoise::kGiven ? config_.pose_sigma_translation * config_.pose_sigma_translation
+                                                    : S(1e-4);   // (0.01 mm)^2 to start the estimate
+  S var_r = config_.pose_noise == PoseNoise::kGiven ? config_.pose_sigma_rotation * config_.pose_sigma_rotation
+                                                    : S(3e-10);  // (0.001 deg)^2
+  // The covariance of capture j's line at the current state.
+  auto line_cov = [&](std::size_t j, Mat2<S>* c0, Mat2<S>* a_t, Mat2<S>* a_r, Vec2<S>* e) -> bool {
+    const Capture<S>& c = captures_[j];
+    Eigen::Matrix<S, 2, 6> jp;
+    if (!PoseJacobian(c, he, planes[c.station], &jp)) return false;
+    const ObservedLine<S> seen = ObserveLine(c.moments);
+    const Plane<S>& plane = planes[c.station];
+    const Mat3<S>& rj = c.base_T_flange.rotation;
+    const S a1 = plane.normal.dot(rj * he.rotation.col(2));
+    const S b0 = plane.normal.dot(rj * he.rotation.col(0)) / a1;
+    const S b2 = (plane.normal.dot(rj * he.translation + c.base_T_flange.translation) + plane.offset) / a1;
+    *e = Vec2<S>(b0, b2) - seen.b;
+    *c0 = point_var * seen.inv_hth;
+    *a_t = jp.template leftCols<3>() * jp.template leftCols<3>().transpose();
+    *a_r = jp.template rightCols<3>() * jp.template rightCols<3>().transpose();
+    return true;
+  };
+  // Sigma_pose by a variance-component (REML-like fixed-point) estimate from
+  // the between-capture residuals, then each capture's weight.
+  auto update_line_weights = [&]() {
+    if (!pose_weighted) return;
+    const S observations = S(2) * static_cast<S>(count_);
+    const S params = S(6) + S(3) * static_cast<S>(station_count_);
+    const S dof_factor = observations > params ? observations / (observations - params) : S(1);
+    Mat2<S> c0, a_t, a_r;
+    Vec2<S> e;
+    for (int round = 0; round < (config_.pose_noise == PoseNoise::kEstimate ? 12 : 0); ++round) {
+      S num_t = S(0), den_t = S(0), num_r = S(0), den_r = S(0);
+      for (std::size_t j = 0; j < count_; ++j) {
+        if (!line_cov(j, &c0, &a_t, &a_r, &e)) continue;
+        const Mat2<S> w = (c0 + var_t * a_t + var_r * a_r).inverse();
+        const Vec2<S> we = w * e;
+        const S cw = weights[j];
+        num_t += cw * we.dot(a_t * we);
+        den_t += cw * (w * a_t).trace();
+        num_r += cw * we.dot(a_r * we);
+        den_r += cw * (w * a_r).trace();
+      }
+      if (den_t > S(0)) var_t = std::min(var_t * dof_factor * num_t / den_t, S(100));
+      if (den_r > S(0)) var_r = std::min(var_r * dof_factor * num_r / den_r, S(3e-4));
+      if (!(var_t >= S(0))) var_t = S(0);
+      if (!(var_r >= S(0))) var_r = S(0);
+    }
+    for (std::size_t j = 0; j < count_; ++j) {
+      LineWeight<S>& lw = line_weight[j];
+      lw = LineWeight<S>();
+      if (!line_cov(j, &c0, &a_t, &a_r, &e)) continue;
+      const Mat2<S> w = (c0 + var_t * a_t + var_r * a_r).inverse();
+      lw.l00 = std::sqrt(std::max(w(0, 0), S(0)));
+      lw.l10 = lw.l00 > S(0) ? w(1, 0) / lw.l00 : S(0);
+      lw.l11 = std::sqrt(std::max(w(1, 1) - lw.l10 * lw.l10, S(0)));
+    }
+  };
+
   // Weighted cost at a trial state (the weights stay those of the current one).
   auto cost_at = [&](const Transform<S>& x, const Plane<S>* p, const S* w) -> S {
     S total = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
-      const CaptureTerms<S> t = EvaluateCapture(captures_[j], x, p[captures_[j].station]);
+      const CaptureTerms<S> t = EvaluateCapture(captures_[j], x, p[captures_[j].station], weight_of(j));
       if (!t.ok) return std::numeric_limits<S>::infinity();
       total += w[j] * t.r.squaredNorm();
     }
     return total;
   };
-  // Cauchy weights on whole captures from their per-point cost at the
-  // current state, against the median capture.
+  // Cauchy weights on whole captures from their cost at the current state
+  // (per point, or per capture when pose-weighted), against the median.
+  for (std::size_t j = 0; j < count_; ++j) weights[j] = S(1);
   auto update_weights = [&]() {
+    update_line_weights();
     for (std::size_t j = 0; j < count_; ++j) {
-      const CaptureTerms<S> t = EvaluateCapture(captures_[j], he, planes[captures_[j].station]);
-      scratch[j] = t.ok ? t.r.squaredNorm() / static_cast<S>(captures_[j].moments.count()) : S(0);
+      const CaptureTerms<S> t = EvaluateCapture(captures_[j], he, planes[captures_[j].station], weight_of(j));
+      const S per = pose_weighted ? S(1) : static_cast<S>(captures_[j].moments.count());
+      scratch[j] = t.ok ? t.r.squaredNorm() / per : S(0);
       weights[j] = scratch[j];
     }
     std::nth_element(scratch, scratch + count_ / 2, scratch + count_);
@@ -489,7 +634,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     normal.Clear(station_count_);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
+      const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station], weight_of(j));
       if (!t.ok) return std::numeric_limits<S>::infinity();
       total += weights[j] * t.r.squaredNorm();
       normal.Add(t, c.station, weights[j]);
@@ -551,7 +696,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   normal_d.Clear(station_count_);
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
-    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
+    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station], weight_of(j));
     if (t.ok) normal_d.Add(t, c.station, static_cast<double>(weights[j]));
   }
   Mat6<double> h_red;
@@ -563,15 +708,18 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   double points = 0.0;
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
-    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station]);
+    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station], weight_of(j));
     if (!t.ok) continue;
     const Vec3<double> r = t.r.template cast<double>();
+    // The residual in millimetres (moment form) for the reported RMS.
+    const Vec3<double> r_mm =
+        pose_weighted ? EvaluateCapture(c, he, planes[c.station]).r.template cast<double>() : r;
     const Vec6<double> gj =
         static_cast<double>(weights[j]) *
         (t.j_c.template cast<double>().transpose() * r -
          normal_d.stations[c.station].h_cs * (hss_inv[c.station] * (t.j_s.template cast<double>().transpose() * r)));
     meat += gj * gj.transpose();
-    point_cost += r.squaredNorm();
+    point_cost += r_mm.squaredNorm();
     points += static_cast<double>(c.moments.count());
   }
   const Eigen::LDLT<Mat6<double>> h_ldlt(h_red);
@@ -600,6 +748,9 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   cal->translation_sigma = cov.template block<3, 3>(3, 3).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
   cal->residual_rms = static_cast<S>(points > 0.0 ? std::sqrt(point_cost / points) : 0.0);
   cal->iterations = iter;
+  cal->point_sigma = std::sqrt(point_var);
+  cal->pose_sigma_translation = pose_weighted ? std::sqrt(var_t) : S(0);
+  cal->pose_sigma_rotation = pose_weighted ? std::sqrt(var_r) : S(0);
   cal->weakest_direction_eigenvalue = static_cast<S>(svd.singularValues()(5));
   if (!FiniteTransform(he) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
     return Status::kNotConverged;

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "planecal/engine.h"
@@ -114,6 +115,7 @@ Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<doub
 struct Tally {
   double err_rot = 0, err_t = 0, cf_rot = 0, cf_t = 0, crlb_rot = 0, crlb_t = 0;
   double z[6] = {};
+  double pose_t = 0, pose_r = 0;  // sums of the engine's pose-noise estimates
   int seeds = 0;
   void Print(const char* label) const {
     std::printf("%s, %d seeds: CRLB %.5f deg / %.5f mm, refined %.5f deg / %.5f mm (x%.3f / x%.3f), "
@@ -133,12 +135,15 @@ sim::Scene g_scene;
 Engine<double> g_engine;
 ProfilePoint<double> g_buf[800];
 
-#if defined(NDEBUG)
+// The protocol: 10 profiles of 800 points per pose, 100 seeds. The
+// sanitizer build (Debug) would take minutes and is skipped: these are
+// statistical accuracy tests, run by the host-release preset.
 constexpr int kSeeds = 100;
-constexpr std::size_t kPoints = 800, kProfiles = 10;  // the protocol
+constexpr std::size_t kPoints = 800, kProfiles = 10;
+#if defined(NDEBUG)
+#define PLANECAL_SKIP_IN_DEBUG() (void)0
 #else
-constexpr int kSeeds = 50;  // sanitizer build: fewer points, the same ratios
-constexpr std::size_t kPoints = 200, kProfiles = 2;
+#define PLANECAL_SKIP_IN_DEBUG() GTEST_SKIP() << "statistical test: runs in the host-release preset"
 #endif
 
 template <typename MakeScene>
@@ -174,6 +179,8 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
       tally.z[i] += std::pow(e_rot(i) / cal.rotation_sigma(i), 2);
       tally.z[3 + i] += std::pow(e_t(i) / cal.translation_sigma(i), 2);
     }
+    tally.pose_t += cal.pose_sigma_translation;
+    tally.pose_r += cal.pose_sigma_rotation;
     ++tally.seeds;
   }
   return tally;
@@ -192,6 +199,7 @@ void ExpectHonestSigma(const Tally& t) {
 const Noise kPointNoise{0.02, 0.005, 0.0, 0.0};
 
 TEST(EngineCrlb, SeedProtocolPointNoiseReachesTheBound) {
+  PLANECAL_SKIP_IN_DEBUG();
   const Tally t = RunMonteCarlo(SeedProtocol, kPointNoise);
   t.Print("seed protocol, point noise");
   EXPECT_NEAR(t.RatioRot(), 1.0, 0.1);
@@ -202,6 +210,7 @@ TEST(EngineCrlb, SeedProtocolPointNoiseReachesTheBound) {
 }
 
 TEST(EngineCrlb, FixedPlatePointNoiseReachesTheBound) {
+  PLANECAL_SKIP_IN_DEBUG();
   const Tally t = RunMonteCarlo(FixedPlate, kPointNoise);
   t.Print("fixed plate, point noise");
   EXPECT_NEAR(t.RatioRot(), 1.0, 0.1);
@@ -209,6 +218,42 @@ TEST(EngineCrlb, FixedPlatePointNoiseReachesTheBound) {
   EXPECT_LT(t.err_rot, t.cf_rot);
   EXPECT_LT(t.err_t, t.cf_t);
   ExpectHonestSigma(t);
+}
+
+}  // namespace
+}  // namespace planecal
+namespace planecal {
+namespace {
+
+// Robot pose noise 0.02 mm / 0.002 degrees per axis and capture.
+const Noise kPoseNoise{0.02, 0.005, 0.02, 0.002 / kRadToDeg};
+
+void ExpectPoseWeightingReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), const char* label) {
+  EngineConfig<double> ignore;
+  ignore.pose_noise = PoseNoise::kIgnore;
+  const Tally points = RunMonteCarlo(make, kPoseNoise, ignore);
+  points.Print((std::string(label) + ", pose noise, point weighting").c_str());
+  const Tally weighted = RunMonteCarlo(make, kPoseNoise);
+  weighted.Print((std::string(label) + ", pose noise, estimated pose weighting").c_str());
+  std::printf("%s: estimated pose noise %.4f mm / %.5f deg (true 0.02 / 0.002)\n", label,
+              weighted.pose_t / weighted.seeds, kRadToDeg * weighted.pose_r / weighted.seeds);
+  EXPECT_NEAR(weighted.RatioRot(), 1.0, 0.25);
+  EXPECT_NEAR(weighted.RatioT(), 1.0, 0.25);
+  EXPECT_LT(weighted.err_rot, points.err_rot);
+  EXPECT_LT(weighted.err_t, points.err_t);
+  ExpectHonestSigma(weighted);
+  ExpectHonestSigma(points);  // the sandwich keeps point weighting honest too, if not efficient
+  EXPECT_NEAR(weighted.pose_t / weighted.seeds, 0.02, 0.006);
+  EXPECT_NEAR(kRadToDeg * weighted.pose_r / weighted.seeds, 0.002, 0.0006);
+}
+
+TEST(EngineCrlb, SeedProtocolPoseNoiseWeightedReachesTheBound) {
+  PLANECAL_SKIP_IN_DEBUG();
+  ExpectPoseWeightingReachesTheBound(SeedProtocol, "seed protocol");
+}
+TEST(EngineCrlb, FixedPlatePoseNoiseWeightedReachesTheBound) {
+  PLANECAL_SKIP_IN_DEBUG();
+  ExpectPoseWeightingReachesTheBound(FixedPlate, "fixed plate");
 }
 
 }  // namespace

@@ -30,6 +30,11 @@ struct Capture {
   std::uint8_t station = 0;  // index into the engine's station table
 };
 
+// How the refinement treats the robot's pose error (method.md, "Robot pose
+// noise"): ignore it (weight points; the exact point-level optimum), estimate
+// its level from the data, or take it from the configuration.
+enum class PoseNoise : std::uint8_t { kIgnore, kEstimate, kGiven };
+
 template <typename S>
 struct EngineConfig {
   // Captures at one station whose flange rotations differ by less than this
@@ -39,6 +44,10 @@ struct EngineConfig {
   // Robust loss on whole captures: a capture whose cost exceeds this many
   // times the median capture cost is down-weighted (Cauchy).
   S capture_outlier_scale = S(9);
+  PoseNoise pose_noise = PoseNoise::kEstimate;
+  // kGiven: one-sigma pose error per axis, translation (mm) and rotation (rad).
+  S pose_sigma_translation = S(0);
+  S pose_sigma_rotation = S(0);
 };
 
 // Which initialiser produced Calibration::closed_form.
@@ -61,6 +70,9 @@ struct Calibration {
   std::size_t iterations = 0;
   S residual_rms = S(0);                // RMS point-to-plane distance along the sensor z, mm
   S weakest_direction_eigenvalue = S(0);  // of the reduced 6x6 normal matrix
+  S point_sigma = S(0);                   // pooled line-fit noise along z, mm (pose-weighted modes)
+  S pose_sigma_translation = S(0);        // robot pose noise per axis used, mm (estimated or given)
+  S pose_sigma_rotation = S(0);           // rad
 };
 
 template <typename S>
