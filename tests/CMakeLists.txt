@@ -93,6 +93,11 @@ if(NOT PLANECAL_TARGET_BUILD)
   add_dependencies(tool_test planecal_tool)
   gtest_discover_tests(tool_test DISCOVERY_TIMEOUT 60)
 
+  add_executable(engine_batch_test host/engine_batch_test.cc)
+  target_link_libraries(engine_batch_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
+    planecal_test_warnings)
+  gtest_discover_tests(engine_batch_test DISCOVERY_TIMEOUT 60)
+
   add_executable(engine_crlb_test host/engine_crlb_test.cc)
   target_link_libraries(engine_crlb_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
     planecal_test_warnings)
