@@ -573,7 +573,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     const S dof_factor = observations > params ? observations / (observations - params) : S(1);
     Mat2<S> c0, a_t, a_r;
     Vec2<S> e;
-    for (int round = 0; round < (config_.pose_noise == PoseNoise::kEstimate ? 12 : 0); ++round) {
+    // Warm-started from the previous iteration's level, a few rounds suffice.
+    for (int round = 0; round < (config_.pose_noise == PoseNoise::kEstimate ? 3 : 0); ++round) {
       S num_t = S(0), den_t = S(0), num_r = S(0), den_r = S(0);
       for (std::size_t j = 0; j < count_; ++j) {
         if (!line_cov(j, &c0, &a_t, &a_r, &e)) continue;
