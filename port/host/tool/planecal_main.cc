@@ -161,7 +161,11 @@ int Calibrate(const std::string& path, bool as_json) {
       {"profiles", {{"used", session.counts().used}, {"rejected", session.counts().rejected}}},
       {"captures", cal.captures},
       {"stations", stations},
-      {"iterations", cal.iterations}};
+      {"iterations", cal.iterations},
+      {"noise",
+       {{"point_sigma_mm", cal.point_sigma},
+        {"pose_sigma_mm", cal.pose_sigma_translation},
+        {"pose_sigma_deg", kRadToDeg * cal.pose_sigma_rotation}}}};
   // Never print a NaN with status ok (the engine checks; this is the last gate).
   const std::string text = result.dump(2);
   if (text.find("null") != std::string::npos || !std::isfinite(residual_rms)) {
