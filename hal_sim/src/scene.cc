@@ -135,24 +135,28 @@ Status MakeFixedPlateScene(Rng& rng, std::size_t orientations, Scene* scene) {
   return Status::kOk;
 }
 
-Status MakeRichOrientationScene(Rng& rng, std::size_t poses, Scene* scene) {
-  if (poses > kMaxCaptures) return Status::kCapacityExceeded;
+Status MakeRichOrientationScene(Rng& rng, std::size_t poses, Scene* scene, std::size_t stations) {
+  if (stations == 0 || stations > kMaxStations || poses * stations > kMaxCaptures) return Status::kCapacityExceeded;
   scene->flange_T_sensor = SeedHandEye();
-  scene->station_count = 1;
+  scene->station_count = stations;
   scene->capture_count = 0;
-  const Vec3<double> n = PlateNormal(rng, 10 * kDeg);
-  const Vec3<double> c(650, 0, 0);
-  scene->planes[0].normal = n;
-  scene->planes[0].offset = -n.dot(c);
-  for (std::size_t k = 0; k < poses; ++k) {
-    // Every pose its own wrist orientation, 5-35 degrees from the normal,
-    // and its own point on the plate: no two captures share a rotation.
-    const Vec3<double> shift = Draw3(rng, -30, 30);
-    const Vec3<double> at = c + shift - n * n.dot(shift);
-    Transform<double> view = ViewingSensor(rng, at, n, rng.Uniform(5, 35) * kDeg);
-    view.translation += n * rng.Uniform(-20, 20);
-    const Status st = AddCapture(scene, 0, view);
-    if (st != Status::kOk) return st;
+  for (std::size_t s = 0; s < stations; ++s) {
+    const Vec3<double> n = PlateNormal(rng, stations == 1 ? 10 * kDeg : 35 * kDeg);
+    const Vec3<double> c =
+        stations == 1 ? Vec3<double>(650, 0, 0)
+                      : Vec3<double>(600, 0, 0) + Draw3(rng, -1, 1).cwiseProduct(Vec3<double>(100, 200, 50));
+    scene->planes[s].normal = n;
+    scene->planes[s].offset = -n.dot(c);
+    for (std::size_t k = 0; k < poses; ++k) {
+      // Every pose its own wrist orientation, 5-35 degrees from the normal,
+      // and its own point on the plate: no two captures share a rotation.
+      const Vec3<double> shift = Draw3(rng, -30, 30);
+      const Vec3<double> at = c + shift - n * n.dot(shift);
+      Transform<double> view = ViewingSensor(rng, at, n, rng.Uniform(5, 35) * kDeg);
+      view.translation += n * rng.Uniform(-20, 20);
+      const Status st = AddCapture(scene, static_cast<std::uint32_t>(s), view);
+      if (st != Status::kOk) return st;
+    }
   }
   return Status::kOk;
 }

@@ -450,26 +450,145 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
       best = svd.matrixV().col(kLifted - 1);
     }
   }
-  if (best_separation == 0.0) return Status::kDegenerateOrientations;
-  Eigen::Matrix<double, 3, 6> y;
-  for (int i = 0; i < 3; ++i) y.row(i) = best.template segment<6>(i * 6).transpose();
-  // Y's right factor is the top singular vector of Y^T Y (square: a
-  // non-square JacobiSVD takes a QR preconditioner that allocates).
-  const Eigen::JacobiSVD<Mat6<double>> rank1(y.transpose() * y, Eigen::ComputeFullV);
-  const Vec6<double> xd = rank1.matrixV().col(0);
-  const Vec6<S> x = (xd * (std::sqrt(2.0) / xd.norm())).template cast<S>();
-  // X and -X fit the directions alike (the sensor turned half a turn about
-  // its y axis); the offsets tell them apart.
-  Status status = Status::kDegenerateOrientations;
-  S best_cost = std::numeric_limits<S>::infinity();
-  for (int sign = 0; sign < 2; ++sign) {
-    const Vec3<S> r1 = (sign == 0 ? S(1) : S(-1)) * Vec3<S>(x(0), x(2), x(4));
-    const Vec3<S> r3 = (sign == 0 ? S(1) : S(-1)) * Vec3<S>(x(1), x(3), x(5));
-    Mat3<S> approx;
+  // Starts for the direction fit below: the lifted solution where a station
+  // had enough orientations, and the 24 axis-aligned mounts.
+  Mat3<double> starts[25];
+  std::size_t start_count = 0;
+  if (best_separation > 0.0) {
+    Eigen::Matrix<double, 3, 6> y;
+    for (int i = 0; i < 3; ++i) y.row(i) = best.template segment<6>(i * 6).transpose();
+    // Y's right factor is the top singular vector of Y^T Y (square: a
+    // non-square JacobiSVD takes a QR preconditioner that allocates).
+    const Eigen::JacobiSVD<Mat6<double>> rank1(y.transpose() * y, Eigen::ComputeFullV);
+    Vec6<double> xd = rank1.matrixV().col(0);
+    xd *= std::sqrt(2.0) / xd.norm();
+    const Vec3<double> r1(xd(0), xd(2), xd(4));
+    const Vec3<double> r3(xd(1), xd(3), xd(5));
+    Mat3<double> approx;
     approx.col(0) = r1;
     approx.col(1) = r3.cross(r1);
     approx.col(2) = r3;
-    const Mat3<S> rot = NearestRotation(approx);
+    starts[start_count++] = NearestRotation<double>(approx);
+  }
+  for (int axis = 0; axis < 6; ++axis) {
+    Vec3<double> z = Vec3<double>::Zero();
+    z(axis % 3) = axis < 3 ? 1.0 : -1.0;
+    for (int turn = 0; turn < 4; ++turn) {
+      Vec3<double> x = Vec3<double>::Zero();
+      x((axis + 1 + turn % 2) % 3) = turn < 2 ? 1.0 : -1.0;
+      starts[start_count].col(0) = x;
+      starts[start_count].col(1) = z.cross(x);
+      starts[start_count].col(2) = z;
+      ++start_count;
+    }
+  }
+  // Fit R to the line directions alone: every plate normal (the smallest
+  // eigenvector of its lines' direction scatter) orthogonal to every line it
+  // shows. Levenberg-Marquardt over a rotation increment, plates eliminated;
+  // bounded: 25 starts, 30 iterations each.
+  auto direction_cost = [&](const Mat3<double>& rot, Mat3<double>* jtj, Vec3<double>* jtr) -> double {
+    // The cost and, when asked, its Gauss-Newton terms by central differences.
+    constexpr double kStep = 1e-6;
+    Mat3<double> rots[7];
+    rots[0] = rot;
+    for (int k = 0; k < 6; ++k) {
+      Vec3<double> d = Vec3<double>::Zero();
+      d(k / 2) = (k % 2 == 0) ? kStep : -kStep;
+      rots[1 + k] = rot * ExpSO3<double>(d);
+    }
+    const int evaluations = jtj != nullptr ? 7 : 1;
+    Vec3<double> normals[7][kMaxStations];
+    for (int e = 0; e < evaluations; ++e) {
+      for (std::size_t st = 0; st < station_count_; ++st) {
+        Mat3<double> scatter = Mat3<double>::Zero();
+        for (std::size_t j = 0; j < count_; ++j) {
+          const Capture<S>& c = captures_[j];
+          if (c.station != st) continue;
+          const Vec3<double> u(-static_cast<double>(c.line.normal.y()), 0.0, static_cast<double>(c.line.normal.x()));
+          const Vec3<double> d = c.base_T_flange.rotation.template cast<double>() * (rots[e] * u);
+          scatter += d * d.transpose();
+        }
+        Eigen::SelfAdjointEigenSolver<Mat3<double>> es;
+        es.computeDirect(scatter);
+        normals[e][st] = es.eigenvectors().col(0);
+      }
+    }
+    double cost = 0.0;
+    if (jtj != nullptr) {
+      jtj->setZero();
+      jtr->setZero();
+    }
+    for (std::size_t j = 0; j < count_; ++j) {
+      const Capture<S>& c = captures_[j];
+      const Vec3<double> u(-static_cast<double>(c.line.normal.y()), 0.0, static_cast<double>(c.line.normal.x()));
+      const Mat3<double> rj = c.base_T_flange.rotation.template cast<double>();
+      auto residual = [&](int e) { return normals[e][c.station].dot(rj * (rots[e] * u)); };
+      const double r = residual(0);
+      cost += r * r;
+      if (jtj == nullptr) continue;
+      Vec3<double> g;
+      for (int k = 0; k < 3; ++k) {
+        // The normal's sign is arbitrary per evaluation; align it to r's.
+        double plus = residual(1 + 2 * k);
+        double minus = residual(2 + 2 * k);
+        if (normals[1 + 2 * k][c.station].dot(normals[0][c.station]) < 0.0) plus = -plus;
+        if (normals[2 + 2 * k][c.station].dot(normals[0][c.station]) < 0.0) minus = -minus;
+        g(k) = (plus - minus) / (2 * kStep);
+      }
+      *jtj += g * g.transpose();
+      *jtr += g * r;
+    }
+    return cost;
+  };
+  Mat3<double> best_rot = Mat3<double>::Identity();
+  double best_direction_cost = std::numeric_limits<double>::infinity();
+  Mat3<double> best_jtj = Mat3<double>::Zero();
+  for (std::size_t k = 0; k < start_count; ++k) {
+    Mat3<double> rot = starts[k];
+    double mu = 1e-3;
+    Mat3<double> jtj;
+    Vec3<double> jtr;
+    double cost = direction_cost(rot, &jtj, &jtr);
+    for (int iter = 0; iter < 30; ++iter) {
+      Mat3<double> h = jtj;
+      h.diagonal() += mu * (jtj.diagonal().array() + 1e-12).matrix();
+      const Vec3<double> step = -h.ldlt().solve(jtr);
+      if (!AllFinite(step)) break;
+      const Mat3<double> trial = rot * ExpSO3<double>(step);
+      const double trial_cost = direction_cost(trial, nullptr, nullptr);
+      if (trial_cost < cost) {
+        rot = trial;
+        mu = std::max(mu / 3.0, 1e-12);
+        const double before = cost;
+        cost = direction_cost(rot, &jtj, &jtr);
+        if (step.norm() < 1e-10 || before - cost < 1e-15 * before) break;
+      } else {
+        mu *= 10.0;
+        if (mu > 1e8) break;
+      }
+    }
+    if (cost < best_direction_cost) {
+      best_direction_cost = cost;
+      best_rot = rot;
+      best_jtj = jtj;
+    }
+  }
+  // The directions must fix all three rotation axes, and fit to the noise
+  // (a wrong basin leaves degrees of misfit: RMS above 0.5 degrees).
+  Eigen::SelfAdjointEigenSolver<Mat3<double>> jtj_es;
+  jtj_es.computeDirect(best_jtj, Eigen::EigenvaluesOnly);
+  const Vec3<double> jev = jtj_es.eigenvalues();
+  const double rms = std::sqrt(best_direction_cost / static_cast<double>(count_));
+  if (!(jev(2) > 0.0) || jev(0) / jev(2) < 1e-8 || !(rms < 8.7e-3)) return Status::kDegenerateOrientations;
+  // R and R turned half a turn about the sensor's y axis fit the directions
+  // alike; the offsets tell them apart.
+  Status status = Status::kDegenerateOrientations;
+  S best_cost = std::numeric_limits<S>::infinity();
+  S other_cost = std::numeric_limits<S>::infinity();
+  for (int sign = 0; sign < 2; ++sign) {
+    Mat3<double> flip = Mat3<double>::Identity();
+    if (sign == 1) flip.diagonal() = Vec3<double>(-1.0, 1.0, -1.0);
+    const Mat3<S> rot = (best_rot * flip).template cast<S>();
     // Each plate's normal is orthogonal to every line it showed, now in the
     // base frame.
     Vec3<S> normals[kMaxStations];
@@ -502,11 +621,19 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
       cost += t.ok ? t.r.squaredNorm() : std::numeric_limits<S>::infinity();
     }
     if (status != Status::kOk || cost < best_cost) {
+      other_cost = best_cost;
       best_cost = cost;
       *out = trial;
       status = Status::kOk;
+    } else {
+      other_cost = cost;
     }
   }
+  // When every capture views one point of its plate (wrist rotations about
+  // the viewed point and no translations), the half-turned sensor on the far
+  // side of the plate (the point reflection through it) fits the data
+  // exactly as well: the translation is ambiguous by twice the standoff.
+  if (status == Status::kOk && !(other_cost > S(4) * best_cost)) return Status::kDegenerateOrientations;
   out->method = InitMethod::kLineDirections;
   return status;
 }

@@ -152,6 +152,21 @@ void RichOrientations(std::uint64_t seed, Engine<S>* engine) {
 PTEST(Engine, RichOrientationsWithoutTranslationGroupsDouble) { RichOrientations<double>(21, &g_engine_d); }
 PTEST(Engine, RichOrientationsWithoutTranslationGroupsFloat) { RichOrientations<float>(22, &g_engine_f); }
 
+// The example: three plates seen from ten unrelated poses each (no
+// station has enough orientations for the lifted solve alone).
+PTEST(Engine, ThreePlatesTenUnrelatedPosesEach) {
+  sim::Rng rng(24);
+  PASSERT_TRUE(sim::MakeRichOrientationScene(rng, 10, &g_scene, 3) == Status::kOk);
+  SensorNoise noise;
+  noise.points = 200;
+  PASSERT_TRUE(Feed<double>(g_scene, noise, 2, 34, &g_engine_d) == Status::kOk);
+  Calibration<double> cal;
+  PASSERT_TRUE(g_engine_d.Solve(&cal) == Status::kOk);
+  PEXPECT_TRUE(cal.method == InitMethod::kLineDirections);
+  PEXPECT_LT(RotationErrorDeg(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.05);
+  PEXPECT_LT(TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.2);
+}
+
 PTEST(Engine, LineDirectionsAgreesWithClosedFormWhereBothApply) {
   // 20 wrist orientations with four translations each: both initialisers apply.
   sim::Rng rng(23);
@@ -176,11 +191,27 @@ void Filter(Scene* scene, Keep keep) {
   scene->capture_count = out;
 }
 
-PTEST(Engine, NoTranslationsIsDegenerateTranslations) {
+PTEST(Engine, RotationsAboutTheViewedPointAloneAreDegenerateTranslations) {
   sim::Rng rng(4);
   PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 4, &g_scene) == Status::kOk);
-  // Keep the base pose and the five rotations of each station: no translation group.
+  // Keep the base pose and the five rotations of each station: no translation
+  // group, and every capture views one point of its plate, so the sensor
+  // half-turned on the far side of the plate fits as well (t off by twice
+  // the standoff): the translations are missing.
   Filter(&g_scene, [](std::size_t j) { const std::size_t k = j % 11; return k == 0 || k >= 6; });
+  PEXPECT_EQ(FeedAndSolve(g_scene, 14), Status::kDegenerateTranslations);
+}
+
+PTEST(Engine, TooFewTranslationsAndOrientationsIsDegenerateTranslations) {
+  sim::Rng rng(4);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 1, &g_scene) == Status::kOk);
+  // The base pose, two translations, one rotation, and the first two again:
+  // two orientations, and no group with three translations.
+  const std::size_t keep[6] = {0, 1, 2, 6, 0, 1};
+  sim::SceneCapture kept[6];
+  for (std::size_t i = 0; i < 6; ++i) kept[i] = g_scene.captures[keep[i]];
+  for (std::size_t i = 0; i < 6; ++i) g_scene.captures[i] = kept[i];
+  g_scene.capture_count = 6;
   PEXPECT_EQ(FeedAndSolve(g_scene, 14), Status::kDegenerateTranslations);
 }
 

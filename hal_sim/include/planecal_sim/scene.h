@@ -52,10 +52,11 @@ Status MakeSeedProtocolScene(Rng& rng, std::size_t stations, Scene* scene);
 // each with a base pose and four non-coplanar translations.
 Status MakeFixedPlateScene(Rng& rng, std::size_t orientations, Scene* scene);
 
-// One fixed plate seen from `poses` wrist orientations, each different and
-// at its own translation: no orientation group, so the seed's closed form
-// cannot start and LineDirections must.
-Status MakeRichOrientationScene(Rng& rng, std::size_t poses, Scene* scene);
+// `stations` plates (default one), each seen from `poses` wrist
+// orientations, every one different and at its own translation: no
+// orientation group, so the seed's closed form cannot start and
+// LineDirections must.
+Status MakeRichOrientationScene(Rng& rng, std::size_t poses, Scene* scene, std::size_t stations = 1);
 
 // One noisy profile of a capture seen from its true pose. Returns kBadInput
 // when the laser line misses the plate or lies along the range axis.

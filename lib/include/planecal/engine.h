@@ -93,13 +93,14 @@ class Engine {
   Status ClosedForm(Calibration<S>* out) const;
 
   // The initialiser for captures without translation groups: every plate
-  // normal is orthogonal to every line it shows, which is linear in the
-  // products of the normal with r1 and r3. Needs 17 captures at one station
-  // with varied wrist orientations. Returns kTooFewProfiles for fewer than
-  // six captures; kDegenerateOrientations when no station has 17 captures
-  // whose orientations fix the lines' directions, or a plate shows lines of
-  // one direction only; kDegenerateRotations when the captures do not fix
-  // the translation.
+  // normal is orthogonal to every line it shows. The rotation is fitted to
+  // the lines' directions alone (plates eliminated) from bounded starts:
+  // the lifted linear solution where one station has 17 distinct
+  // orientations, and the 24 axis-aligned mounts; then the translation and
+  // offsets as in the closed form. Returns kTooFewProfiles for fewer than
+  // six captures; kDegenerateOrientations when the directions do not fix
+  // the rotation (or no start fits them); kDegenerateRotations when the
+  // captures do not fix the translation.
   Status LineDirections(Calibration<S>* out) const;
 
   // ClosedForm where the data have its structure; when it fails for want of
