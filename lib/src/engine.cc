@@ -325,9 +325,10 @@ CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, con
 
 // d b / d (robot pose error: base-frame translation (3), base-frame rotation
 // (3)) of a capture: how the robot's pose error moves the line the sensor
-// sees. False when the line is edge-on.
+// sees; and b itself. False when the line is edge-on.
 template <typename S>
-bool PoseJacobian(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane, Eigen::Matrix<S, 2, 6>* jp) {
+bool PoseJacobian(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane, Eigen::Matrix<S, 2, 6>* jp,
+                  Vec2<S>* b) {
   const Mat3<S>& rj = c.base_T_flange.rotation;
   const Vec3<S>& n = plane.normal;
   const Vec3<S> e1 = rj * he.rotation.col(0);
@@ -345,6 +346,7 @@ bool PoseJacobian(const Capture<S>& c, const Transform<S>& he, const Plane<S>& p
   da_dp.template block<1, 3>(2, 0) = n.transpose();
   da_dp.template block<1, 3>(2, 3) = lever.cross(n).transpose();
   *jp = db_da * da_dp;
+  *b = Vec2<S>(a0 / a1, a2 / a1);
   return true;
 }
 
@@ -678,14 +680,10 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   auto line_cov = [&](std::size_t j, Mat2<S>* c0, Mat2<S>* a_t, Mat2<S>* a_r, Vec2<S>* e) -> bool {
     const Capture<S>& c = captures_[j];
     Eigen::Matrix<S, 2, 6> jp;
-    if (!PoseJacobian(c, he, planes[c.station], &jp)) return false;
+    Vec2<S> b;
+    if (!PoseJacobian(c, he, planes[c.station], &jp, &b)) return false;
     const ObservedLine<S> seen = ObserveLine(c.moments);
-    const Plane<S>& plane = planes[c.station];
-    const Mat3<S>& rj = c.base_T_flange.rotation;
-    const S a1 = plane.normal.dot(rj * he.rotation.col(2));
-    const S b0 = plane.normal.dot(rj * he.rotation.col(0)) / a1;
-    const S b2 = (plane.normal.dot(rj * he.translation + c.base_T_flange.translation) + plane.offset) / a1;
-    *e = Vec2<S>(b0, b2) - seen.b;
+    *e = b - seen.b;
     *c0 = point_var * seen.inv_hth;
     *a_t = jp.template leftCols<3>() * jp.template leftCols<3>().transpose();
     *a_r = jp.template rightCols<3>() * jp.template rightCols<3>().transpose();

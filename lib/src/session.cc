@@ -159,10 +159,16 @@ void Session<S>::Count(ProfileOutcome outcome) {
 }
 
 template <typename S>
+void Session<S>::Report(const PendingProfile<S>& p, ProfileOutcome outcome) {
+  Count(outcome);
+  // The open capture (or the next one) will have the engine's next index.
+  if (observer_ != nullptr) observer_->OnProfile(p.sequence, outcome, p.fit, engine_.capture_count());
+}
+
+template <typename S>
 Status Session<S>::Accept(const PendingProfile<S>& p, ProfileOutcome outcome, const Transform<S>& pose) {
   if (outcome != ProfileOutcome::kUsed) {
-    Count(outcome);
-    if (observer_ != nullptr) observer_->OnProfile(p.sequence, outcome, p.fit, engine_.capture_count());
+    Report(p, outcome);
     return Status::kOk;
   }
   // Same station and the same pose (within the motion thresholds) as the
@@ -198,10 +204,7 @@ Status Session<S>::Accept(const PendingProfile<S>& p, ProfileOutcome outcome, co
     const S count = static_cast<S>(m.count());
     const S rms = std::sqrt((count * centre * centre + spread) / count);
     if (!(rms <= open_.band)) {
-      Count(ProfileOutcome::kInconsistent);
-      if (observer_ != nullptr) {
-        observer_->OnProfile(p.sequence, ProfileOutcome::kInconsistent, p.fit, engine_.capture_count());
-      }
+      Report(p, ProfileOutcome::kInconsistent);
       return Status::kOk;
     }
     open_.moments.Merge(m);
@@ -213,8 +216,7 @@ Status Session<S>::Accept(const PendingProfile<S>& p, ProfileOutcome outcome, co
     if (refit.ok()) open_.line = refit->line;
   }
   counts_.invalid_points += p.fit.counts.invalid;
-  Count(ProfileOutcome::kUsed);
-  if (observer_ != nullptr) observer_->OnProfile(p.sequence, ProfileOutcome::kUsed, p.fit, engine_.capture_count());
+  Report(p, ProfileOutcome::kUsed);
   return Status::kOk;
 }
 

@@ -167,6 +167,8 @@ class Session {
   Status Accept(const PendingProfile<S>& p, ProfileOutcome outcome, const Transform<S>& pose);
   Status CloseCapture();
   void Count(ProfileOutcome outcome);
+  // Counts a resolved profile and tells the observer.
+  void Report(const PendingProfile<S>& p, ProfileOutcome outcome);
 
   SessionConfig<S> config_;
   Engine<S> engine_;
