@@ -10,6 +10,7 @@
 
 #include "planecal/engine.h"
 #include "planecal_sim/scene.h"
+#include "tangents.h"
 
 namespace planecal {
 namespace {
@@ -20,14 +21,6 @@ struct BatchCapture {
   std::vector<ProfilePoint<double>> points;
 };
 
-Eigen::Matrix<double, 3, 2> Tangents(const Vec3<double>& n) {
-  Vec3<double> e = Vec3<double>::UnitX();
-  if (std::abs(n.x()) > 0.8) e = Vec3<double>::UnitY();
-  const Vec3<double> b1 = n.cross(e).normalized();
-  Eigen::Matrix<double, 3, 2> b;
-  b << b1, n.cross(b1);
-  return b;
-}
 
 // Residuals b0 x + z + b2 of every point (the engine's z-residual) at the
 // state (he, planes) perturbed by dp.

@@ -15,6 +15,7 @@
 
 #include "planecal/engine.h"
 #include "planecal_sim/scene.h"
+#include "tangents.h"
 
 namespace planecal {
 namespace {
@@ -30,14 +31,6 @@ Eigen::Vector2d LineB(const Transform<double>& pose, const Transform<double>& he
   return Eigen::Vector2d(a0 / a1, a2 / a1);
 }
 
-Eigen::Matrix<double, 3, 2> Tangents(const Vec3<double>& n) {
-  Vec3<double> e = Vec3<double>::UnitX();
-  if (std::abs(n.x()) > 0.8) e = Vec3<double>::UnitY();
-  const Vec3<double> b1 = n.cross(e).normalized();
-  Eigen::Matrix<double, 3, 2> b;
-  b << b1, n.cross(b1);
-  return b;
-}
 
 struct Noise {
   double sigma_z, sigma_x, pose_mm, pose_rad;
@@ -198,10 +191,9 @@ void ExpectHonestSigma(const Tally& t) {
 
 const Noise kPointNoise{0.02, 0.005, 0.0, 0.0};
 
-TEST(EngineCrlb, SeedProtocolPointNoiseReachesTheBound) {
-  PLANECAL_SKIP_IN_DEBUG();
-  const Tally t = RunMonteCarlo(SeedProtocol, kPointNoise);
-  t.Print("seed protocol, point noise");
+void ExpectPointNoiseReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), const char* label) {
+  const Tally t = RunMonteCarlo(make, kPointNoise);
+  t.Print(label);
   EXPECT_NEAR(t.RatioRot(), 1.0, 0.1);
   EXPECT_NEAR(t.RatioT(), 1.0, 0.1);
   EXPECT_LT(t.err_rot, t.cf_rot);
@@ -209,15 +201,14 @@ TEST(EngineCrlb, SeedProtocolPointNoiseReachesTheBound) {
   ExpectHonestSigma(t);
 }
 
+TEST(EngineCrlb, SeedProtocolPointNoiseReachesTheBound) {
+  PLANECAL_SKIP_IN_DEBUG();
+  ExpectPointNoiseReachesTheBound(SeedProtocol, "seed protocol, point noise");
+}
+
 TEST(EngineCrlb, FixedPlatePointNoiseReachesTheBound) {
   PLANECAL_SKIP_IN_DEBUG();
-  const Tally t = RunMonteCarlo(FixedPlate, kPointNoise);
-  t.Print("fixed plate, point noise");
-  EXPECT_NEAR(t.RatioRot(), 1.0, 0.1);
-  EXPECT_NEAR(t.RatioT(), 1.0, 0.1);
-  EXPECT_LT(t.err_rot, t.cf_rot);
-  EXPECT_LT(t.err_t, t.cf_t);
-  ExpectHonestSigma(t);
+  ExpectPointNoiseReachesTheBound(FixedPlate, "fixed plate, point noise");
 }
 
 }  // namespace

@@ -163,30 +163,28 @@ TEST(Tool, HostToolAndFirmwarePathAgreeOnOneSeed) {
   EXPECT_LT((VectorOf(j.at("hand_eye").at("translation_mm")) - result.flange_T_sensor.translation).norm(), 1e-3);
 }
 
-TEST(Tool, RichOrientationsNeedNoTranslationGroups) {
-  const std::string session = TempPath("rich.txt");
-  ASSERT_EQ(Tool("simulate --scenario rich-orientations --seed 2 --out " + session).exit_code, 0);
+// Simulates a scenario, calibrates it, and checks the result against the
+// file's truth; returns the JSON result.
+json CalibratesToTruth(const std::string& scenario, int seed, double max_rot_deg, double max_trans_mm) {
+  const std::string session = TempPath(scenario + ".txt");
+  EXPECT_EQ(Tool("simulate --scenario " + scenario + " --seed " + std::to_string(seed) + " --out " + session).exit_code,
+            0);
   const ToolRun cal = Tool("calibrate --json " + session);
-  ASSERT_EQ(cal.exit_code, 0) << cal.out;
+  EXPECT_EQ(cal.exit_code, 0) << cal.out;
   const json j = json::parse(cal.out);
-  EXPECT_EQ(j.at("closed_form").at("method"), "line_directions");
   const Truth truth = ReadTruth(session);
   EXPECT_LT(planecal::RotationAngle<double>(RotationOf(j.at("hand_eye").at("rotation")), truth.rotation) * 57.2958,
-            0.02);
-  EXPECT_LT((VectorOf(j.at("hand_eye").at("translation_mm")) - truth.translation).norm(), 0.1);
+            max_rot_deg);
+  EXPECT_LT((VectorOf(j.at("hand_eye").at("translation_mm")) - truth.translation).norm(), max_trans_mm);
+  return j;
 }
 
-TEST(Tool, JointFeedMatchesTruth) {
-  const std::string session = TempPath("joints.txt");
-  ASSERT_EQ(Tool("simulate --scenario seed-joints --seed 4 --out " + session).exit_code, 0);
-  const ToolRun cal = Tool("calibrate --json " + session);
-  ASSERT_EQ(cal.exit_code, 0) << cal.out;
-  const json j = json::parse(cal.out);
-  const Truth truth = ReadTruth(session);
-  EXPECT_LT(planecal::RotationAngle<double>(RotationOf(j.at("hand_eye").at("rotation")), truth.rotation) * 57.2958,
-            0.01);
-  EXPECT_LT((VectorOf(j.at("hand_eye").at("translation_mm")) - truth.translation).norm(), 0.05);
+TEST(Tool, RichOrientationsNeedNoTranslationGroups) {
+  const json j = CalibratesToTruth("rich-orientations", 2, 0.02, 0.1);
+  EXPECT_EQ(j.at("closed_form").at("method"), "line_directions");
 }
+
+TEST(Tool, JointFeedMatchesTruth) { CalibratesToTruth("seed-joints", 4, 0.01, 0.05); }
 
 TEST(Tool, DegenerateMotionExitsThree) {
   const std::string session = TempPath("norot.txt");
