@@ -6,6 +6,7 @@ add_library(planecal STATIC
   src/line_fit.cc
   src/engine.cc
   src/session.cc
+  src/record.cc
   src/c_api.cc)
 target_include_directories(planecal PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(planecal PUBLIC planecal_eigen PRIVATE planecal_strict_warnings)

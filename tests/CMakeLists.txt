@@ -6,7 +6,8 @@ set(PLANECAL_FREESTANDING_TESTS
   lib/line_fit_test.cc
   lib/engine_test.cc
   lib/session_test.cc
-  lib/cell_session_test.cc)
+  lib/cell_session_test.cc
+  lib/record_test.cc)
 list(TRANSFORM PLANECAL_FREESTANDING_TESTS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 
 if(NOT PLANECAL_TARGET_BUILD)

@@ -206,43 +206,96 @@ TEST(Tool, TooFewProfilesExitsThree) {
   EXPECT_EQ(json::parse(cal.out).at("code"), "too_few_profiles");
 }
 
-// Each malformed session names the offending line.
-TEST(Tool, MalformedSessionsExitTwoWithTheLine) {
+// A session of `captures` captures, each one profile of 20 points between
+// two equal pose records, with a new station every `per_station` captures.
+std::string ManyCaptures(int captures, int per_station) {
+  std::ostringstream s;
+  s << "planecal-session 1\n";
+  for (int c = 0; c < captures; ++c) {
+    if (c % per_station == 0) s << "station " << c / per_station << "\n";
+    const long t = 100L * c;
+    const std::string pose = " " + std::to_string(c) + " 0 500 1 0 0 0\n";
+    s << "pose " << t << pose << "profile " << t + 1 << " 20";
+    for (int i = 0; i < 20; ++i) s << " " << i - 10 << " " << 150.0 + 0.02 * i + 0.001 * ((i * 7) % 5 - 2);
+    s << "\npose " << t + 2 << pose;
+  }
+  return s.str();
+}
+
+// Hostile and malformed sessions: exit 2 (bad_input, naming the line) or 3
+// (capacity_exceeded, too_few_profiles), one JSON object, never a crash.
+TEST(Tool, HostileSessionsExitWithTheirCodeAndLine) {
   const std::string good_pose = "pose 0 1 2 3 1 0 0 0\n";
+  const std::string huge_token(10 * 1000 * 1000, '7');
+  std::string eight_dh = "planecal-session 1\n";
+  for (int i = 0; i < 8; ++i) eight_dh += "dh 0 0 0 0\n";
   const struct {
+    const char* what;
     std::string text;
-    int line;
+    int exit_code;
+    const char* code;
+    int line;  // 0: no line number expected
   } cases[] = {
-      {"", 1},
-      {"# only a comment\nstation 0\n", 2},
-      {"planecal-session 2\n", 1},
-      {"planecal-session 1\n" + good_pose + "bogus 1 2\n", 3},
-      {"planecal-session 1\npose 0 1 2 3 1 0 0\n", 2},
-      {"planecal-session 1\npose 0 1 2 3 1.01 0 0 0\n", 2},
-      {"planecal-session 1\npose 0 1 2 x 1 0 0 0\n", 2},
-      {"planecal-session 1\npose 0 1 2 nan 1 0 0 0\n", 2},
-      {"planecal-session 1\npose 10 1 2 3 1 0 0 0\npose 5 1 2 3 1 0 0 0\n", 3},
-      {"planecal-session 1\n" + good_pose + "profile 1 2 0 150\n", 3},
-      {"planecal-session 1\n" + good_pose + "profile 1.5 1 0 150\n", 3},
-      {"planecal-session 1\nstation -1\n", 2},
-      {"planecal-session 1\n\n# gap\njoints 0 0.1\n", 4},
-      {"planecal-session 1\ndh 0 0 0 0\n" + good_pose + "joints 1 0.1\n", 4},
-      {"planecal-session 1\ndh 0 0 0 0\njoints 1 0.1 0.2\n", 3},
+      {"empty file", "", 2, "bad_input", 1},
+      {"comments only", "# only a comment\nstation 0\n", 2, "bad_input", 2},
+      {"wrong header", "planecal-session 2\n", 2, "bad_input", 1},
+      {"unknown record", "planecal-session 1\n" + good_pose + "bogus 1 2\n", 2, "bad_input", 3},
+      {"short pose", "planecal-session 1\npose 0 1 2 3 1 0 0\n", 2, "bad_input", 2},
+      {"quaternion of norm 2", "planecal-session 1\npose 0 1 2 3 2 0 0 0\n", 2, "bad_input", 2},
+      {"quaternion slightly off", "planecal-session 1\npose 0 1 2 3 1.01 0 0 0\n", 2, "bad_input", 2},
+      {"non-numeric field", "planecal-session 1\npose 0 1 2 x 1 0 0 0\n", 2, "bad_input", 2},
+      {"NaN in a pose", "planecal-session 1\npose 0 1 2 nan 1 0 0 0\n", 2, "bad_input", 2},
+      {"Inf in a pose", "planecal-session 1\npose 0 1 2 3 1 0 0 -inf\n", 2, "bad_input", 2},
+      {"decreasing timestamps", "planecal-session 1\npose 10 1 2 3 1 0 0 0\npose 5 1 2 3 1 0 0 0\n", 2,
+       "bad_input", 3},
+      {"negative timestamp", "planecal-session 1\npose -1 1 2 3 1 0 0 0\n", 2, "bad_input", 2},
+      {"truncated profile", "planecal-session 1\n" + good_pose + "profile 1 3 0 150 1 150\n", 2, "bad_input", 3},
+      {"profile count too small", "planecal-session 1\n" + good_pose + "profile 1 2 0 150\n", 2, "bad_input", 3},
+      {"fractional time", "planecal-session 1\n" + good_pose + "profile 1.5 1 0 150\n", 2, "bad_input", 3},
+      {"negative station", "planecal-session 1\nstation -1\n", 2, "bad_input", 2},
+      {"station id beyond 32 bits", "planecal-session 1\nstation 4294967296\n", 2, "bad_input", 2},
+      {"joints without dh", "planecal-session 1\n\n# gap\njoints 0 0.1\n", 2, "bad_input", 4},
+      {"pose and joints mixed", "planecal-session 1\ndh 0 0 0 0\n" + good_pose + "joints 1 0.1\n", 2, "bad_input", 4},
+      {"joints then pose", "planecal-session 1\ndh 0 0 0 0\njoints 1 0.1\n" + good_pose, 2, "bad_input", 4},
+      {"more joints than dh lines", "planecal-session 1\ndh 0 0 0 0\njoints 1 0.1 0.2\n", 2, "bad_input", 3},
+      {"eight dh lines", eight_dh, 2, "bad_input", 9},
+      {"10 MB token", "planecal-session 1\n" + good_pose + "profile 1 1 " + huge_token + " 150\n", 2, "bad_input", 3},
+      {"10 MB comment", "planecal-session 1\n#" + huge_token + "\n" + good_pose, 3, "too_few_profiles", 0},
+      {"more stations than capacity", ManyCaptures(static_cast<int>(planecal::kMaxStations) + 1, 1), 3,
+       "capacity_exceeded", 0},
+      {"more captures than capacity", ManyCaptures(static_cast<int>(planecal::kMaxCaptures) + 1, 1000), 3,
+       "capacity_exceeded", 0},
   };
   const std::string session = TempPath("bad.txt");
   for (const auto& c : cases) {
     Write(session, c.text);
     const ToolRun cal = Tool("calibrate --json " + session);
-    EXPECT_EQ(cal.exit_code, 2) << c.text;
-    const json j = json::parse(cal.out);
-    EXPECT_EQ(j.at("code"), "bad_input") << c.text;
-    EXPECT_NE(j.at("message").get<std::string>().find("line " + std::to_string(c.line)), std::string::npos)
-        << c.text << " -> " << j.at("message");
+    EXPECT_EQ(cal.exit_code, c.exit_code) << c.what;
+    const json j = json::parse(cal.out, nullptr, false);
+    ASSERT_FALSE(j.is_discarded()) << c.what << ": not one JSON object";
+    EXPECT_EQ(j.at("status"), "error") << c.what;
+    EXPECT_EQ(j.at("code"), c.code) << c.what << " -> " << j.at("message");
+    const std::string message = j.at("message").get<std::string>();
+    EXPECT_LT(message.size(), 300u) << c.what;
+    if (c.line > 0) {
+      EXPECT_NE(message.find("line " + std::to_string(c.line) + ":"), std::string::npos) << c.what << " -> " << message;
+    }
   }
+  std::printf("tool: %zu hostile sessions\n", sizeof cases / sizeof cases[0]);
   EXPECT_EQ(Tool("calibrate --json /nonexistent/session.txt").exit_code, 2);
   EXPECT_EQ(Tool("calibrate").exit_code, 2);
   EXPECT_EQ(Tool("simulate --scenario nonesuch").exit_code, 2);
   EXPECT_EQ(Tool("verify --calibration /nonexistent.json " + session).exit_code, 2);
+}
+
+// The capacity session is itself sound: within capacity it calibrates far
+// enough to fail only for lack of rotation, not for its format.
+TEST(Tool, CapacitySessionsAreWellFormed) {
+  const std::string session = TempPath("cap.txt");
+  Write(session, ManyCaptures(static_cast<int>(planecal::kMaxStations), 1));
+  const ToolRun cal = Tool("calibrate --json " + session);
+  EXPECT_EQ(cal.exit_code, 3);
+  EXPECT_NE(json::parse(cal.out).at("code"), "capacity_exceeded");
 }
 
 TEST(Tool, InvalidPointsAndCommentsAreAccepted) {

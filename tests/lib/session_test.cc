@@ -272,7 +272,7 @@ PTEST(Session, NvStoreDoubleHasFlashSemantics) {
   PEXPECT_EQ(store.Read(16, Span<std::uint8_t>(out)), Status::kOk);
   PEXPECT_EQ(out[0], 0xFF);
   PEXPECT_EQ(store.Read(63, Span<std::uint8_t>(out)), Status::kBadInput);
-  store.FailAfterWrites(0);
+  store.TearAfter(0, 1);
   PEXPECT_EQ(store.Program(0, Span<const std::uint8_t>(a)), Status::kDeviceError);
 }
 

@@ -99,7 +99,22 @@ class SimNvStore final : public NvStore {
   SimNvStore(Span<std::uint8_t> memory, std::size_t sector_size) : memory_(memory), sector_size_(sector_size) {
     std::memset(memory_.data(), 0xFF, memory_.size());
   }
-  void FailAfterWrites(std::size_t writes) { fail_countdown_ = writes + 1; }
+
+  // Power fails during the erase or program that comes `operations` calls
+  // from now (0: the next one): an erase clears only its first `bytes`
+  // bytes; a program writes only its first `bytes` bytes, and of the byte
+  // after them only the bits in `partial_bits` (a bit cut mid-programming).
+  // That call returns kDeviceError; later calls work again (the reboot).
+  void TearAfter(std::size_t operations, std::size_t bytes, std::uint8_t partial_bits = 0) {
+    tear_countdown_ = operations + 1;
+    tear_bytes_ = bytes;
+    tear_bits_ = partial_bits;
+  }
+  // Faults of the stored bits themselves, at any time.
+  void FlipBit(std::size_t offset, int bit) { memory_[offset] = static_cast<std::uint8_t>(memory_[offset] ^ (1u << bit)); }
+  void Fill(std::size_t offset, std::size_t count, std::uint8_t value) {
+    std::memset(memory_.data() + offset, value, count);
+  }
   std::size_t writes() const { return writes_; }
 
  private:
@@ -108,10 +123,11 @@ class SimNvStore final : public NvStore {
   bool InRange(std::size_t offset, std::size_t count) const {
     return offset <= memory_.size() && count <= memory_.size() - offset;
   }
-  bool Interrupted() {
+  // Counts a program or erase; true when power fails during this one.
+  bool Torn() {
     ++writes_;
-    if (fail_countdown_ == 0) return false;
-    return --fail_countdown_ == 0;
+    if (tear_countdown_ == 0) return false;
+    return --tear_countdown_ == 0;
   }
   Status DoRead(std::size_t offset, Span<std::uint8_t> out) override {
     if (!InRange(offset, out.size())) return Status::kBadInput;
@@ -120,22 +136,27 @@ class SimNvStore final : public NvStore {
   }
   Status DoErase(std::size_t offset) override {
     if (sector_size_ == 0 || offset % sector_size_ != 0 || !InRange(offset, sector_size_)) return Status::kBadInput;
-    const bool cut = Interrupted();
-    std::memset(memory_.data() + offset, 0xFF, cut ? sector_size_ / 2 : sector_size_);
-    return cut ? Status::kDeviceError : Status::kOk;
+    const bool torn = Torn();
+    std::memset(memory_.data() + offset, 0xFF, torn && tear_bytes_ < sector_size_ ? tear_bytes_ : sector_size_);
+    return torn ? Status::kDeviceError : Status::kOk;
   }
   Status DoProgram(std::size_t offset, Span<const std::uint8_t> data) override {
     if (!InRange(offset, data.size())) return Status::kBadInput;
-    const bool cut = Interrupted();
-    const std::size_t count = cut ? data.size() / 2 : data.size();
+    const bool torn = Torn();
+    const std::size_t count = torn && tear_bytes_ < data.size() ? tear_bytes_ : data.size();
     for (std::size_t i = 0; i < count; ++i) memory_[offset + i] &= data[i];
-    return cut ? Status::kDeviceError : Status::kOk;
+    if (torn && count < data.size()) {
+      memory_[offset + count] &= static_cast<std::uint8_t>(data[count] | static_cast<std::uint8_t>(~tear_bits_));
+    }
+    return torn ? Status::kDeviceError : Status::kOk;
   }
 
   Span<std::uint8_t> memory_;
   std::size_t sector_size_;
   std::size_t writes_ = 0;
-  std::size_t fail_countdown_ = 0;
+  std::size_t tear_countdown_ = 0;
+  std::size_t tear_bytes_ = 0;
+  std::uint8_t tear_bits_ = 0;
 };
 
 }  // namespace planecal::sim

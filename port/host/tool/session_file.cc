@@ -25,6 +25,13 @@ std::vector<std::string_view> Fields(std::string_view line) {
   return fields;
 }
 
+// A field quoted for a message, cut to 32 characters (a line can be megabytes).
+std::string Quoted(std::string_view field) {
+  constexpr std::size_t kShown = 32;
+  if (field.size() <= kShown) return "'" + std::string(field) + "'";
+  return "'" + std::string(field.substr(0, kShown)) + "...' (" + std::to_string(field.size()) + " characters)";
+}
+
 bool ToDouble(std::string_view s, double* out) {
   const char* end = s.data() + s.size();
   const auto r = std::from_chars(s.data(), end, *out);
@@ -49,16 +56,16 @@ class Reader {
 
   bool Finite(std::size_t line, std::string_view field, const char* what, double* value) {
     if (!ToDouble(field, value) || !std::isfinite(*value)) {
-      return Fail(line, std::string(what) + " '" + std::string(field) + "' is not a finite number");
+      return Fail(line, std::string(what) + " " + Quoted(field) + " is not a finite number");
     }
     return true;
   }
 
   bool Time(std::size_t line, std::string_view field, std::int64_t* t) {
     if (!ToInt(field, t) || *t < 0) {
-      return Fail(line, "timestamp '" + std::string(field) + "' is not a non-negative integer of microseconds");
+      return Fail(line, "timestamp " + Quoted(field) + " is not a non-negative integer of microseconds");
     }
-    if (*t < last_t_) return Fail(line, "timestamp " + std::string(field) + " is earlier than the previous record's");
+    if (*t < last_t_) return Fail(line, "timestamp " + Quoted(field) + " is earlier than the previous record's");
     last_t_ = *t;
     return true;
   }
@@ -78,7 +85,7 @@ class Reader {
       std::int64_t id = 0;
       if (f.size() != 2) return Fail(n, "'station' takes one field, the plate placement id");
       if (!ToInt(f[1], &id) || id < 0 || id > 0xFFFFFFFFll) {
-        return Fail(n, "station id '" + std::string(f[1]) + "' is not an integer >= 0");
+        return Fail(n, "station id " + Quoted(f[1]) + " is not an integer >= 0");
       }
       r.kind = Record::Kind::kStation;
       r.station = static_cast<std::uint32_t>(id);
@@ -128,10 +135,11 @@ class Reader {
       std::int64_t count = 0;
       if (f.size() < 3) return Fail(n, "'profile' takes t_us, n and n point pairs");
       if (!Time(n, f[1], &r.t_us)) return false;
-      if (!ToInt(f[2], &count) || count < 0) return Fail(n, "point count '" + std::string(f[2]) + "' is not an integer >= 0");
-      if (f.size() != 3 + 2 * static_cast<std::size_t>(count)) {
+      if (!ToInt(f[2], &count) || count < 0) return Fail(n, "point count " + Quoted(f[2]) + " is not an integer >= 0");
+      const std::size_t coordinates = f.size() - 3;
+      if (coordinates % 2 != 0 || static_cast<std::uint64_t>(count) != coordinates / 2) {
         return Fail(n, "'profile' announces " + std::to_string(count) + " points but has " +
-                           std::to_string(f.size() - 3) + " coordinates");
+                           std::to_string(coordinates) + " coordinates");
       }
       r.kind = Record::Kind::kProfile;
       r.first = out_->points.size();
@@ -140,14 +148,14 @@ class Reader {
         ProfilePoint<double> p;
         // NaN (or infinite) coordinates mark a point without a return.
         if (!ToDouble(f[3 + 2 * i], &p.x) || !ToDouble(f[4 + 2 * i], &p.z)) {
-          return Fail(n, "point " + std::to_string(i + 1) + " ('" + std::string(f[3 + 2 * i]) + " " +
-                             std::string(f[4 + 2 * i]) + "') is not two numbers");
+          return Fail(n, "point " + std::to_string(i + 1) + " (" + Quoted(f[3 + 2 * i]) + " " +
+                             Quoted(f[4 + 2 * i]) + ") is not two numbers");
         }
         out_->points.push_back(p);
       }
       ++out_->profiles;
     } else {
-      return Fail(n, "unknown record '" + std::string(kind) + "'");
+      return Fail(n, "unknown record " + Quoted(kind));
     }
     out_->records.push_back(r);
     return true;
