@@ -40,6 +40,12 @@ add_subdirectory(lib)
 add_subdirectory(port)
 add_subdirectory(hal_sim)
 
+# libFuzzer targets: the "fuzz" preset (clang), run by scripts/fuzz.
+option(PLANECAL_BUILD_FUZZ "Build the libFuzzer targets (clang)" OFF)
+if(PLANECAL_BUILD_FUZZ AND NOT PLANECAL_TARGET_BUILD)
+  add_subdirectory(tests/fuzz)
+endif()
+
 include(CTest)
 if(BUILD_TESTING)
   add_subdirectory(tests)

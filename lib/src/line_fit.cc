@@ -39,8 +39,10 @@ FrameSums<S> AccumulateFrame(const ProfilePoint<S>* points, std::size_t n, S x0,
     const S dist = nx * dx + nz * dz;
     const S u0 = c * dx + s * dz;
     const S v0 = c * dz - s * dx;
-    const bool ok = (std::abs(dx) <= kMax) & (std::abs(dz) <= kMax);
-    const bool in = ok & (std::abs(dist) < band);
+    // Bitwise on purpose: no branch per point.
+    const int ok_bit = static_cast<int>(std::abs(dx) <= kMax) & static_cast<int>(std::abs(dz) <= kMax);
+    const bool ok = ok_bit != 0;
+    const bool in = (ok_bit & static_cast<int>(std::abs(dist) < band)) != 0;
     const S u = in ? u0 : S(0);
     const S v = in ? v0 : S(0);
     valid[lane] += ok ? S(1) : S(0);

@@ -5,8 +5,12 @@ target_link_libraries(planecal_port_host PUBLIC planecal PRIVATE planecal_strict
 # The host tool of docs/session-format.md.
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
-add_executable(planecal_tool tool/planecal_main.cc tool/session_file.cc)
+# The session-file reader is a library of its own so that the fuzz target
+# links exactly what the tool runs.
+add_library(planecal_tool_core STATIC tool/session_file.cc)
+target_include_directories(planecal_tool_core PUBLIC tool)
+target_link_libraries(planecal_tool_core PUBLIC planecal PRIVATE planecal_test_warnings)
+add_executable(planecal_tool tool/planecal_main.cc)
 set_target_properties(planecal_tool PROPERTIES OUTPUT_NAME planecal RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
-target_include_directories(planecal_tool PRIVATE tool)
-target_link_libraries(planecal_tool PRIVATE planecal planecal_sim planecal_port_host nlohmann_json::nlohmann_json
-  CLI11::CLI11 planecal_test_warnings)
+target_link_libraries(planecal_tool PRIVATE planecal_tool_core planecal planecal_sim planecal_port_host
+  nlohmann_json::nlohmann_json CLI11::CLI11 planecal_test_warnings)
