@@ -11,3 +11,7 @@ add_library(planecal STATIC
 target_include_directories(planecal PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(planecal PUBLIC planecal_eigen PRIVATE planecal_strict_warnings)
 target_compile_options(planecal PRIVATE -fno-exceptions -fno-rtti)
+# Per-function stack use and the call graph, for scripts/stack (GCC only).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  target_compile_options(planecal PRIVATE -fstack-usage -fcallgraph-info=su)
+endif()

@@ -47,6 +47,13 @@ else()
   add_test(NAME demo_firmware
     COMMAND ${expect} 0 "^double: error [0-9.]+ deg" ${run} 300 $<TARGET_FILE:planecal_demo>)
 
+  # Worst-case stack of every public entry point from GCC's call graph
+  # (scripts/stack_bound.py, docs/reliability.md), held to a budget.
+  set(PLANECAL_STACK_BUDGET 26624 CACHE STRING "Bytes of stack any public entry point may need")
+  find_package(Python3 REQUIRED COMPONENTS Interpreter)
+  add_test(NAME stack_bound COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/stack_bound.py
+    ${PROJECT_BINARY_DIR} --budget ${PLANECAL_STACK_BUDGET})
+
   # The harness proves each failure mode turns a target test red.
   planecal_target_image(harness_fail harness/fail_image.cc support/target_main.cc)
   add_test(NAME harness_failed_assertion_is_red

@@ -6,8 +6,10 @@
 #include <cstdio>
 #include <new>
 
+#include "planecal/record.h"
 #include "planecal/session.h"
 #include "planecal_sim/cell.h"
+#include "planecal_sim/scripted.h"
 
 #if defined(__arm__)
 #include "planecal_port/cortex_m.h"
@@ -26,6 +28,26 @@ planecal::PendingProfile<float> g_pending_f[32];
 planecal::PendingProfile<double> g_pending_d[32];
 alignas(planecal::Session<float>) unsigned char g_session_f[sizeof(planecal::Session<float>)];
 alignas(planecal::Session<double>) unsigned char g_session_d[sizeof(planecal::Session<double>)];
+std::uint8_t g_flash[1024];  // two 512-byte sectors of simulated flash
+
+// Keeps the calibration as firmware would: a record in the A/B store, read
+// back after a simulated reboot (a new RecordStore over the same flash).
+template <typename S>
+int Store(const char* label, const planecal::Calibration<S>& cal, const planecal::SessionCounts& counts) {
+  using planecal::Status;
+  planecal::sim::SimNvStore flash(planecal::Span<std::uint8_t>(g_flash), 512);
+  planecal::CalibrationRecord record = planecal::MakeRecord(cal, static_cast<std::uint32_t>(counts.used),
+                                                            static_cast<std::uint32_t>(counts.rejected));
+  if (planecal::RecordStore(flash).Save(&record) != Status::kOk) return 1;
+  const planecal::Result<planecal::CalibrationRecord> back = planecal::RecordStore(flash).Load();
+  if (!back.ok() || *back != record) {
+    std::printf("%s: the stored record did not read back\n", label);
+    return 1;
+  }
+  std::printf("%s: record sequence %u saved and read back (%u bytes, CRC-32)\n", label,
+              static_cast<unsigned>(back->sequence), static_cast<unsigned>(planecal::kRecordBytes));
+  return 0;
+}
 
 template <typename S>
 int Calibrate(const char* label, planecal::Session<S>* session, planecal::Span<planecal::ProfilePoint<S>> buffer) {
@@ -66,7 +88,7 @@ int Calibrate(const char* label, planecal::Session<S>* session, planecal::Span<p
     std::printf("%s: error above the demo's bound (0.02 deg / 0.05 mm)\n", label);
     return 1;
   }
-  return 0;
+  return Store(label, cal, session->counts());
 }
 
 }  // namespace
