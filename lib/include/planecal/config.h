@@ -1,31 +1,32 @@
-// Compile-time capacities and tolerances: the one place a firmware sets them.
-//
-// Override any of these with a -D definition on the planecal target (the same
-// value in every translation unit). Running out of a capacity at run time is
-// Status::kCapacityExceeded, never an overflow.
+/// \file
+/// Compile-time capacities and tolerances: the one place a firmware sets them.
+///
+/// Override any of these with a -D definition on the planecal target (the same
+/// value in every translation unit). Running out of a capacity at run time is
+/// Status::kCapacityExceeded, never an overflow.
 #pragma once
 
 #include <cstddef>
 
 #ifndef PLANECAL_MAX_CAPTURES
-#define PLANECAL_MAX_CAPTURES 256  // captures (one flange pose at one station)
+#define PLANECAL_MAX_CAPTURES 256  ///< captures (one flange pose at one station)
 #endif
 #ifndef PLANECAL_MAX_STATIONS
-#define PLANECAL_MAX_STATIONS 16  // plate placements
+#define PLANECAL_MAX_STATIONS 16  ///< plate placements
 #endif
 #ifndef PLANECAL_MAX_DH_JOINTS
-#define PLANECAL_MAX_DH_JOINTS 7  // joints of a DH pose feed (contract: at most 7)
+#define PLANECAL_MAX_DH_JOINTS 7  ///< joints of a DH pose feed (contract: at most 7)
 #endif
 #ifndef PLANECAL_MAX_PROFILE_POINTS
-#define PLANECAL_MAX_PROFILE_POINTS 4096  // points in one profile
+#define PLANECAL_MAX_PROFILE_POINTS 4096  ///< points in one profile
 #endif
 
 namespace planecal {
 
-inline constexpr std::size_t kMaxCaptures = PLANECAL_MAX_CAPTURES;
-inline constexpr std::size_t kMaxStations = PLANECAL_MAX_STATIONS;
-inline constexpr std::size_t kMaxDhJoints = PLANECAL_MAX_DH_JOINTS;
-inline constexpr std::size_t kMaxProfilePoints = PLANECAL_MAX_PROFILE_POINTS;
+inline constexpr std::size_t kMaxCaptures = PLANECAL_MAX_CAPTURES;            ///< see PLANECAL_MAX_CAPTURES
+inline constexpr std::size_t kMaxStations = PLANECAL_MAX_STATIONS;            ///< see PLANECAL_MAX_STATIONS
+inline constexpr std::size_t kMaxDhJoints = PLANECAL_MAX_DH_JOINTS;           ///< see PLANECAL_MAX_DH_JOINTS
+inline constexpr std::size_t kMaxProfilePoints = PLANECAL_MAX_PROFILE_POINTS;  ///< see PLANECAL_MAX_PROFILE_POINTS
 
 static_assert(kMaxCaptures >= 6 && kMaxCaptures <= 65535,
               "PLANECAL_MAX_CAPTURES must be in [6, 65535]: a calibration needs at least six captures");
@@ -40,15 +41,15 @@ static_assert(kMaxProfilePoints >= 8 && kMaxProfilePoints <= 65535,
 // Robust line fit: points drawn from a profile for the consensus search, and
 // the number of line hypotheses tried. The work is bounded by their product.
 #ifndef PLANECAL_ROBUST_SUBSAMPLE
-#define PLANECAL_ROBUST_SUBSAMPLE 128
+#define PLANECAL_ROBUST_SUBSAMPLE 128  ///< points of a profile the consensus search draws
 #endif
 #ifndef PLANECAL_ROBUST_HYPOTHESES
-#define PLANECAL_ROBUST_HYPOTHESES 32
+#define PLANECAL_ROBUST_HYPOTHESES 32  ///< line hypotheses the consensus search tries
 #endif
 
 namespace planecal {
-inline constexpr std::size_t kRobustSubsample = PLANECAL_ROBUST_SUBSAMPLE;
-inline constexpr std::size_t kRobustHypotheses = PLANECAL_ROBUST_HYPOTHESES;
+inline constexpr std::size_t kRobustSubsample = PLANECAL_ROBUST_SUBSAMPLE;    ///< see PLANECAL_ROBUST_SUBSAMPLE
+inline constexpr std::size_t kRobustHypotheses = PLANECAL_ROBUST_HYPOTHESES;  ///< see PLANECAL_ROBUST_HYPOTHESES
 static_assert(kRobustSubsample >= 16 && kRobustSubsample <= 1024, "PLANECAL_ROBUST_SUBSAMPLE must be in [16, 1024]");
 static_assert(kRobustHypotheses >= 4 && kRobustHypotheses <= 1024, "PLANECAL_ROBUST_HYPOTHESES must be in [4, 1024]");
 }  // namespace planecal

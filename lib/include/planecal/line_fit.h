@@ -1,9 +1,10 @@
-// Streaming, robust total-least-squares fitting of one laser line.
-//
-// A profile is a span of (x, z) points in the sensor's laser plane, in caller
-// memory; nothing here copies it or allocates. Moments are kept centred and
-// expressed in a frame aligned with the line, so that float keeps the
-// micrometre digits: raw sums of x^2 at 150 mm range would lose them.
+/// \file
+/// Streaming, robust total-least-squares fitting of one laser line.
+///
+/// A profile is a span of (x, z) points in the sensor's laser plane, in caller
+/// memory; nothing here copies it or allocates. Moments are kept centred and
+/// expressed in a frame aligned with the line, so that float keeps the
+/// micrometre digits: raw sums of x^2 at 150 mm range would lose them.
 #pragma once
 
 #include <cstddef>
@@ -15,53 +16,53 @@
 
 namespace planecal {
 
-// One profile point in the sensor frame (mm). A point without a return is
-// NaN (any non-finite coordinate marks it invalid).
+/// One profile point in the sensor frame (mm). A point without a return is
+/// NaN (any non-finite coordinate marks it invalid).
 template <typename S>
 struct ProfilePoint {
-  S x;
-  S z;
+  S x;  ///< along the laser line, mm
+  S z;  ///< range, mm
 };
 
-// A line normal . (x, z) + offset = 0 with a unit normal. Sign convention:
-// normal.z > 0 (the range axis), so a line and its fit compare directly.
+/// A line normal . (x, z) + offset = 0 with a unit normal. Sign convention:
+/// normal.z > 0 (the range axis), so a line and its fit compare directly.
 template <typename S>
 struct Line {
-  Vec2<S> normal = Vec2<S>(S(0), S(1));
-  S offset = S(0);
+  Vec2<S> normal = Vec2<S>(S(0), S(1));  ///< unit, normal.y() (z) > 0
+  S offset = S(0);                       ///< mm
 
-  // Signed distance of (x, z) from the line, mm.
+  /// Signed distance of (x, z) from the line, mm.
   S Distance(S x, S z) const { return normal.x() * x + normal.y() * z + offset; }
 };
 
-// Count, mean and centred scatter of a point set. The scatter is held in a
-// frame (u along axis(), v along its left normal) that the caller may align
-// with the line: then the small residual scatter is not a difference of
-// large numbers. Two accumulators merge exactly (to rounding).
+/// Count, mean and centred scatter of a point set. The scatter is held in a
+/// frame (u along axis(), v along its left normal) that the caller may align
+/// with the line: then the small residual scatter is not a difference of
+/// large numbers. Two accumulators merge exactly (to rounding).
 template <typename S>
 class Moments {
  public:
-  Moments() = default;
-  // An empty accumulator whose frame has the unit direction axis.
+  Moments() = default;  ///< empty, frame along x
+  /// An empty accumulator whose frame has the unit direction axis.
   explicit Moments(const Vec2<S>& axis) : axis_(axis) {}
-  // Builds moments from their parts (frame scatter about the mean).
+  /// Builds moments from their parts (frame scatter about the mean).
   static Moments FromParts(std::size_t count, const Vec2<S>& mean, const Vec2<S>& axis,
                            const Mat2<S>& frame_scatter);
 
-  // Adds one point (Welford's update). The caller skips invalid points.
+  /// Adds one point (Welford's update). The caller skips invalid points.
   void Add(S x, S z);
-  // Adds the finite points of a chunk; returns how many were skipped as
-  // non-finite.
+  /// Adds the finite points of a chunk; returns how many were skipped as
+  /// non-finite.
   std::size_t AddPoints(Span<const ProfilePoint<S>> points);
-  // Adds another accumulator's points (any frame) to this one.
+  /// Adds another accumulator's points (any frame) to this one.
   void Merge(const Moments& other);
 
-  std::size_t count() const { return count_; }
-  const Vec2<S>& mean() const { return mean_; }
-  const Vec2<S>& axis() const { return axis_; }
-  // Centred scatter in the (u, v) frame of axis().
+  std::size_t count() const { return count_; }  ///< points added
+  const Vec2<S>& mean() const { return mean_; }  ///< their mean (x, z), mm
+  const Vec2<S>& axis() const { return axis_; }  ///< the unit direction u of the scatter's frame
+  /// Centred scatter in the (u, v) frame of axis().
   const Mat2<S>& frame_scatter() const { return scatter_; }
-  // Centred scatter in the sensor (x, z) frame: sum of (p - mean)(p - mean)^T.
+  /// Centred scatter in the sensor (x, z) frame: sum of (p - mean)(p - mean)^T.
   Mat2<S> Scatter() const;
 
  private:
@@ -71,36 +72,37 @@ class Moments {
   Mat2<S> scatter_ = Mat2<S>::Zero();
 };
 
-// The total-least-squares line of a point set and its residual statistics.
+/// The total-least-squares line of a point set and its residual statistics.
 template <typename S>
 struct LineEstimate {
-  Line<S> line;
-  S residual_variance = S(0);  // smallest scatter eigenvalue / count, mm^2
+  Line<S> line;                ///< the fitted line
+  S residual_variance = S(0);  ///< smallest scatter eigenvalue / count, mm^2
 };
 
-// Fits the TLS line to moments. Returns kTooFewPoints for fewer than two
-// points or points that are all the same; kBadInput for a line within about
-// 6 degrees of the range (z) axis (collinear along z: the plate would be
-// edge-on to the sensor and the line's z-intercept undefined).
+/// Fits the TLS line to moments. Returns kTooFewPoints for fewer than two
+/// points or points that are all the same; kBadInput for a line within about
+/// 6 degrees of the range (z) axis (collinear along z: the plate would be
+/// edge-on to the sensor and the line's z-intercept undefined).
 template <typename S>
 Result<LineEstimate<S>> FitLine(const Moments<S>& moments);
 
-// Settings of the robust fit.
+/// Settings of the robust fit.
 template <typename S>
 struct RobustFitConfig {
-  S band_sigmas = S(3);              // inliers lie within this many robust sigmas
-  S min_band = S(1e-3);              // smallest inlier half-width, mm
-  S max_band = S(2);                 // largest: no plate line is noisier than this, mm
-  std::size_t min_inliers = 10;      // fewer inliers than this: kTooFewInliers
-  S min_inlier_fraction = S(0.5);    // of the valid points; below: kTooFewInliers
+  S band_sigmas = S(3);              ///< inliers lie within this many robust sigmas
+  S min_band = S(1e-3);              ///< smallest inlier half-width, mm
+  S max_band = S(2);                 ///< largest: no plate line is noisier than this, mm
+  std::size_t min_inliers = 10;      ///< fewer inliers than this: kTooFewInliers
+  S min_inlier_fraction = S(0.5);    ///< of the valid points; below: kTooFewInliers
 };
 
-// Counts of one pass over a profile or chunk.
+/// Counts of one pass over a profile or chunk.
 struct PointCounts {
-  std::size_t valid = 0;    // finite points
-  std::size_t invalid = 0;  // non-finite points, skipped
-  std::size_t inliers = 0;  // valid points inside the band
+  std::size_t valid = 0;    ///< finite points
+  std::size_t invalid = 0;  ///< non-finite points, skipped
+  std::size_t inliers = 0;  ///< valid points inside the band
 
+  /// Adds other's counts field by field.
   PointCounts& operator+=(const PointCounts& other) {
     valid += other.valid;
     invalid += other.invalid;
@@ -109,64 +111,66 @@ struct PointCounts {
   }
 };
 
-// The result of fitting one profile (or one capture) robustly.
+/// The result of fitting one profile (or one capture) robustly.
 template <typename S>
 struct LineFit {
-  Line<S> line;
-  Moments<S> moments;   // of the inliers, in a frame aligned with the line
-  S sigma = S(0);       // noise estimate of the inliers (truncation corrected), mm
-  S band = S(0);        // inlier half-width that was used, mm
-  Line<S> gate;         // the line the inliers were selected against (within band)
-  PointCounts counts;
+  Line<S> line;         ///< the refit of the inliers
+  Moments<S> moments;   ///< of the inliers, in a frame aligned with the line
+  S sigma = S(0);       ///< noise estimate of the inliers (truncation corrected), mm
+  S band = S(0);        ///< inlier half-width that was used, mm
+  Line<S> gate;         ///< the line the inliers were selected against (within band)
+  PointCounts counts;   ///< valid, invalid and inlier points
 };
 
-// One pass: adds the valid points within band of line to *inliers (whose
-// frame should be aligned with line), and counts. anchor is any point near
-// the data; it keeps the sums small.
+/// One pass: adds the valid points within band of line to *inliers (whose
+/// frame should be aligned with line), and counts. anchor is any point near
+/// the data; it keeps the sums small.
 template <typename S>
 PointCounts GateIntoMoments(Span<const ProfilePoint<S>> points, const Line<S>& line, const Vec2<S>& anchor,
                             S band, Moments<S>* inliers);
 
-// Robust fit of a whole profile: a bounded consensus search (least median of
-// squares over kRobustHypotheses point pairs from a kRobustSubsample-point
-// subsample), then one pass over all points that keeps those within
-// band_sigmas robust sigmas and refits them. Deterministic; no copy of the
-// profile. Returns kTooFewPoints when fewer than two valid points or all the
-// same; kBadInput for a line along the range axis; kTooFewInliers when the
-// inliers are fewer than min_inliers or min_inlier_fraction of the valid
-// points.
+/// Robust fit of a whole profile: a bounded consensus search (least median of
+/// squares over kRobustHypotheses point pairs from a kRobustSubsample-point
+/// subsample), then one pass over all points that keeps those within
+/// band_sigmas robust sigmas and refits them. Deterministic; no copy of the
+/// profile. Returns kTooFewPoints when fewer than two valid points or all the
+/// same; kBadInput for a line along the range axis; kTooFewInliers when the
+/// inliers are fewer than min_inliers or min_inlier_fraction of the valid
+/// points.
 template <typename S>
 Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points,
                                  const RobustFitConfig<S>& config = RobustFitConfig<S>());
 
-// The line of one capture, built from several profiles, each whole or in
-// chunks, in O(1) memory. The first chunk is fitted robustly and must hold
-// enough of the line; every later chunk is gated in one pass against the
-// capture's current line. A later profile is merged at EndProfile only when
-// enough of its points lie on the line, so a profile that hit something else
-// does not pollute the capture.
+/// The line of one capture, built from several profiles, each whole or in
+/// chunks, in O(1) memory. The first chunk is fitted robustly and must hold
+/// enough of the line; every later chunk is gated in one pass against the
+/// capture's current line. A later profile is merged at EndProfile only when
+/// enough of its points lie on the line, so a profile that hit something else
+/// does not pollute the capture.
 template <typename S>
 class CaptureLine {
  public:
+  /// An empty capture fitted with config.
   explicit CaptureLine(const RobustFitConfig<S>& config = RobustFitConfig<S>()) : config_(config) {}
 
-  // Adds a whole profile: AddChunk then EndProfile.
+  /// Adds a whole profile: AddChunk then EndProfile.
   Status AddProfile(Span<const ProfilePoint<S>> points);
-  // Adds a chunk of the current profile. Before the capture has a line it
-  // returns FitLineRobust's statuses (and keeps nothing on failure);
-  // afterwards it returns kOk.
+  /// Adds a chunk of the current profile. Before the capture has a line it
+  /// returns FitLineRobust's statuses (and keeps nothing on failure);
+  /// afterwards it returns kOk.
   Status AddChunk(Span<const ProfilePoint<S>> points);
-  // Ends the current profile. Returns kTooFewInliers when fewer than
-  // min_inliers or min_inlier_fraction of its valid points are on the line:
-  // the profile is then dropped (the first profile: the capture starts
-  // over). kOk otherwise, also for a profile with no valid point.
+  /// Ends the current profile. Returns kTooFewInliers when fewer than
+  /// min_inliers or min_inlier_fraction of its valid points are on the line:
+  /// the profile is then dropped (the first profile: the capture starts
+  /// over). kOk otherwise, also for a profile with no valid point.
   Status EndProfile();
 
-  bool has_line() const { return has_fit_; }
-  // The capture's fit over its accepted profiles; meaningful once has_line().
+  bool has_line() const { return has_fit_; }  ///< a first profile has been accepted
+  /// The capture's fit over its accepted profiles; meaningful once has_line().
   const LineFit<S>& fit() const { return fit_; }
-  std::size_t accepted_profiles() const { return accepted_profiles_; }
-  std::size_t rejected_profiles() const { return rejected_profiles_; }
+  std::size_t accepted_profiles() const { return accepted_profiles_; }  ///< merged into the fit
+  std::size_t rejected_profiles() const { return rejected_profiles_; }  ///< dropped by EndProfile
+  /// Starts a new capture (keeps the configuration).
   void Reset();
 
  private:
@@ -174,7 +178,7 @@ class CaptureLine {
 
   RobustFitConfig<S> config_;
   LineFit<S> fit_;
-  Moments<S> pending_;       // chunks of the current profile, not yet merged
+  Moments<S> pending_;       ///< chunks of the current profile, not yet merged
   PointCounts profile_counts_;
   bool has_fit_ = false;
   bool in_first_profile_ = false;
