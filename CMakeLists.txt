@@ -15,6 +15,29 @@ else()
 endif()
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+
+# The compile-time configuration a firmware sets (lib/include/planecal/
+# config.h says what each means and checks its range with static_assert).
+# They are public compile definitions of planecal, so every translation unit
+# that includes planecal's headers, here or in an installed consumer, sees
+# the values the library was built with.
+set(PLANECAL_MAX_CAPTURES 256 CACHE STRING "Captures an engine holds")
+set(PLANECAL_MAX_STATIONS 16 CACHE STRING "Plate placements an engine holds")
+set(PLANECAL_MAX_DH_JOINTS 7 CACHE STRING "Joints of a DH pose feed")
+set(PLANECAL_MAX_PROFILE_POINTS 4096 CACHE STRING "Points in one profile")
+set(PLANECAL_POSE_HISTORY 16 CACHE STRING "Pose samples a session keeps for late profiles")
+set(PLANECAL_ROBUST_SUBSAMPLE 128 CACHE STRING "Points the robust line fit's consensus search draws")
+set(PLANECAL_ROBUST_HYPOTHESES 32 CACHE STRING "Line hypotheses the robust fit tries")
+set(PLANECAL_CONFIG_DEFINITIONS
+  PLANECAL_MAX_CAPTURES=${PLANECAL_MAX_CAPTURES}
+  PLANECAL_MAX_STATIONS=${PLANECAL_MAX_STATIONS}
+  PLANECAL_MAX_DH_JOINTS=${PLANECAL_MAX_DH_JOINTS}
+  PLANECAL_MAX_PROFILE_POINTS=${PLANECAL_MAX_PROFILE_POINTS}
+  PLANECAL_POSE_HISTORY=${PLANECAL_POSE_HISTORY}
+  PLANECAL_ROBUST_SUBSAMPLE=${PLANECAL_ROBUST_SUBSAMPLE}
+  PLANECAL_ROBUST_HYPOTHESES=${PLANECAL_ROBUST_HYPOTHESES})
 
 # Every EIGEN_* setting lives here, once, so that all translation units agree
 # on the layout of fixed-size types.
@@ -45,6 +68,17 @@ option(PLANECAL_BUILD_FUZZ "Build the libFuzzer targets (clang)" OFF)
 if(PLANECAL_BUILD_FUZZ AND NOT PLANECAL_TARGET_BUILD)
   add_subdirectory(tests/fuzz)
 endif()
+
+# find_package(planecal CONFIG): the targets of lib/, port/ and hal_sim/
+# under the planecal:: namespace, with Eigen found by the config file.
+configure_package_config_file(cmake/planecal-config.cmake.in
+  ${PROJECT_BINARY_DIR}/planecal-config.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/planecal)
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/planecal-config-version.cmake
+  COMPATIBILITY SameMinorVersion)
+install(EXPORT planecal-targets NAMESPACE planecal:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/planecal)
+install(FILES ${PROJECT_BINARY_DIR}/planecal-config.cmake ${PROJECT_BINARY_DIR}/planecal-config-version.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/planecal)
 
 include(CTest)
 if(BUILD_TESTING)

@@ -5,5 +5,11 @@ add_library(planecal_sim STATIC
   src/profile_sim.cc
   src/scene.cc
   src/cell.cc)
-target_include_directories(planecal_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(planecal_sim PUBLIC planecal PRIVATE planecal_test_warnings)
+add_library(planecal::sim ALIAS planecal_sim)
+set_target_properties(planecal_sim PROPERTIES EXPORT_NAME sim)
+target_include_directories(planecal_sim PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(planecal_sim PUBLIC planecal PRIVATE $<BUILD_INTERFACE:planecal_test_warnings>)
+install(TARGETS planecal_sim EXPORT planecal-targets)
+install(DIRECTORY include/planecal_sim DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})

@@ -8,8 +8,17 @@ add_library(planecal STATIC
   src/session.cc
   src/record.cc
   src/c_api.cc)
-target_include_directories(planecal PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(planecal PUBLIC planecal_eigen PRIVATE planecal_strict_warnings)
+add_library(planecal::planecal ALIAS planecal)
+configure_file(version.h.in ${PROJECT_BINARY_DIR}/include/planecal/version.h @ONLY)
+target_include_directories(planecal PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<BUILD_INTERFACE:${PROJECT_BINARY_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_compile_definitions(planecal PUBLIC ${PLANECAL_CONFIG_DEFINITIONS})
+target_link_libraries(planecal PUBLIC planecal_eigen PRIVATE $<BUILD_INTERFACE:planecal_strict_warnings>)
+install(TARGETS planecal planecal_eigen EXPORT planecal-targets)
+install(DIRECTORY include/planecal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(FILES ${PROJECT_BINARY_DIR}/include/planecal/version.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/planecal)
 target_compile_options(planecal PRIVATE -fno-exceptions -fno-rtti)
 # Per-function stack use and the call graph, for scripts/stack (GCC only).
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")

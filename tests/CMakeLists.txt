@@ -79,6 +79,46 @@ else()
   set_tests_properties(harness_heap_check_catches_malloc PROPERTIES WILL_FAIL TRUE)
 endif()
 
+# The consumer test (tests/consumer): this build installed into a prefix, a
+# separate project built against the package (and, on the host, against the
+# vendored source) and run; under QEMU for the Cortex-M builds. Not in the
+# sanitizer build: the consumer would need the same instrumentation flags.
+if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
+  set(consumer ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.sh)
+  if(PLANECAL_TARGET_BUILD)
+    add_test(NAME consumer_package COMMAND ${consumer} ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/consumer
+      ${CMAKE_TOOLCHAIN_FILE} ${PLANECAL_QEMU_RUNNER} ${PLANECAL_QEMU_MACHINE} ${PLANECAL_TARGET_CPU})
+  else()
+    add_test(NAME consumer_package COMMAND ${consumer} ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/consumer)
+  endif()
+  set_tests_properties(consumer_package PROPERTIES TIMEOUT 600)
+endif()
+
+# An impossible configuration does not compile: each case must stop at the
+# static_assert that names it (and the defaults must compile).
+set(config_cases
+  "captures_below_six|-DPLANECAL_MAX_CAPTURES=3|PLANECAL_MAX_CAPTURES must be in"
+  "captures_above_65535|-DPLANECAL_MAX_CAPTURES=70000|PLANECAL_MAX_CAPTURES must be in"
+  "no_stations|-DPLANECAL_MAX_STATIONS=0|PLANECAL_MAX_STATIONS must be in"
+  "stations_beyond_captures|-DPLANECAL_MAX_CAPTURES=8 -DPLANECAL_MAX_STATIONS=9|cannot exceed PLANECAL_MAX_CAPTURES"
+  "eight_dh_joints|-DPLANECAL_MAX_DH_JOINTS=8|PLANECAL_MAX_DH_JOINTS must be in"
+  "tiny_profiles|-DPLANECAL_MAX_PROFILE_POINTS=4|PLANECAL_MAX_PROFILE_POINTS must be in"
+  "tiny_subsample|-DPLANECAL_ROBUST_SUBSAMPLE=8|PLANECAL_ROBUST_SUBSAMPLE must be in"
+  "one_pose_in_history|-DPLANECAL_POSE_HISTORY=1|PLANECAL_POSE_HISTORY must be in")
+foreach(c IN LISTS config_cases)
+  string(REPLACE "|" ";" parts "${c}")
+  list(GET parts 0 name)
+  list(GET parts 1 defines)
+  list(GET parts 2 message)
+  separate_arguments(defines)
+  add_test(NAME config_rejects_${name} COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only
+    -I${PROJECT_SOURCE_DIR}/lib/include -isystem ${EIGEN3_INCLUDE_DIR} ${defines}
+    ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
+  set_tests_properties(config_rejects_${name} PROPERTIES PASS_REGULAR_EXPRESSION "${message}")
+endforeach()
+add_test(NAME config_defaults_compile COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only
+  -I${PROJECT_SOURCE_DIR}/lib/include -isystem ${EIGEN3_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
+
 option(PLANECAL_BUILD_BENCH "Build the Google Benchmark programs" OFF)
 if(PLANECAL_BUILD_BENCH AND NOT PLANECAL_TARGET_BUILD)
   add_subdirectory(bench)

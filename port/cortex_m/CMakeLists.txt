@@ -5,16 +5,32 @@ set(PLANECAL_QEMU_RUNNER ${CMAKE_CURRENT_SOURCE_DIR}/run_qemu.sh CACHE INTERNAL 
 
 # Start-up without stdio: reset, vectors, faults, exit, assert backend.
 add_library(planecal_port_cortex_m STATIC reset.c startup.cc semihost.cc)
-target_include_directories(planecal_port_cortex_m PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(planecal_port_cortex_m PUBLIC planecal PRIVATE planecal_strict_warnings)
-target_link_options(planecal_port_cortex_m INTERFACE
-  -nostartfiles -T${PLANECAL_LINKER_SCRIPT} -Wl,-Map=$<TARGET_PROPERTY:NAME>.map)
+add_library(planecal::port_cortex_m ALIAS planecal_port_cortex_m)
+set_target_properties(planecal_port_cortex_m PROPERTIES EXPORT_NAME port_cortex_m)
+target_include_directories(planecal_port_cortex_m PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(planecal_port_cortex_m PUBLIC planecal PRIVATE $<BUILD_INTERFACE:planecal_strict_warnings>)
+# The mps2 linker script: from the source tree here, from the package
+# (share/planecal) once installed.
+target_link_options(planecal_port_cortex_m INTERFACE -nostartfiles
+  $<BUILD_INTERFACE:-T${PLANECAL_LINKER_SCRIPT}>
+  $<INSTALL_INTERFACE:-T${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_DATADIR}/planecal/mps2.ld>
+  -Wl,-Map=$<TARGET_PROPERTY:NAME>.map)
+install(TARGETS planecal_port_cortex_m EXPORT planecal-targets)
+install(DIRECTORY include/planecal_port DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(FILES mps2.ld DESTINATION ${CMAKE_INSTALL_DATADIR}/planecal)
+install(PROGRAMS run_qemu.sh DESTINATION ${CMAKE_INSTALL_DATADIR}/planecal)
 
 # printf to the host through newlib's semihosting library (rdimon). Only
 # test and demo images link it: newlib's stdio allocates. An object library,
 # so its strong hooks replace the weak defaults of the start-up.
 add_library(planecal_port_cortex_m_stdio OBJECT stdio_rdimon.cc)
-target_link_libraries(planecal_port_cortex_m_stdio PUBLIC planecal_port_cortex_m PRIVATE planecal_strict_warnings)
+add_library(planecal::port_cortex_m_stdio ALIAS planecal_port_cortex_m_stdio)
+set_target_properties(planecal_port_cortex_m_stdio PROPERTIES EXPORT_NAME port_cortex_m_stdio)
+target_link_libraries(planecal_port_cortex_m_stdio PUBLIC planecal_port_cortex_m
+  PRIVATE $<BUILD_INTERFACE:planecal_strict_warnings>)
+install(TARGETS planecal_port_cortex_m_stdio EXPORT planecal-targets)
 target_link_options(planecal_port_cortex_m_stdio INTERFACE --specs=rdimon.specs)
 
 # The heap guard: every object of lib/ (whole archive, no section garbage

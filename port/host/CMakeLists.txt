@@ -1,6 +1,9 @@
 # Host port: the assert backend for programs that run on the build machine.
 add_library(planecal_port_host STATIC assert_host.cc)
-target_link_libraries(planecal_port_host PUBLIC planecal PRIVATE planecal_strict_warnings)
+add_library(planecal::port_host ALIAS planecal_port_host)
+set_target_properties(planecal_port_host PROPERTIES EXPORT_NAME port_host)
+target_link_libraries(planecal_port_host PUBLIC planecal PRIVATE $<BUILD_INTERFACE:planecal_strict_warnings>)
+install(TARGETS planecal_port_host EXPORT planecal-targets)
 
 # The host tool of docs/session-format.md.
 find_package(nlohmann_json 3 REQUIRED)
@@ -12,5 +15,6 @@ target_include_directories(planecal_tool_core PUBLIC tool)
 target_link_libraries(planecal_tool_core PUBLIC planecal PRIVATE planecal_test_warnings)
 add_executable(planecal_tool tool/planecal_main.cc)
 set_target_properties(planecal_tool PROPERTIES OUTPUT_NAME planecal RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+install(TARGETS planecal_tool)
 target_link_libraries(planecal_tool PRIVATE planecal_tool_core planecal planecal_sim planecal_port_host
   nlohmann_json::nlohmann_json CLI11::CLI11 planecal_test_warnings)

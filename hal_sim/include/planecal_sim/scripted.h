@@ -91,9 +91,8 @@ class ManualClock final : public Clock {
 };
 
 // NOR flash in caller RAM: erase sets a sector to 0xFF, programming ANDs
-// bits in (it can only clear them), as real flash does. fail_after_writes
-// makes the n-th erase or program from now fail with kDeviceError after
-// writing half of its bytes (a power cut in the middle of a write).
+// bits in (it can only clear them), as real flash does; faults are injected
+// on request (TearAfter, FlipBit, Fill).
 class SimNvStore final : public NvStore {
  public:
   SimNvStore(Span<std::uint8_t> memory, std::size_t sector_size) : memory_(memory), sector_size_(sector_size) {
