@@ -15,7 +15,7 @@ target_link_libraries(planecal_port_cortex_m PUBLIC planecal PRIVATE $<BUILD_INT
 # (share/planecal) once installed.
 target_link_options(planecal_port_cortex_m INTERFACE -nostartfiles
   $<BUILD_INTERFACE:-T${PLANECAL_LINKER_SCRIPT}>
-  $<INSTALL_INTERFACE:-T${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_DATADIR}/planecal/mps2.ld>
+  $<INSTALL_INTERFACE:-T$<INSTALL_PREFIX>/${CMAKE_INSTALL_DATADIR}/planecal/mps2.ld>
   -Wl,-Map=$<TARGET_PROPERTY:NAME>.map)
 install(TARGETS planecal_port_cortex_m EXPORT planecal-targets)
 install(DIRECTORY include/planecal_port DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
@@ -45,3 +45,12 @@ target_link_libraries(heap_guard PRIVATE planecal_port_cortex_m planecal_strict_
 target_link_options(heap_guard PRIVATE --specs=nano.specs --specs=nosys.specs -Wl,--no-gc-sections
   ${PLANECAL_HEAP_WRAP_FLAGS})
 set_target_properties(heap_guard PROPERTIES SUFFIX .elf)
+
+# Footprint images (scripts/footprint): a float firmware's use of the library
+# and the empty baseline it is measured against. Built, never run.
+foreach(image footprint_main footprint_empty)
+  add_executable(${image} ${image}.cc)
+  target_link_libraries(${image} PRIVATE planecal_port_cortex_m planecal_strict_warnings)
+  target_link_options(${image} PRIVATE --specs=nano.specs --specs=nosys.specs)
+  set_target_properties(${image} PROPERTIES SUFFIX .elf)
+endforeach()

@@ -1,0 +1,2 @@
+// The baseline of the footprint image: start-up and nothing else.
+int main() { return 0; }
