@@ -30,7 +30,8 @@ add_library(planecal::port_cortex_m_stdio ALIAS planecal_port_cortex_m_stdio)
 set_target_properties(planecal_port_cortex_m_stdio PROPERTIES EXPORT_NAME port_cortex_m_stdio)
 target_link_libraries(planecal_port_cortex_m_stdio PUBLIC planecal_port_cortex_m
   PRIVATE $<BUILD_INTERFACE:planecal_strict_warnings>)
-install(TARGETS planecal_port_cortex_m_stdio EXPORT planecal-targets)
+install(TARGETS planecal_port_cortex_m_stdio EXPORT planecal-targets
+  OBJECTS DESTINATION ${CMAKE_INSTALL_LIBDIR}/planecal-objects)
 target_link_options(planecal_port_cortex_m_stdio INTERFACE --specs=rdimon.specs)
 
 # The heap guard: every object of lib/ (whole archive, no section garbage

@@ -6,6 +6,12 @@
 # Usage: run.sh PLANECAL_BUILD_DIR WORK_DIR [TOOLCHAIN_FILE QEMU_RUNNER MACHINE CPU]
 set -eu
 build=$1 work=$2
+# Runs the consumer; passes only with its report line and exit status 0.
+run() {
+  out=$("$@") || { printf '%s\n' "$out"; echo "consumer: exit status $?" >&2; exit 1; }
+  printf '%s\n' "$out"
+  printf '%s\n' "$out" | grep -q '^consumer: planecal .* record stored$' || { echo "consumer: no report" >&2; exit 1; }
+}
 toolchain=${3:-}
 here=$(cd "$(dirname "$0")" && pwd)
 source_dir=$(cd "$here/../.." && pwd)
@@ -16,12 +22,12 @@ if [ -n "$toolchain" ]; then
   cmake -S "$here" -B "$work/package" -G Ninja -DCMAKE_BUILD_TYPE=MinSizeRel \
     -DCMAKE_TOOLCHAIN_FILE="$toolchain" -DCMAKE_PREFIX_PATH="$work/prefix"
   cmake --build "$work/package"
-  "$runner" "$machine" "$cpu" 120 "$work/package/consumer.elf"
+  run "$runner" "$machine" "$cpu" 120 "$work/package/consumer.elf"
 else
   cmake -S "$here" -B "$work/package" -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$work/prefix"
   cmake --build "$work/package"
-  "$work/package/consumer"
+  run "$work/package/consumer"
   cmake -S "$here" -B "$work/vendored" -G Ninja -DCMAKE_BUILD_TYPE=Release -DPLANECAL_SOURCE_DIR="$source_dir"
   cmake --build "$work/vendored" --target consumer
-  "$work/vendored/consumer"
+  run "$work/vendored/consumer"
 fi
