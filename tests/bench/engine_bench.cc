@@ -3,6 +3,7 @@
 // refinement alone, from the same captures.
 #include <benchmark/benchmark.h>
 
+#include <map>
 #include <memory>
 
 #include "planecal/engine.h"
@@ -72,7 +73,51 @@ void BM_Refine(benchmark::State& state) {
   state.counters["lm_iterations"] = static_cast<double>(iterations);
 }
 
+// Scaling in the number of captures: a fixed plate seen from N/5
+// orientations, five translations each (one 800-point profile a capture),
+// refined from its closed form. The engine holds the captures in its own
+// fixed storage: sizeof(Capture) bytes each, whatever N is; the benchmark
+// build raises PLANECAL_MAX_CAPTURES to 1024 for this.
+void BM_RefineCaptures(benchmark::State& state) {
+  const std::size_t n = static_cast<std::size_t>(state.range(0));
+  static std::map<std::size_t, std::unique_ptr<Fixture>> cache;
+  std::unique_ptr<Fixture>& f = cache[n];
+  if (!f) {
+    f = std::make_unique<Fixture>();
+    planecal::sim::Rng rng(9);
+    if (n > planecal::kMaxCaptures ||
+        planecal::sim::MakeFixedPlateScene(rng, (n + 4) / 5, &f->scene) != Status::kOk) {
+      state.SkipWithError("capacity: build with PLANECAL_MAX_CAPTURES >= 1024");
+      return;
+    }
+    f->scene.capture_count = n;
+    planecal::sim::SensorNoise noise;
+    static planecal::ProfilePoint<double> buf[800];
+    f->ok = planecal::sim::FeedScene<double>(f->scene, noise, 1, rng, planecal::Span<planecal::ProfilePoint<double>>(buf, 800),
+                                             &f->engine) == Status::kOk &&
+            f->engine.ClosedForm(&f->closed_form) == Status::kOk;
+  }
+  if (!f->ok) {
+    state.SkipWithError("fixture");
+    return;
+  }
+  std::size_t iterations = 0;
+  for (auto _ : state) {
+    Calibration<double> cal = f->closed_form;
+    benchmark::DoNotOptimize(f->engine.Refine(&cal));
+    iterations = cal.iterations;
+  }
+  state.counters["lm_iterations"] = static_cast<double>(iterations);
+  state.counters["bytes_per_capture"] = static_cast<double>(sizeof(planecal::Capture<double>));
+  state.counters["us_per_capture_iteration"] = benchmark::Counter(
+      1e-6 * static_cast<double>(state.iterations()) * static_cast<double>(n) * static_cast<double>(iterations),
+      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.SetComplexityN(state.range(0));
+}
+
 BENCHMARK(BM_ClosedForm)->Arg(70)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_RefineCaptures)->RangeMultiplier(2)->Range(16, 1024)->Unit(benchmark::kMicrosecond)
+    ->Complexity(benchmark::oN);
 BENCHMARK(BM_Refine)->Arg(70)->Unit(benchmark::kMicrosecond);
 
 }  // namespace

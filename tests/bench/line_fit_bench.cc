@@ -5,6 +5,7 @@
 #include <benchmark/benchmark.h>
 
 #include <cmath>
+#include <map>
 #include <vector>
 
 #include "planecal/line_fit.h"
@@ -26,8 +27,8 @@ struct Profiles {
 };
 
 const Profiles& GetProfiles(std::size_t n) {
-  static Profiles cache[2];
-  Profiles& p = cache[n == 800 ? 0 : 1];
+  static std::map<std::size_t, Profiles> cache;
+  Profiles& p = cache[n];
   if (p.points.empty()) {
     planecal::sim::ProfileSpec spec;
     spec.slope = 0.2;
@@ -91,6 +92,7 @@ void RunFits(benchmark::State& state, Fit fit) {
     }
   }
   ReportErrors(state, a2, z2, fits > 0 ? fits : 1);
+  state.SetComplexityN(state.range(0));
 }
 
 template <typename Estimate>
@@ -121,6 +123,11 @@ void BM_LineFitRobust(benchmark::State& state) {
 
 BENCHMARK(BM_LineFitPlain)->Arg(800)->Arg(3200);
 BENCHMARK(BM_LineFitRobust)->Arg(800)->Arg(3200);
+// Scaling in the profile length: time against points, with a fitted slope.
+void BM_LineFitRobustScaling(benchmark::State& state) { BM_LineFitRobust(state); }
+BENCHMARK(BM_LineFitRobustScaling)
+    ->Arg(100)->Arg(200)->Arg(400)->Arg(800)->Arg(1600)->Arg(3200)->Arg(4096)
+    ->Complexity(benchmark::oN);
 
 #if defined(PLANECAL_BENCH_OPENCV)
 // cv::fitLine wants finite points: the caller removes dropouts first, as a
