@@ -49,7 +49,7 @@ else()
 
   # Worst-case stack of every public entry point from GCC's call graph
   # (scripts/stack_bound.py, docs/reliability.md), held to a budget.
-  set(PLANECAL_STACK_BUDGET 26624 CACHE STRING "Bytes of stack any public entry point may need")
+  set(PLANECAL_STACK_BUDGET 4096 CACHE STRING "Bytes of stack any public entry point may need")
   find_package(Python3 REQUIRED COMPONENTS Interpreter)
   add_test(NAME stack_bound COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/stack_bound.py
     ${PROJECT_BINARY_DIR} --budget ${PLANECAL_STACK_BUDGET})

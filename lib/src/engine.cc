@@ -15,12 +15,12 @@
 namespace planecal {
 namespace {
 
-template <typename S>
-using Vec6 = Eigen::Matrix<S, 6, 1>;
-template <typename S>
-using Mat6 = Eigen::Matrix<S, 6, 6>;
-template <typename S>
-using Mat63 = Eigen::Matrix<S, 6, 3>;
+using detail::CaptureTerms;
+using detail::LineWeight;
+using detail::Mat6;
+using detail::Mat63;
+using detail::NormalEquations;
+using detail::Vec6;
 
 // Smallest over largest eigenvalue of a symmetric 3x3 (0 for a zero matrix).
 template <typename S>
@@ -88,9 +88,10 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
   if (count_ < 6) return Status::kTooFewProfiles;
   // Steps 1 and 2: orientation groups give plate normals (station) and
   // constraints r1 . m_g = k_x, r3 . m_g = k_z (m_g in the flange frame).
-  std::uint16_t group_of[kMaxCaptures];
+  detail::ClosedFormWork<S>& work = *ws_.template Begin<detail::ClosedFormWork<S>>();
+  std::uint16_t* group_of = work.group_of;
   for (std::size_t i = 0; i < count_; ++i) group_of[i] = 0xFFFF;
-  Vec3<S> station_normal_sum[kMaxStations];
+  Vec3<S>* station_normal_sum = work.station_normal_sum;
   for (std::size_t s = 0; s < station_count_; ++s) station_normal_sum[s].setZero();
   Mat3<S> mtm = Mat3<S>::Zero();
   Vec3<S> mk_x = Vec3<S>::Zero();
@@ -157,20 +158,22 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
   approx.col(2) = r3;
   const Mat3<S> rot = NearestRotation(approx);
 
-  Vec3<S> normals[kMaxStations];
+  Vec3<S>* normals = work.normals;
   for (std::size_t s = 0; s < station_count_; ++s) normals[s] = station_normal_sum[s].normalized();
   out->method = InitMethod::kSeedClosedForm;
-  return TranslationStep(rot, normals, out);
+  return TranslationStep(rot, normals, &work.translation, out);
 }
 
 template <typename S>
-Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, Calibration<S>* out) const {
+Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, detail::TranslationWork<S>* work,
+                                   Calibration<S>* out) const {
   // Every capture gives (R_j^T n_s) . t + d_s = lambda_j o_j - n_s . t_j.
   // The offsets d_s are eliminated per station as they are accumulated.
-  Mat3<S> gg[kMaxStations];
-  Vec3<S> g_sum[kMaxStations], g_rhs[kMaxStations];
-  S rhs_sum[kMaxStations];
-  S n_s[kMaxStations];
+  Mat3<S>* gg = work->gg;
+  Vec3<S>* g_sum = work->g_sum;
+  Vec3<S>* g_rhs = work->g_rhs;
+  S* rhs_sum = work->rhs_sum;
+  S* n_s = work->n_s;
   for (std::size_t s = 0; s < station_count_; ++s) {
     gg[s].setZero();
     g_sum[s].setZero();
@@ -216,26 +219,6 @@ Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, Ca
 }
 
 namespace {
-
-// Per-capture residual r (3) of method.md's moment form and its Jacobian
-// with respect to [hand-eye rotation (3), translation (3)] and the capture's
-// station [tangent (2), offset (1)].
-template <typename S>
-struct CaptureTerms {
-  Vec3<S> r;
-  Eigen::Matrix<S, 3, 6> j_c;
-  Eigen::Matrix<S, 3, 3> j_s;
-  bool ok;
-};
-
-// The square root of a capture's information about its line b = (b0, b2)
-// (W = L L^T, L lower triangular), for the pose-weighted residual L^T (b - b_hat).
-template <typename S>
-struct LineWeight {
-  S l00 = S(0);
-  S l10 = S(0);
-  S l11 = S(0);
-};
 
 // The least-squares z-line of a capture's points, b_hat = (b0, b2) with
 // b0 x + z + b2 = 0, and (H^T H)^-1 of its regressors (x, 1).
@@ -350,61 +333,6 @@ bool PoseJacobian(const Capture<S>& c, const Transform<S>& he, const Plane<S>& p
   return true;
 }
 
-// The arrowhead normal equations of the refinement: the hand-eye block,
-// and per station its block and coupling. Accumulated in T from terms
-// evaluated in S (T = double for the covariance of a float engine).
-template <typename T>
-struct NormalEquations {
-  struct Station {
-    Mat63<T> h_cs;
-    Mat3<T> h_ss;
-    Vec3<T> g_s;
-  };
-  Mat6<T> h_cc;
-  Vec6<T> g_c;
-  Station stations[kMaxStations];
-
-  void Clear(std::size_t station_count) {
-    h_cc.setZero();
-    g_c.setZero();
-    for (std::size_t s = 0; s < station_count; ++s) {
-      stations[s].h_cs.setZero();
-      stations[s].h_ss.setZero();
-      stations[s].g_s.setZero();
-    }
-  }
-
-  template <typename S>
-  void Add(const CaptureTerms<S>& t, std::size_t station, T w) {
-    const Eigen::Matrix<T, 3, 6> jc = t.j_c.template cast<T>();
-    const Eigen::Matrix<T, 3, 3> js = t.j_s.template cast<T>();
-    const Vec3<T> r = t.r.template cast<T>();
-    Station& b = stations[station];
-    h_cc += w * jc.transpose() * jc;
-    g_c += w * jc.transpose() * r;
-    b.h_cs += w * jc.transpose() * js;
-    b.h_ss += w * js.transpose() * js;
-    b.g_s += w * js.transpose() * r;
-  }
-
-  // The stations eliminated by a Schur complement, with Marquardt damping mu
-  // (0: the undamped system). Fills the reduced 6x6 system and each
-  // station's damped inverse block.
-  void Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red, Mat3<T>* hss_inv) const {
-    *h_red = h_cc;
-    h_red->diagonal() += mu * (h_cc.diagonal().array() + T(1e-9)).matrix();
-    *g_red = g_c;
-    for (std::size_t s = 0; s < station_count; ++s) {
-      Mat3<T> hss = stations[s].h_ss;
-      hss.diagonal() += mu * (stations[s].h_ss.diagonal().array() + T(1e-9)).matrix();
-      hss_inv[s] = hss.inverse();
-      const Mat63<T> k = stations[s].h_cs * hss_inv[s];
-      *h_red -= k * stations[s].h_cs.transpose();
-      *g_red -= k * stations[s].g_s;
-    }
-  }
-};
-
 }  // namespace
 
 template <typename S>
@@ -416,32 +344,34 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
   // separated gives X. The lifted system is poorly conditioned (its
   // singular values span 1e6 at 10-30 degree tilts), so it is solved in
   // double whatever S is.
-  constexpr int kLifted = 18;
-  using MatL = Eigen::Matrix<double, kLifted, kLifted>;
+  detail::LineDirectionsWork<S>& work = *ws_.template Begin<detail::LineDirectionsWork<S>>();
+  constexpr int kLifted = detail::LineDirectionsWork<S>::kLifted;
   using VecL = Eigen::Matrix<double, kLifted, 1>;
   double best_separation = 0.0;
-  VecL best = VecL::Zero();
+  VecL& best = work.best;
+  best.setZero();
   for (std::size_t s = 0; s < station_count_; ++s) {
-    MatL a = MatL::Zero();
+    auto& a = work.lifted;
+    a.setZero();
     std::size_t members = 0;
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       if (c.station != s) continue;
       const Vec2<double> u(-static_cast<double>(c.line.normal.y()), static_cast<double>(c.line.normal.x()));
       const Mat3<double> rj = c.base_T_flange.rotation.template cast<double>();
-      VecL phi;
+      VecL& phi = work.phi;
       for (int i = 0; i < 3; ++i) {
         for (int k = 0; k < 3; ++k) {
           phi(i * 6 + k * 2) = rj(i, k) * u.x();
           phi(i * 6 + k * 2 + 1) = rj(i, k) * u.y();
         }
       }
-      a += phi * phi.transpose();
+      a.noalias() += phi * phi.transpose();  // no 18x18 temporary on the stack
       ++members;
     }
     if (members < kLifted - 1) continue;
-    const Eigen::JacobiSVD<MatL> svd(a, Eigen::ComputeFullV);
-    const VecL sv = svd.singularValues();
+    const auto& svd = work.lifted_svd.compute(a, Eigen::ComputeFullV);
+    const auto& sv = svd.singularValues();
     if (!(sv(0) > 0.0)) continue;
     // A null space of one dimension: the second-smallest singular value is
     // resolvable and well above the smallest (which noise lifts off zero).
@@ -454,14 +384,15 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
   }
   // Starts for the direction fit below: the lifted solution where a station
   // had enough orientations, and the 24 axis-aligned mounts.
-  Mat3<double> starts[25];
+  Mat3<double>* starts = work.starts;
   std::size_t start_count = 0;
   if (best_separation > 0.0) {
     Eigen::Matrix<double, 3, 6> y;
     for (int i = 0; i < 3; ++i) y.row(i) = best.template segment<6>(i * 6).transpose();
     // Y's right factor is the top singular vector of Y^T Y (square: a
     // non-square JacobiSVD takes a QR preconditioner that allocates).
-    const Eigen::JacobiSVD<Mat6<double>> rank1(y.transpose() * y, Eigen::ComputeFullV);
+    const Mat6<double> yty = y.transpose() * y;
+    const auto& rank1 = work.rank1_svd.compute(yty, Eigen::ComputeFullV);
     Vec6<double> xd = rank1.matrixV().col(0);
     xd *= std::sqrt(2.0) / xd.norm();
     const Vec3<double> r1(xd(0), xd(2), xd(4));
@@ -499,7 +430,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
       rots[1 + k] = rot * ExpSO3<double>(d);
     }
     const int evaluations = jtj != nullptr ? 7 : 1;
-    Vec3<double> normals[7][kMaxStations];
+    auto& normals = work.direction_normals;
     for (int e = 0; e < evaluations; ++e) {
       for (std::size_t st = 0; st < station_count_; ++st) {
         Mat3<double> scatter = Mat3<double>::Zero();
@@ -593,7 +524,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     const Mat3<S> rot = (best_rot * flip).template cast<S>();
     // Each plate's normal is orthogonal to every line it showed, now in the
     // base frame.
-    Vec3<S> normals[kMaxStations];
+    Vec3<S>* normals = work.normals;
     bool planar = true;
     for (std::size_t s = 0; s < station_count_ && planar; ++s) {
       Mat3<S> scatter = Mat3<S>::Zero();
@@ -611,7 +542,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     }
     if (!planar) continue;
     Calibration<S> trial;
-    const Status st = TranslationStep(rot, normals, &trial);
+    const Status st = TranslationStep(rot, normals, &work.translation, &trial);
     if (st != Status::kOk) {
       if (status == Status::kDegenerateOrientations) status = st;
       continue;
@@ -649,18 +580,19 @@ Status Engine<S>::Initialise(Calibration<S>* out) const {
 
 template <typename S>
 Status Engine<S>::Refine(Calibration<S>* cal) const {
+  detail::RefineWork<S>& work = *ws_.template Begin<detail::RefineWork<S>>();
   Transform<S> he = cal->flange_T_sensor;
-  Plane<S> planes[kMaxStations];
+  Plane<S>* planes = work.planes;
   for (std::size_t s = 0; s < station_count_; ++s) planes[s] = cal->planes[s];
-  S weights[kMaxCaptures];
-  S scratch[kMaxCaptures];
-  NormalEquations<S> normal;
+  S* weights = work.weights;
+  S* scratch = work.scratch;
+  NormalEquations<S>& normal = work.normal;
 
   // Pose-noise weighting (method.md): each capture's line b carries the
   // point noise sigma_pt^2 (H^T H)^-1 plus the robot's pose error projected
   // onto it, J_pose Sigma_pose J_pose^T, and is weighted by the inverse.
   const bool pose_weighted = config_.pose_noise != PoseNoise::kIgnore;
-  LineWeight<S> line_weight[kMaxCaptures];
+  LineWeight<S>* line_weight = work.line_weight;
   auto weight_of = [&](std::size_t j) -> const LineWeight<S>* { return pose_weighted ? &line_weight[j] : nullptr; };
   S point_var = S(0);
   if (pose_weighted) {
@@ -780,7 +712,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       // Damped, Schur-reduced system.
       Mat6<S> h_red;
       Vec6<S> g_red;
-      Mat3<S> hss_inv[kMaxStations];
+      Mat3<S>* hss_inv = work.hss_inv;
       normal.Reduce(mu, station_count_, &h_red, &g_red, hss_inv);
       const Vec6<S> dc = -h_red.ldlt().solve(g_red);
       if (!AllFinite(dc)) {
@@ -790,7 +722,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       Transform<S> he_new = he;
       he_new.rotation = he.rotation * ExpSO3<S>(dc.template head<3>());
       he_new.translation = he.translation + dc.template tail<3>();
-      Plane<S> planes_new[kMaxStations];
+      Plane<S>* planes_new = work.planes_new;
       for (std::size_t s = 0; s < station_count_; ++s) {
         const Vec3<S> ds = -hss_inv[s] * (normal.stations[s].g_s + normal.stations[s].h_cs.transpose() * dc);
         planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
@@ -818,7 +750,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // Accumulated in double whatever S is: each capture's reduced gradient is
   // a difference of nearly equal terms, which float does not resolve.
   update_weights();
-  NormalEquations<double> normal_d;
+  NormalEquations<double>& normal_d = work.normal_d;
   normal_d.Clear(station_count_);
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
@@ -827,7 +759,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   }
   Mat6<double> h_red;
   Vec6<double> g_red;
-  Mat3<double> hss_inv[kMaxStations];
+  Mat3<double>* hss_inv = work.hss_inv_d;
   normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv);
   Mat6<double> meat = Mat6<double>::Zero();
   double point_cost = 0.0;
@@ -866,7 +798,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // Singular values of the symmetric positive semi-definite reduced matrix
   // are its eigenvalues (JacobiSVD is heap-free at fixed size; the iterative
   // SelfAdjointEigenSolver is not at every optimisation level).
-  const Eigen::JacobiSVD<Mat6<double>> svd(h_red);
+  const auto& svd = work.svd.compute(h_red);
 
   cal->flange_T_sensor = he;
   for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];

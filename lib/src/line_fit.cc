@@ -246,10 +246,13 @@ PointCounts GateIntoMoments(Span<const ProfilePoint<S>> points, const Line<S>& l
 
 template <typename S>
 Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const RobustFitConfig<S>& config) {
-  // 1. A subsample spread evenly over the profile: one valid point per slot.
-  ProfilePoint<S> sub[kRobustSubsample];
+  // 1. A subsample spread evenly over the profile: one valid point per slot,
+  // kept as its index (a copy of the points would cost the stack 16 bytes a
+  // point in double).
+  std::uint32_t sub[kRobustSubsample];
   std::size_t m = 0;
   const std::size_t n = points.size();
+  if (n > 0xFFFFFFFFu) return Status::kCapacityExceeded;
   const std::size_t slots = n < kRobustSubsample ? n : kRobustSubsample;
   for (std::size_t j = 0; j < slots; ++j) {
     const std::size_t begin = j * n / slots;
@@ -258,12 +261,13 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     for (std::size_t k = 0; k < end - begin; ++k) {
       const std::size_t idx = mid + k < end ? mid + k : mid + k - (end - begin);
       if (IsFinitePoint(points[idx].x, points[idx].z)) {
-        sub[m++] = points[idx];
+        sub[m++] = static_cast<std::uint32_t>(idx);
         break;
       }
     }
   }
   if (m < 2) return Status::kTooFewPoints;
+  auto at = [&](std::size_t q) -> const ProfilePoint<S>& { return points[sub[q]]; };
 
   // 2. Least median of squares over point pairs that are well apart.
   S residual[kRobustSubsample];
@@ -277,15 +281,15 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   for (std::size_t h = 0; h < kRobustHypotheses; ++h) {
     const std::size_t i = stream.Next() % m;
     const std::size_t j = (i + min_gap + stream.Next() % gap_range) % m;
-    const S dx = sub[j].x - sub[i].x;
-    const S dz = sub[j].z - sub[i].z;
+    const S dx = at(j).x - at(i).x;
+    const S dz = at(j).z - at(i).z;
     const S length = std::sqrt(dx * dx + dz * dz);
     if (i == j || !(length > S(0))) continue;
     const S nx = -dz / length;
     const S nz = dx / length;
     std::size_t below = 0;
     for (std::size_t k = 0; k < m; ++k) {
-      const S r = std::abs(nx * (sub[k].x - sub[i].x) + nz * (sub[k].z - sub[i].z));
+      const S r = std::abs(nx * (at(k).x - at(i).x) + nz * (at(k).z - at(i).z));
       residual[k] = r;
       below += r < best ? 1u : 0u;
     }
@@ -293,8 +297,8 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     std::nth_element(residual, residual + median, residual + m);
     best = residual[median];
     best_line.normal = Vec2<S>(nx, nz);
-    best_line.offset = -(nx * sub[i].x + nz * sub[i].z);
-    best_anchor = Vec2<S>(sub[i].x, sub[i].z);
+    best_line.offset = -(nx * at(i).x + nz * at(i).z);
+    best_anchor = Vec2<S>(at(i).x, at(i).z);
   }
   if (!(best < std::numeric_limits<S>::infinity())) return Status::kTooFewPoints;
 
@@ -306,7 +310,7 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   const S band0 = std::min(std::max(k * sigma0, config.min_band), config.max_band);
   Moments<S> sub_moments(Direction(best_line));
   for (std::size_t q = 0; q < m; ++q) {
-    if (std::abs(best_line.Distance(sub[q].x, sub[q].z)) < band0) sub_moments.Add(sub[q].x, sub[q].z);
+    if (std::abs(best_line.Distance(at(q).x, at(q).z)) < band0) sub_moments.Add(at(q).x, at(q).z);
   }
   Line<S> line1 = best_line;
   S band1 = band0;

@@ -8,18 +8,12 @@
 #include <cstdint>
 
 #include "planecal/config.h"
+#include "planecal/engine_workspace.h"
 #include "planecal/geometry.h"
 #include "planecal/line_fit.h"
 #include "planecal/status.h"
 
 namespace planecal {
-
-/// A plate placement n . p_base + offset = 0, |n| = 1.
-template <typename S>
-struct Plane {
-  Vec3<S> normal = Vec3<S>(S(0), S(0), S(1));  ///< unit normal, base frame
-  S offset = S(0);                              ///< mm
-};
 
 /// One capture: one flange pose at one station, and the moments of its
 /// inlier points.
@@ -142,10 +136,13 @@ class Engine {
   /// Step 3 of the closed form: t and the plate offsets from the rotation
   /// and the plate normals; fills *out. kDegenerateRotations when the
   /// captures do not fix t.
-  Status TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, Calibration<S>* out) const;
+  Status TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, detail::TranslationWork<S>* work,
+                         Calibration<S>* out) const;
 
   EngineConfig<S> config_;
   Capture<S> captures_[kMaxCaptures];
+  // Scratch of ClosedForm, LineDirections and Refine (not on the stack).
+  mutable detail::EngineWorkspace<S> ws_;
   std::uint32_t station_ids_[kMaxStations] = {};
   std::size_t count_ = 0;
   std::size_t station_count_ = 0;

@@ -54,6 +54,13 @@ struct Transform {
   }
 };
 
+/// A plate placement n . p_base + offset = 0, |n| = 1.
+template <typename S>
+struct Plane {
+  Vec3<S> normal = Vec3<S>(S(0), S(0), S(1));  ///< unit normal, base frame
+  S offset = S(0);                              ///< mm
+};
+
 /// The skew-symmetric matrix with Hat(w) * v == w.cross(v).
 template <typename S>
 Mat3<S> Hat(const Vec3<S>& w);

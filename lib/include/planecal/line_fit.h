@@ -136,7 +136,7 @@ PointCounts GateIntoMoments(Span<const ProfilePoint<S>> points, const Line<S>& l
 /// profile. Returns kTooFewPoints when fewer than two valid points or all the
 /// same; kBadInput for a line along the range axis; kTooFewInliers when the
 /// inliers are fewer than min_inliers or min_inlier_fraction of the valid
-/// points.
+/// points; kCapacityExceeded for a span of 2^32 points or more.
 template <typename S>
 Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points,
                                  const RobustFitConfig<S>& config = RobustFitConfig<S>());

@@ -1,0 +1,172 @@
+/// \file
+/// Internal: the scratch memory of the engine's solves, held in the Engine
+/// object instead of on the stack (so that Solve needs a few KB of stack
+/// whatever the capacities). The closed form, the line-direction
+/// initialiser and the refinement run one after another and share one
+/// buffer; each constructs its part in place. Not part of the API.
+#pragma once
+
+#include <Eigen/SVD>
+#include <cstddef>
+#include <cstdint>
+#include <new>
+
+#include "planecal/config.h"
+#include "planecal/geometry.h"
+
+namespace planecal {
+
+namespace detail {
+
+template <typename S>
+using Vec6 = Eigen::Matrix<S, 6, 1>;
+template <typename S>
+using Mat6 = Eigen::Matrix<S, 6, 6>;
+template <typename S>
+using Mat63 = Eigen::Matrix<S, 6, 3>;
+
+// Per-capture residual r (3) of method.md's moment form and its Jacobian
+// with respect to [hand-eye rotation (3), translation (3)] and the capture's
+// station [tangent (2), offset (1)].
+template <typename S>
+struct CaptureTerms {
+  Vec3<S> r;
+  Eigen::Matrix<S, 3, 6> j_c;
+  Eigen::Matrix<S, 3, 3> j_s;
+  bool ok;
+};
+
+// The square root of a capture's information about its line b = (b0, b2)
+// (W = L L^T, L lower triangular), for the pose-weighted residual L^T (b - b_hat).
+template <typename S>
+struct LineWeight {
+  S l00 = S(0);
+  S l10 = S(0);
+  S l11 = S(0);
+};
+
+// The arrowhead normal equations of the refinement: the hand-eye block,
+// and per station its block and coupling. Accumulated in T from terms
+// evaluated in S (T = double for the covariance of a float engine).
+template <typename T>
+struct NormalEquations {
+  struct Station {
+    Mat63<T> h_cs;
+    Mat3<T> h_ss;
+    Vec3<T> g_s;
+  };
+  Mat6<T> h_cc;
+  Vec6<T> g_c;
+  Station stations[kMaxStations];
+
+  void Clear(std::size_t station_count) {
+    h_cc.setZero();
+    g_c.setZero();
+    for (std::size_t s = 0; s < station_count; ++s) {
+      stations[s].h_cs.setZero();
+      stations[s].h_ss.setZero();
+      stations[s].g_s.setZero();
+    }
+  }
+
+  template <typename S>
+  void Add(const CaptureTerms<S>& t, std::size_t station, T w) {
+    const Eigen::Matrix<T, 3, 6> jc = t.j_c.template cast<T>();
+    const Eigen::Matrix<T, 3, 3> js = t.j_s.template cast<T>();
+    const Vec3<T> r = t.r.template cast<T>();
+    Station& b = stations[station];
+    h_cc += w * jc.transpose() * jc;
+    g_c += w * jc.transpose() * r;
+    b.h_cs += w * jc.transpose() * js;
+    b.h_ss += w * js.transpose() * js;
+    b.g_s += w * js.transpose() * r;
+  }
+
+  // The stations eliminated by a Schur complement, with Marquardt damping mu
+  // (0: the undamped system). Fills the reduced 6x6 system and each
+  // station's damped inverse block.
+  void Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red, Mat3<T>* hss_inv) const {
+    *h_red = h_cc;
+    h_red->diagonal() += mu * (h_cc.diagonal().array() + T(1e-9)).matrix();
+    *g_red = g_c;
+    for (std::size_t s = 0; s < station_count; ++s) {
+      Mat3<T> hss = stations[s].h_ss;
+      hss.diagonal() += mu * (stations[s].h_ss.diagonal().array() + T(1e-9)).matrix();
+      hss_inv[s] = hss.inverse();
+      const Mat63<T> k = stations[s].h_cs * hss_inv[s];
+      *h_red -= k * stations[s].h_cs.transpose();
+      *g_red -= k * stations[s].g_s;
+    }
+  }
+};
+
+// The translation step shared by both initialisers: per station sums from
+// which the plate offsets are eliminated.
+template <typename S>
+struct TranslationWork {
+  Mat3<S> gg[kMaxStations];
+  Vec3<S> g_sum[kMaxStations];
+  Vec3<S> g_rhs[kMaxStations];
+  S rhs_sum[kMaxStations];
+  S n_s[kMaxStations];
+};
+
+template <typename S>
+struct ClosedFormWork {
+  std::uint16_t group_of[kMaxCaptures];
+  Vec3<S> station_normal_sum[kMaxStations];
+  Vec3<S> normals[kMaxStations];
+  TranslationWork<S> translation;
+};
+
+// The line-direction initialiser works in double whatever S is.
+template <typename S>
+struct LineDirectionsWork {
+  static constexpr int kLifted = 18;
+  using MatL = Eigen::Matrix<double, kLifted, kLifted>;
+  MatL lifted;
+  Eigen::JacobiSVD<MatL> lifted_svd;
+  Eigen::Matrix<double, kLifted, 1> best;  // the best station's null vector
+  Eigen::Matrix<double, kLifted, 1> phi;   // one capture's row of the lifted system
+  Eigen::JacobiSVD<Mat6<double>> rank1_svd;
+  Mat3<double> starts[25];
+  Vec3<double> direction_normals[7][kMaxStations];
+  Vec3<S> normals[kMaxStations];
+  TranslationWork<S> translation;
+};
+
+template <typename S>
+struct RefineWork {
+  Plane<S> planes[kMaxStations];
+  Plane<S> planes_new[kMaxStations];
+  S weights[kMaxCaptures];
+  S scratch[kMaxCaptures];
+  LineWeight<S> line_weight[kMaxCaptures];
+  NormalEquations<S> normal;
+  Mat3<S> hss_inv[kMaxStations];
+  NormalEquations<double> normal_d;
+  Mat3<double> hss_inv_d[kMaxStations];
+  Eigen::JacobiSVD<Mat6<double>> svd;
+};
+
+constexpr std::size_t MaxOf(std::size_t a, std::size_t b) { return a > b ? a : b; }
+
+// Raw storage for whichever phase runs; Begin constructs it in place.
+template <typename S>
+class EngineWorkspace {
+ public:
+  template <typename Work>
+  Work* Begin() {
+    static_assert(sizeof(Work) <= kBytes && alignof(Work) <= kAlign, "the workspace is too small");
+    return new (static_cast<void*>(bytes_)) Work;
+  }
+
+ private:
+  static constexpr std::size_t kAlign = alignof(double) > alignof(S) ? alignof(double) : alignof(S);
+  static constexpr std::size_t kBytes =
+      MaxOf(sizeof(ClosedFormWork<S>), MaxOf(sizeof(LineDirectionsWork<S>), sizeof(RefineWork<S>)));
+  alignas(kAlign) unsigned char bytes_[kBytes];
+};
+
+}  // namespace detail
+}  // namespace planecal
