@@ -19,6 +19,7 @@ struct Fixture {
   planecal::sim::Scene scene;
   Engine<double> engine;
   Calibration<double> closed_form;
+  Status status = Status::kOk;
   bool ok = false;
 };
 
@@ -77,28 +78,35 @@ void BM_Refine(benchmark::State& state) {
 // orientations, five translations each (one 800-point profile a capture),
 // refined from its closed form. The engine holds the captures in its own
 // fixed storage: sizeof(Capture) bytes each, whatever N is; the benchmark
-// build raises PLANECAL_MAX_CAPTURES to 1024 for this.
+// build raises PLANECAL_MAX_CAPTURES to 1040 for this (1024 captures and
+// the scene's last, partly used orientation group).
 void BM_RefineCaptures(benchmark::State& state) {
   const std::size_t n = static_cast<std::size_t>(state.range(0));
   static std::map<std::size_t, std::unique_ptr<Fixture>> cache;
   std::unique_ptr<Fixture>& f = cache[n];
   if (!f) {
     f = std::make_unique<Fixture>();
-    planecal::sim::Rng rng(9);
-    if (n > planecal::kMaxCaptures ||
-        planecal::sim::MakeFixedPlateScene(rng, (n + 4) / 5, &f->scene) != Status::kOk) {
-      state.SkipWithError("capacity: build with PLANECAL_MAX_CAPTURES >= 1024");
+    if (n > planecal::kMaxCaptures) {
+      state.SkipWithError("capacity: build with PLANECAL_MAX_CAPTURES >= 1040");
       return;
     }
-    f->scene.capture_count = n;
-    planecal::sim::SensorNoise noise;
-    static planecal::ProfilePoint<double> buf[800];
-    f->ok = planecal::sim::FeedScene<double>(f->scene, noise, 1, rng, planecal::Span<planecal::ProfilePoint<double>>(buf, 800),
-                                             &f->engine) == Status::kOk &&
-            f->engine.ClosedForm(&f->closed_form) == Status::kOk;
+    // The first scene seed from 9 on whose captures initialise (with few
+    // orientations a random plate can leave the translation undetermined).
+    for (std::uint64_t seed = 9; seed < 40 && !f->ok; ++seed) {
+      planecal::sim::Rng rng(seed);
+      f->status = planecal::sim::MakeFixedPlateScene(rng, (n + 4) / 5, &f->scene);
+      if (f->status != Status::kOk) break;
+      f->scene.capture_count = n;
+      planecal::sim::SensorNoise noise;
+      static planecal::ProfilePoint<double> buf[800];
+      f->status = planecal::sim::FeedScene<double>(f->scene, noise, 1, rng,
+                                                   planecal::Span<planecal::ProfilePoint<double>>(buf, 800), &f->engine);
+      if (f->status == Status::kOk) f->status = f->engine.Initialise(&f->closed_form);
+      f->ok = f->status == Status::kOk;
+    }
   }
   if (!f->ok) {
-    state.SkipWithError("fixture");
+    state.SkipWithError(planecal::StatusName(f->status));
     return;
   }
   std::size_t iterations = 0;
