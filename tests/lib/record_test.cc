@@ -252,27 +252,39 @@ PTEST(RecordStore, PowerLossAtAnyByteOfAnySaveKeepsAValidRecord) {
   PEXPECT_EQ(cases, 3u * (3 * kSector + 8 * kRecordBytes));
 }
 
-PTEST(RecordStore, AnySingleBitFlipLoadsTheNewOrThePreviousRecord) {
+// A store holding two saved records (first in slot A, second in slot B) and
+// a snapshot of its flash to restore before each fault.
+struct TwoRecords {
   std::uint8_t memory[kMemory];
   std::uint8_t snapshot[kMemory];
-  sim::SimNvStore flash(Span<std::uint8_t>(memory), kSector);
-  RecordStore store(flash);
+  sim::SimNvStore flash{Span<std::uint8_t>(memory), kSector};
+  RecordStore store{flash};
   CalibrationRecord first = Sample(1);
   CalibrationRecord second = Sample(2);
-  PEXPECT_EQ(store.Save(&first), Status::kOk);
-  PEXPECT_EQ(store.Save(&second), Status::kOk);
-  std::memcpy(snapshot, memory, kMemory);
-  const std::size_t slot = store.slot_bytes();
+  std::size_t slot = 0;
+
+  TwoRecords() {
+    PEXPECT_EQ(store.Save(&first), Status::kOk);
+    PEXPECT_EQ(store.Save(&second), Status::kOk);
+    std::memcpy(snapshot, memory, kMemory);
+    slot = store.slot_bytes();
+  }
+  void Restore() { std::memcpy(memory, snapshot, kMemory); }
+};
+
+PTEST(RecordStore, AnySingleBitFlipLoadsTheNewOrThePreviousRecord) {
+  TwoRecords t;
+  const std::size_t slot = t.slot;
   std::size_t cases = 0;
   std::size_t failures = 0;
   for (std::size_t offset = 0; offset < 2 * slot; ++offset) {
     for (int bit = 0; bit < 8; ++bit) {
-      std::memcpy(memory, snapshot, kMemory);
-      flash.FlipBit(offset, bit);
+      t.Restore();
+      t.flash.FlipBit(offset, bit);
       // A flip inside the newest record (slot B) must fall back to the first.
       const bool in_newest = offset >= slot && offset < slot + kRecordBytes;
-      const CalibrationRecord& expected = in_newest ? first : second;
-      if (!LoadsOneOf(store, &expected, &expected) || !Recovers(store, 3)) ++failures;
+      const CalibrationRecord& expected = in_newest ? t.first : t.second;
+      if (!LoadsOneOf(t.store, &expected, &expected) || !Recovers(t.store, 3)) ++failures;
       ++cases;
     }
   }
@@ -282,28 +294,20 @@ PTEST(RecordStore, AnySingleBitFlipLoadsTheNewOrThePreviousRecord) {
 }
 
 PTEST(RecordStore, BlankOrZeroedSlotsFallBackOrReportNone) {
-  std::uint8_t memory[kMemory];
-  std::uint8_t snapshot[kMemory];
-  sim::SimNvStore flash(Span<std::uint8_t>(memory), kSector);
-  RecordStore store(flash);
-  CalibrationRecord first = Sample(1);
-  CalibrationRecord second = Sample(2);
-  PEXPECT_EQ(store.Save(&first), Status::kOk);
-  PEXPECT_EQ(store.Save(&second), Status::kOk);
-  std::memcpy(snapshot, memory, kMemory);
-  const std::size_t slot = store.slot_bytes();
+  TwoRecords t;
+  const std::size_t slot = t.slot;
   for (std::uint8_t fill : {std::uint8_t{0xFF}, std::uint8_t{0x00}}) {
     for (int which = 0; which < 3; ++which) {  // slot A, slot B, both
-      std::memcpy(memory, snapshot, kMemory);
-      if (which != 1) flash.Fill(0, slot, fill);
-      if (which != 0) flash.Fill(slot, slot, fill);
-      const Result<CalibrationRecord> got = store.Load();
+      t.Restore();
+      if (which != 1) t.flash.Fill(0, slot, fill);
+      if (which != 0) t.flash.Fill(slot, slot, fill);
+      const Result<CalibrationRecord> got = t.store.Load();
       if (which == 2) {
         PEXPECT_EQ(got.status(), Status::kNotFound);
       } else {
-        PEXPECT_TRUE(got.ok() && *got == (which == 0 ? second : first));
+        PEXPECT_TRUE(got.ok() && *got == (which == 0 ? t.second : t.first));
       }
-      PEXPECT_TRUE(Recovers(store, 3));
+      PEXPECT_TRUE(Recovers(t.store, 3));
     }
   }
 }
