@@ -18,6 +18,7 @@
 #include "heap_meter.h"
 #include "planecal/engine.h"
 #include "planecal_sim/scene.h"
+#include "seed_scene.h"
 
 namespace {
 
@@ -47,14 +48,13 @@ Fixture& GetFixture() {
   if (f) return *f;
   f = std::make_unique<Fixture>();
   planecal::sim::Rng rng(5);
-  if (planecal::sim::MakeSeedProtocolScene(rng, 7, &f->scene) != Status::kOk) return *f;
+  if (planecal::bench::MakeSeventyCaptureScene(rng, &f->scene) != Status::kOk) return *f;
   planecal::EngineConfig<double> config;
   config.pose_noise = planecal::PoseNoise::kIgnore;
   config.capture_outlier_scale = 1e30;
   f->engine = std::make_unique<Engine<double>>(config);
   planecal::sim::SensorNoise noise;
   for (std::size_t j = 0; j < f->scene.capture_count; ++j) {
-    if (j % 11 == 10) continue;  // 10 poses a plate: the base, five translations, four rotations
     RawCapture c;
     c.pose = f->scene.captures[j].base_T_flange;
     c.station = f->scene.captures[j].station;

@@ -8,6 +8,7 @@
 
 #include "planecal/engine.h"
 #include "planecal_sim/scene.h"
+#include "seed_scene.h"
 
 namespace {
 
@@ -28,13 +29,7 @@ Fixture& GetFixture() {
   if (f) return *f;
   f = std::make_unique<Fixture>();
   planecal::sim::Rng rng(5);
-  if (planecal::sim::MakeSeedProtocolScene(rng, 7, &f->scene) != Status::kOk) return *f;
-  // Keep 10 poses a plate: the base, five translations, four rotations.
-  std::size_t out = 0;
-  for (std::size_t j = 0; j < f->scene.capture_count; ++j) {
-    if (j % 11 != 10) f->scene.captures[out++] = f->scene.captures[j];
-  }
-  f->scene.capture_count = out;
+  if (planecal::bench::MakeSeventyCaptureScene(rng, &f->scene) != Status::kOk) return *f;
   planecal::sim::SensorNoise noise;
   static planecal::ProfilePoint<double> buf[800];
   if (planecal::sim::FeedScene<double>(f->scene, noise, 3, rng, planecal::Span<planecal::ProfilePoint<double>>(buf, 800),

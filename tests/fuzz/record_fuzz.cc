@@ -29,7 +29,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     std::uint8_t bytes[kRecordBytes];
     if (EncodeRecord(*loaded, Span<std::uint8_t>(bytes)) != Status::kOk) std::abort();
     CalibrationRecord next = *loaded;
-    if (store.Save(&next) != Status::kOk || !(store.Load().ok() && *store.Load() == next)) std::abort();
+    if (store.Save(&next) != Status::kOk) std::abort();
+    const Result<CalibrationRecord> again = store.Load();
+    if (!again.ok() || *again != next) std::abort();
   } else if (loaded.status() != Status::kNotFound) {
     std::abort();
   }
