@@ -36,6 +36,11 @@ void* __wrap_realloc(void* p, std::size_t size) {
 }
 }
 
+// Replacing the global operators with malloc and free is the point of this
+// file; GCC at -O1 and above inlines them into gtest's `new TestClass` and
+// then reports the pairing it cannot see through as mismatched.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 void* operator new(std::size_t size) {
   Count();
   void* p = __real_malloc(size == 0 ? 1 : size);
@@ -47,6 +52,7 @@ void operator delete(void* p) noexcept { std::free(p); }
 void operator delete[](void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+#pragma GCC diagnostic pop
 
 namespace planecal {
 namespace {
