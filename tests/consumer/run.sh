@@ -27,9 +27,7 @@ else
   cmake -S "$here" -B "$work/package" -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$work/prefix"
   cmake --build "$work/package"
   run "$work/package/consumer"
-  # Debug: the vendored build compiles all of planecal again; unoptimised it
-  # compiles in half the time and the consumer still runs in a second.
-  cmake -S "$here" -B "$work/vendored" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DPLANECAL_SOURCE_DIR="$source_dir"
+  cmake -S "$here" -B "$work/vendored" -G Ninja -DCMAKE_BUILD_TYPE=Release -DPLANECAL_SOURCE_DIR="$source_dir"
   cmake --build "$work/vendored" --target consumer
   run "$work/vendored/consumer"
 fi
