@@ -5,6 +5,8 @@ add_library(planecal STATIC
   src/geometry.cc
   src/line_fit.cc
   src/engine.cc
+  src/engine_line_directions.cc
+  src/engine_refine.cc
   src/session.cc
   src/record.cc
   src/c_api.cc)

@@ -1,0 +1,167 @@
+// Internal to lib/src: what the engine's translation units share: the
+// per-capture residual and Jacobians of method.md's moment form, the robot
+// pose Jacobian, small numerical helpers and the rank thresholds.
+#pragma once
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+
+#include "planecal/engine.h"
+
+namespace planecal {
+namespace detail {
+
+// Smallest over largest eigenvalue of a symmetric 3x3 (0 for a zero matrix).
+template <typename S>
+S ConditionRatio(const Mat3<S>& a, S* smallest = nullptr) {
+  Eigen::SelfAdjointEigenSolver<Mat3<S>> es;
+  es.computeDirect(a, Eigen::EigenvaluesOnly);
+  const Vec3<S> ev = es.eigenvalues();
+  if (smallest != nullptr) *smallest = ev(0);
+  return ev(2) > S(0) ? ev(0) / ev(2) : S(0);
+}
+
+template <typename S>
+bool FiniteTransform(const Transform<S>& t) {
+  return AllFinite(t.rotation) && AllFinite(t.translation);
+}
+
+// Two unit vectors spanning the plane orthogonal to unit n.
+template <typename S>
+Eigen::Matrix<S, 3, 2> TangentBasis(const Vec3<S>& n) {
+  Vec3<S> e = Vec3<S>::Zero();
+  int i = 0;
+  n.cwiseAbs().minCoeff(&i);
+  e(i) = S(1);
+  const Vec3<S> b1 = n.cross(e).normalized();
+  Eigen::Matrix<S, 3, 2> b;
+  b.col(0) = b1;
+  b.col(1) = n.cross(b1);
+  return b;
+}
+
+// Relative thresholds of the rank tests.
+template <typename S>
+inline constexpr S kRankRatio = S(1e-6);
+inline constexpr double kMinTranslationSpreadMm = 0.5;
+// The line-direction initialiser's lifted 18x18 system: rank test and the
+// least gap between its two smallest singular values.
+inline constexpr double kLiftedRankRatio = 1e-10;
+inline constexpr double kLiftedGap = 0.25;  // RMS of a group's translation spread, smallest axis
+
+// The least-squares z-line of a capture's points, b_hat = (b0, b2) with
+// b0 x + z + b2 = 0, and (H^T H)^-1 of its regressors (x, 1).
+template <typename S>
+struct ObservedLine {
+  Vec2<S> b;
+  Mat2<S> inv_hth;
+  S rss;  // residual sum of squares along z
+};
+
+template <typename S>
+ObservedLine<S> ObserveLine(const Moments<S>& m) {
+  const Mat2<S> sc = m.Scatter();
+  const S n = static_cast<S>(m.count());
+  const S mx = m.mean().x();
+  ObservedLine<S> o;
+  const S b0 = -sc(0, 1) / sc(0, 0);
+  o.b = Vec2<S>(b0, -(m.mean().y() + b0 * mx));
+  o.inv_hth << S(1) / sc(0, 0), -mx / sc(0, 0), -mx / sc(0, 0), S(1) / n + mx * mx / sc(0, 0);
+  o.rss = std::max(sc(1, 1) - sc(0, 1) * sc(0, 1) / sc(0, 0), S(0));
+  return o;
+}
+
+template <typename S>
+CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane,
+                                const LineWeight<S>* weight = nullptr) {
+  CaptureTerms<S> out;
+  const Mat3<S>& rj = c.base_T_flange.rotation;
+  const Vec3<S>& n = plane.normal;
+  const Vec3<S> e1 = rj * he.rotation.col(0);
+  const Vec3<S> e3 = rj * he.rotation.col(2);
+  const Vec3<S> origin = rj * he.translation + c.base_T_flange.translation;
+  const S a0 = n.dot(e1);
+  const S a1 = n.dot(e3);
+  const S a2 = n.dot(origin) + plane.offset;
+  out.ok = std::abs(a1) > S(1e-3);
+  if (!out.ok) return out;
+  const S b0 = a0 / a1;
+  const S b2 = a2 / a1;
+  // d (b0, b2) / d (a0, a1, a2)
+  Eigen::Matrix<S, 2, 3> db_da;
+  db_da << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
+  // d a / d params
+  const Vec3<S> q = he.rotation.transpose() * (rj.transpose() * n);  // n in the sensor frame
+  Eigen::Matrix<S, 3, 6> da_dc = Eigen::Matrix<S, 3, 6>::Zero();
+  da_dc.template block<1, 3>(0, 0) = Vec3<S>::UnitX().cross(q).transpose();
+  da_dc.template block<1, 3>(1, 0) = Vec3<S>::UnitZ().cross(q).transpose();
+  da_dc.template block<1, 3>(2, 3) = (rj.transpose() * n).transpose();
+  const Eigen::Matrix<S, 3, 2> tb = TangentBasis(n);
+  Eigen::Matrix<S, 3, 3> da_ds;
+  da_ds.template block<1, 2>(0, 0) = e1.transpose() * tb;
+  da_ds.template block<1, 2>(1, 0) = e3.transpose() * tb;
+  da_ds.template block<1, 2>(2, 0) = origin.transpose() * tb;
+  da_ds(0, 2) = S(0);
+  da_ds(1, 2) = S(0);
+  da_ds(2, 2) = S(1);
+  if (weight != nullptr) {
+    // Pose-weighted form: r = L^T (b - b_hat), one zero row to keep the shape.
+    const ObservedLine<S> seen = ObserveLine(c.moments);
+    Eigen::Matrix<S, 3, 2> lt = Eigen::Matrix<S, 3, 2>::Zero();
+    lt << weight->l00, weight->l10, S(0), weight->l11, S(0), S(0);
+    out.r = lt * (Vec2<S>(b0, b2) - seen.b);
+    const Eigen::Matrix<S, 3, 3> dr_da = lt * db_da;
+    out.j_c = dr_da * da_dc;
+    out.j_s = dr_da * da_ds;
+    return out;
+  }
+  // Moments in the capture's line frame.
+  const Mat2<S>& cm = c.moments.frame_scatter();
+  const Vec2<S>& ax = c.moments.axis();
+  const Vec2<S>& mean = c.moments.mean();
+  const S l00 = std::sqrt(std::max(cm(0, 0), S(0)));
+  const S l10 = l00 > S(0) ? cm(0, 1) / l00 : S(0);
+  const S l11 = std::sqrt(std::max(cm(1, 1) - l10 * l10, S(0)));
+  const S sqrt_n = std::sqrt(static_cast<S>(c.moments.count()));
+  const S wu = ax.x() * b0 + ax.y();
+  const S wv = -ax.y() * b0 + ax.x();
+  out.r = Vec3<S>(sqrt_n * (b0 * mean.x() + mean.y() + b2), l00 * wu + l10 * wv, l11 * wv);
+  // d r / d (b0, b2)
+  Eigen::Matrix<S, 3, 2> dr_db;
+  dr_db << sqrt_n * mean.x(), sqrt_n, l00 * ax.x() - l10 * ax.y(), S(0), -l11 * ax.y(), S(0);
+  const Eigen::Matrix<S, 3, 3> dr_da = dr_db * db_da;
+  out.j_c = dr_da * da_dc;
+  out.j_s = dr_da * da_ds;
+  return out;
+}
+
+// d b / d (robot pose error: base-frame translation (3), base-frame rotation
+// (3)) of a capture: how the robot's pose error moves the line the sensor
+// sees; and b itself. False when the line is edge-on.
+template <typename S>
+bool PoseJacobian(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane, Eigen::Matrix<S, 2, 6>* jp,
+                  Vec2<S>* b) {
+  const Mat3<S>& rj = c.base_T_flange.rotation;
+  const Vec3<S>& n = plane.normal;
+  const Vec3<S> e1 = rj * he.rotation.col(0);
+  const Vec3<S> e3 = rj * he.rotation.col(2);
+  const Vec3<S> lever = rj * he.translation;
+  const S a0 = n.dot(e1);
+  const S a1 = n.dot(e3);
+  const S a2 = n.dot(lever + c.base_T_flange.translation) + plane.offset;
+  if (!(std::abs(a1) > S(1e-3))) return false;
+  Eigen::Matrix<S, 2, 3> db_da;
+  db_da << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
+  Eigen::Matrix<S, 3, 6> da_dp = Eigen::Matrix<S, 3, 6>::Zero();
+  da_dp.template block<1, 3>(0, 3) = e1.cross(n).transpose();
+  da_dp.template block<1, 3>(1, 3) = e3.cross(n).transpose();
+  da_dp.template block<1, 3>(2, 0) = n.transpose();
+  da_dp.template block<1, 3>(2, 3) = lever.cross(n).transpose();
+  *jp = db_da * da_dp;
+  *b = Vec2<S>(a0 / a1, a2 / a1);
+  return true;
+}
+
+}  // namespace detail
+}  // namespace planecal
