@@ -41,7 +41,15 @@ ToolRun Tool(const std::string& args) {
   return r;
 }
 
-std::string TempPath(const std::string& name) { return ::testing::TempDir() + "planecal_tool_" + name; }
+// A file name unique to the running test: ctest runs tests in parallel.
+std::string TempPath(const std::string& name) {
+  const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  std::string test = std::string(info->test_suite_name()) + "." + info->name();
+  for (char& ch : test) {
+    if (ch == '/') ch = '_';
+  }
+  return ::testing::TempDir() + "planecal_tool_" + test + "_" + name;
+}
 
 void Write(const std::string& path, const std::string& text) { std::ofstream(path) << text; }
 
