@@ -109,7 +109,8 @@ bool IsFinitePoint(S x, S z) {
   return std::isfinite(x) && std::isfinite(z);
 }
 
-// Deterministic pseudo-random index stream for the consensus search.
+// Deterministic pseudo-random index stream for the consensus search (24-bit
+// values).
 class IndexStream {
  public:
   std::uint32_t Next() {
@@ -120,6 +121,52 @@ class IndexStream {
  private:
   std::uint32_t state_ = 0x2545F491u;
 };
+
+// x mod m for x < 2^24 and 0 < m <= 2^10 with one multiplication instead of
+// a division. Exact: with inv = ceil(2^40 / m), x inv / 2^40 exceeds x / m
+// by less than 2^24 / 2^40 = 2^-16, less than the 1 / m that separates
+// x / m from the next integer.
+class SmallModulus {
+ public:
+  explicit SmallModulus(std::uint32_t m) : m_(m), inv_(((std::uint64_t{1} << 40) + m - 1) / m) {}
+  std::uint32_t Of(std::uint32_t x) const { return x - static_cast<std::uint32_t>((x * inv_) >> 40) * m_; }
+
+ private:
+  std::uint32_t m_;
+  std::uint64_t inv_;
+};
+static_assert(kRobustSubsample <= 1024, "SmallModulus needs m <= 2^10");
+
+// Calls visit(index) for one valid point in each of `slots` even slots of
+// n points, the one nearest the slot's middle, slot by slot. The slot
+// bounds floor(j n / slots) advance by exact integer steps: no division
+// per slot.
+template <typename S, typename Visit>
+void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t slots, Visit visit) {
+  if (slots == 0) return;
+  const std::size_t step = n / slots;
+  const std::size_t rem = n % slots;
+  std::size_t begin = 0;
+  std::size_t frac = 0;  // (j n) mod slots
+  for (std::size_t j = 0; j < slots; ++j) {
+    std::size_t end = begin + step;
+    frac += rem;
+    if (frac >= slots) {
+      ++end;
+      frac -= slots;
+    }
+    const std::size_t width = end - begin;
+    const std::size_t mid = begin + width / 2;
+    for (std::size_t k = 0; k < width; ++k) {
+      const std::size_t idx = mid + k < end ? mid + k : mid + k - width;
+      if (IsFinitePoint(points[idx].x, points[idx].z)) {
+        visit(idx);
+        break;
+      }
+    }
+    begin = end;
+  }
+}
 
 constexpr double kMinNormalZ = 0.1;  // |normal.z| below this: line along the range axis
 
@@ -247,71 +294,70 @@ PointCounts GateIntoMoments(Span<const ProfilePoint<S>> points, const Line<S>& l
 template <typename S>
 Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const RobustFitConfig<S>& config) {
   // 1. A subsample spread evenly over the profile: one valid point per slot,
-  // kept as its index (a copy of the points would cost the stack 16 bytes a
-  // point in double).
-  std::uint32_t sub[kRobustSubsample];
-  std::size_t m = 0;
+  // copied in float whatever S is (it only ranks hypotheses; 1.5 KB of stack
+  // with the residuals), as two arrays the consensus loop runs over in SIMD.
+  float sub_x[kRobustSubsample];
+  float sub_z[kRobustSubsample];
+  std::uint32_t m = 0;
   const std::size_t n = points.size();
   if (n > 0xFFFFFFFFu) return Status::kCapacityExceeded;
   const std::size_t slots = n < kRobustSubsample ? n : kRobustSubsample;
-  for (std::size_t j = 0; j < slots; ++j) {
-    const std::size_t begin = j * n / slots;
-    const std::size_t end = (j + 1) * n / slots;
-    const std::size_t mid = begin + (end - begin) / 2;
-    for (std::size_t k = 0; k < end - begin; ++k) {
-      const std::size_t idx = mid + k < end ? mid + k : mid + k - (end - begin);
-      if (IsFinitePoint(points[idx].x, points[idx].z)) {
-        sub[m++] = static_cast<std::uint32_t>(idx);
-        break;
-      }
-    }
-  }
+  ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) {
+    sub_x[m] = static_cast<float>(points[idx].x);
+    sub_z[m] = static_cast<float>(points[idx].z);
+    ++m;
+  });
   if (m < 2) return Status::kTooFewPoints;
-  auto at = [&](std::size_t q) -> const ProfilePoint<S>& { return points[sub[q]]; };
 
   // 2. Least median of squares over point pairs that are well apart.
-  S residual[kRobustSubsample];
-  const std::size_t median = m / 2;
-  S best = std::numeric_limits<S>::infinity();
+  float residual[kRobustSubsample];
+  const std::uint32_t median = m / 2;
+  float best = std::numeric_limits<float>::infinity();
   Line<S> best_line;
   Vec2<S> best_anchor = Vec2<S>::Zero();
   IndexStream stream;
-  const std::size_t min_gap = m / 4 > 0 ? m / 4 : 1;
-  const std::size_t gap_range = m / 2 > 0 ? m / 2 : 1;
+  const std::uint32_t min_gap = m / 4 > 0 ? m / 4 : 1;
+  const SmallModulus mod_m(m);
+  const SmallModulus mod_gap(m / 2 > 0 ? m / 2 : 1);
   for (std::size_t h = 0; h < kRobustHypotheses; ++h) {
-    const std::size_t i = stream.Next() % m;
-    const std::size_t j = (i + min_gap + stream.Next() % gap_range) % m;
-    const S dx = at(j).x - at(i).x;
-    const S dz = at(j).z - at(i).z;
-    const S length = std::sqrt(dx * dx + dz * dz);
-    if (i == j || !(length > S(0))) continue;
-    const S nx = -dz / length;
-    const S nz = dx / length;
-    std::size_t below = 0;
-    for (std::size_t k = 0; k < m; ++k) {
-      const S r = std::abs(nx * (at(k).x - at(i).x) + nz * (at(k).z - at(i).z));
+    const std::uint32_t i = mod_m.Of(stream.Next());
+    const std::uint32_t ahead = i + min_gap + mod_gap.Of(stream.Next());  // < 2 m
+    const std::uint32_t j = ahead >= m ? ahead - m : ahead;
+    const float xi = sub_x[i];
+    const float zi = sub_z[i];
+    const float dx = sub_x[j] - xi;
+    const float dz = sub_z[j] - zi;
+    const float length = std::sqrt(dx * dx + dz * dz);
+    if (i == j || !(length > 0.0f)) continue;
+    const float nx = -dz / length;
+    const float nz = dx / length;
+    std::uint32_t below = 0;
+    for (std::uint32_t k = 0; k < m; ++k) {
+      const float r = std::abs(nx * (sub_x[k] - xi) + nz * (sub_z[k] - zi));
       residual[k] = r;
       below += r < best ? 1u : 0u;
     }
     if (below <= median) continue;  // its median cannot beat the best
     std::nth_element(residual, residual + median, residual + m);
     best = residual[median];
-    best_line.normal = Vec2<S>(nx, nz);
-    best_line.offset = -(nx * at(i).x + nz * at(i).z);
-    best_anchor = Vec2<S>(at(i).x, at(i).z);
+    best_line.normal = Vec2<S>(static_cast<S>(nx), static_cast<S>(nz));
+    best_line.offset = -(static_cast<S>(nx) * static_cast<S>(xi) + static_cast<S>(nz) * static_cast<S>(zi));
+    best_anchor = Vec2<S>(static_cast<S>(xi), static_cast<S>(zi));
   }
-  if (!(best < std::numeric_limits<S>::infinity())) return Status::kTooFewPoints;
+  if (!(best < std::numeric_limits<float>::infinity())) return Status::kTooFewPoints;
 
   // 3. Refit the subsample's inliers for a better line and noise scale.
   const S k = config.band_sigmas;
   const S truncation = TruncatedVarianceFactor(k);
   const S small_sample = m > 2 ? S(1) + S(5) / static_cast<S>(m - 2) : S(1);
-  const S sigma0 = S(1.4826) * small_sample * best;
+  const S sigma0 = S(1.4826) * small_sample * static_cast<S>(best);
   const S band0 = std::min(std::max(k * sigma0, config.min_band), config.max_band);
   Moments<S> sub_moments(Direction(best_line));
-  for (std::size_t q = 0; q < m; ++q) {
-    if (std::abs(best_line.Distance(at(q).x, at(q).z)) < band0) sub_moments.Add(at(q).x, at(q).z);
-  }
+  // The same subsample again, now at the points' own precision.
+  ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) {
+    const ProfilePoint<S>& p = points[idx];
+    if (std::abs(best_line.Distance(p.x, p.z)) < band0) sub_moments.Add(p.x, p.z);
+  });
   Line<S> line1 = best_line;
   S band1 = band0;
   const Result<LineEstimate<S>> sub_fit = FitLine(sub_moments);
