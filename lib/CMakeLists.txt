@@ -22,6 +22,12 @@ install(TARGETS planecal planecal_eigen EXPORT planecal-targets)
 install(DIRECTORY include/planecal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(FILES ${PROJECT_BINARY_DIR}/include/planecal/version.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/planecal)
 target_compile_options(planecal PRIVATE -fno-exceptions -fno-rtti)
+# The line fit's hot loop (AccumulateFrame) declares its sums a SIMD
+# reduction: -fopenmp-simd honours the pragma (no OpenMP runtime involved),
+# -fno-trapping-math lets the compiler compute both sides of its selects
+# (the library never reads floating-point exception flags). Values are
+# rounded exactly as before; only the order of the additions changes.
+set_source_files_properties(src/line_fit.cc PROPERTIES COMPILE_OPTIONS "-fopenmp-simd;-fno-trapping-math")
 # Per-function stack use and the call graph, for scripts/stack (GCC only).
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   target_compile_options(planecal PRIVATE -fstack-usage -fcallgraph-info=su)

@@ -21,52 +21,49 @@ struct FrameSums {
 };
 
 // The hot loop. Points are valid when both coordinates are finite; they pass
-// when also |nx dx + nz dz| < band. Written branch-free over independent
-// lanes so the compiler can vectorise it and float rounding stays small.
+// when also |nx dx + nz dz| < band. Branch-free, and the sums are declared
+// a SIMD reduction (OpenMP simd, -fopenmp-simd: no runtime) so the compiler
+// may keep one partial sum per vector lane: without it the strict order of
+// the additions forbids vectorising. Blocks of kBlock points are summed
+// apart and then added, so float rounding grows with the block, not the
+// profile, also on a core without SIMD.
 template <typename S>
 FrameSums<S> AccumulateFrame(const ProfilePoint<S>* points, std::size_t n, S x0, S z0, S c, S s, S nx, S nz,
                              S band) {
-  constexpr std::size_t kLanes = 8;
+  constexpr std::size_t kBlock = 256;
   constexpr S kMax = std::numeric_limits<S>::max();
-  S valid[kLanes] = {}, count[kLanes] = {}, su[kLanes] = {}, sv[kLanes] = {};
-  S suu[kLanes] = {}, suv[kLanes] = {}, svv[kLanes] = {};
-  // Everything is computed unconditionally and only values are selected, so
-  // the loop has no control flow (non-finite points give NaN and fail both
-  // tests).
-  auto step = [&](std::size_t lane, const ProfilePoint<S>& p) {
-    const S dx = p.x - x0;
-    const S dz = p.z - z0;
-    const S dist = nx * dx + nz * dz;
-    const S u0 = c * dx + s * dz;
-    const S v0 = c * dz - s * dx;
-    // Bitwise on purpose: no branch per point.
-    const int ok_bit = static_cast<int>(std::abs(dx) <= kMax) & static_cast<int>(std::abs(dz) <= kMax);
-    const bool ok = ok_bit != 0;
-    const bool in = (ok_bit & static_cast<int>(std::abs(dist) < band)) != 0;
-    const S u = in ? u0 : S(0);
-    const S v = in ? v0 : S(0);
-    valid[lane] += ok ? S(1) : S(0);
-    count[lane] += in ? S(1) : S(0);
-    su[lane] += u;
-    sv[lane] += v;
-    suu[lane] += u * u;
-    suv[lane] += u * v;
-    svv[lane] += v * v;
-  };
-  std::size_t i = 0;
-  for (; i + kLanes <= n; i += kLanes) {
-    for (std::size_t lane = 0; lane < kLanes; ++lane) step(lane, points[i + lane]);
-  }
-  for (std::size_t lane = 0; i < n; ++i, ++lane) step(lane, points[i]);
   FrameSums<S> out;
-  for (std::size_t lane = 0; lane < kLanes; ++lane) {
-    out.valid += valid[lane];
-    out.count += count[lane];
-    out.su += su[lane];
-    out.sv += sv[lane];
-    out.suu += suu[lane];
-    out.suv += suv[lane];
-    out.svv += svv[lane];
+  for (std::size_t begin = 0; begin < n; begin += kBlock) {
+    const std::size_t end = n - begin > kBlock ? begin + kBlock : n;
+    S valid = S(0), count = S(0), su = S(0), sv = S(0), suu = S(0), suv = S(0), svv = S(0);
+#pragma omp simd reduction(+ : valid, count, su, sv, suu, suv, svv)
+    for (std::size_t i = begin; i < end; ++i) {
+      const S dx = points[i].x - x0;
+      const S dz = points[i].z - z0;
+      const S dist = nx * dx + nz * dz;
+      const S u0 = c * dx + s * dz;
+      const S v0 = c * dz - s * dx;
+      // Non-finite points give NaN or Inf and fail both tests; only values
+      // are selected, nothing branches.
+      const bool ok = (std::abs(dx) <= kMax) & (std::abs(dz) <= kMax);
+      const bool in = ok & (std::abs(dist) < band);
+      const S u = in ? u0 : S(0);
+      const S v = in ? v0 : S(0);
+      valid += ok ? S(1) : S(0);
+      count += in ? S(1) : S(0);
+      su += u;
+      sv += v;
+      suu += u * u;
+      suv += u * v;
+      svv += v * v;
+    }
+    out.valid += valid;
+    out.count += count;
+    out.su += su;
+    out.sv += sv;
+    out.suu += suu;
+    out.suv += suv;
+    out.svv += svv;
   }
   return out;
 }
@@ -136,6 +133,50 @@ class SmallModulus {
   std::uint64_t inv_;
 };
 static_assert(kRobustSubsample <= 1024, "SmallModulus needs m <= 2^10");
+
+// The k-th smallest of a[0, n) (k < n), a reordered. Quickselect with a
+// branch-free partition: std::nth_element's partition mispredicts about
+// every other comparison on random residuals and took 40 % of a robust fit.
+float SelectKth(float* a, std::uint32_t n, std::uint32_t k) {
+  std::uint32_t lo = 0;
+  std::uint32_t hi = n;  // k lies in [lo, hi)
+  while (hi - lo > 8) {
+    // Median of three as the pivot: an element of the range, so each round
+    // removes at least that element.
+    const float p0 = a[lo];
+    const float p1 = a[lo + (hi - lo) / 2];
+    const float p2 = a[hi - 1];
+    const float pivot = std::max(std::min(p0, p1), std::min(std::max(p0, p1), p2));
+    std::uint32_t store = lo;  // [lo, store) < pivot, [store, i) >= pivot
+    for (std::uint32_t i = lo; i < hi; ++i) {
+      const float v = a[i];
+      a[i] = a[store];
+      a[store] = v;
+      store += v < pivot ? 1u : 0u;
+    }
+    if (k < store) {
+      hi = store;
+      continue;
+    }
+    std::uint32_t equal = store;  // then [store, equal) == pivot
+    for (std::uint32_t i = store; i < hi; ++i) {
+      const float v = a[i];
+      a[i] = a[equal];
+      a[equal] = v;
+      equal += v <= pivot ? 1u : 0u;
+    }
+    if (k < equal) return pivot;
+    lo = equal;
+  }
+  // Few left: insertion sort.
+  for (std::uint32_t i = lo + 1; i < hi; ++i) {
+    const float v = a[i];
+    std::uint32_t j = i;
+    for (; j > lo && a[j - 1] > v; --j) a[j] = a[j - 1];
+    a[j] = v;
+  }
+  return a[k];
+}
 
 // Calls visit(index) for one valid point in each of `slots` even slots of
 // n points, the one nearest the slot's middle, slot by slot. The slot
@@ -338,8 +379,7 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
       below += r < best ? 1u : 0u;
     }
     if (below <= median) continue;  // its median cannot beat the best
-    std::nth_element(residual, residual + median, residual + m);
-    best = residual[median];
+    best = SelectKth(residual, m, median);
     best_line.normal = Vec2<S>(static_cast<S>(nx), static_cast<S>(nz));
     best_line.offset = -(static_cast<S>(nx) * static_cast<S>(xi) + static_cast<S>(nz) * static_cast<S>(zi));
     best_anchor = Vec2<S>(static_cast<S>(xi), static_cast<S>(zi));
