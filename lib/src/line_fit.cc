@@ -375,7 +375,9 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     std::uint32_t below = 0;
     for (std::uint32_t k = 0; k < m; ++k) {
       const float r = std::abs(nx * (sub_x[k] - xi) + nz * (sub_z[k] - zi));
-      residual[k] = r;
+      // NaN (a double point beyond float's range) ranks as infinitely far:
+      // SelectKth needs ordered values to make progress.
+      residual[k] = r < std::numeric_limits<float>::infinity() ? r : std::numeric_limits<float>::infinity();
       below += r < best ? 1u : 0u;
     }
     if (below <= median) continue;  // its median cannot beat the best

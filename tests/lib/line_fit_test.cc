@@ -271,6 +271,20 @@ void CheckBadInput() {
   PEXPECT_TRUE(std::isfinite(fit->line.offset) && std::isfinite(fit->sigma));
 }
 PTEST(LineFit, BadInputFloat) { CheckBadInput<float>(); }
+
+// Double points beyond float's range: the consensus ranks in float, where
+// they become infinite; the fit must end with a status (it once could have
+// looped in the median selection on NaN residuals).
+PTEST(LineFit, HugeDoublePointsEndWithAStatus) {
+  ProfilePoint<double> pts[64];
+  for (int i = 0; i < 64; ++i) pts[i] = {1e300 * (i % 3 == 0 ? -1.0 : 1.0), 1e300 + 1e298 * i};
+  const Status all_huge = FitLineRobust<double>(pts).status();
+  PEXPECT_TRUE(all_huge != Status::kOk);
+  // Half of them huge: the other half still lie on one line.
+  for (int i = 0; i < 64; i += 2) pts[i] = {double(i) - 32.0, 150.0 + 0.1 * (double(i) - 32.0)};
+  const Result<LineFit<double>> half = FitLineRobust<double>(pts);
+  if (half.ok()) PEXPECT_TRUE(std::isfinite(half->line.offset));
+}
 PTEST(LineFit, BadInputDouble) { CheckBadInput<double>(); }
 
 }  // namespace
