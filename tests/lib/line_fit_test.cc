@@ -283,7 +283,9 @@ PTEST(LineFit, HugeDoublePointsEndWithAStatus) {
   // Half of them huge: the other half still lie on one line.
   for (int i = 0; i < 64; i += 2) pts[i] = {double(i) - 32.0, 150.0 + 0.1 * (double(i) - 32.0)};
   const Result<LineFit<double>> half = FitLineRobust<double>(pts);
-  if (half.ok()) PEXPECT_TRUE(std::isfinite(half->line.offset));
+  if (half.ok()) {
+    PEXPECT_TRUE(std::isfinite(half->line.offset));
+  }
 }
 PTEST(LineFit, BadInputDouble) { CheckBadInput<double>(); }
 
