@@ -27,7 +27,11 @@ target_compile_options(planecal PRIVATE -fno-exceptions -fno-rtti)
 # -fno-trapping-math lets the compiler compute both sides of its selects
 # (the library never reads floating-point exception flags). Values are
 # rounded exactly as before; only the order of the additions changes.
-set_source_files_properties(src/line_fit.cc PROPERTIES COMPILE_OPTIONS "-fopenmp-simd;-fno-trapping-math")
+# Clang reports a declared SIMD loop it leaves scalar (as it does under the
+# sanitizers) as a warning: the pragma permits vectorising, it does not
+# require it.
+set_source_files_properties(src/line_fit.cc PROPERTIES COMPILE_OPTIONS
+  "-fopenmp-simd;-fno-trapping-math;$<$<CXX_COMPILER_ID:Clang>:-Wno-pass-failed>")
 # Per-function stack use and the call graph, for scripts/stack (GCC only).
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   target_compile_options(planecal PRIVATE -fstack-usage -fcallgraph-info=su)

@@ -44,13 +44,14 @@ FrameSums<S> AccumulateFrame(const ProfilePoint<S>* points, std::size_t n, S x0,
       const S u0 = c * dx + s * dz;
       const S v0 = c * dz - s * dx;
       // Non-finite points give NaN or Inf and fail both tests; only values
-      // are selected, nothing branches.
-      const bool ok = (std::abs(dx) <= kMax) & (std::abs(dz) <= kMax);
-      const bool in = ok & (std::abs(dist) < band);
-      const S u = in ? u0 : S(0);
-      const S v = in ? v0 : S(0);
-      valid += ok ? S(1) : S(0);
-      count += in ? S(1) : S(0);
+      // are selected, nothing branches: bitwise on purpose (&& would be
+      // kept as control flow and GCC would not vectorise).
+      const int ok = static_cast<int>(std::abs(dx) <= kMax) & static_cast<int>(std::abs(dz) <= kMax);
+      const int in = ok & static_cast<int>(std::abs(dist) < band);
+      const S u = in != 0 ? u0 : S(0);
+      const S v = in != 0 ? v0 : S(0);
+      valid += ok != 0 ? S(1) : S(0);
+      count += in != 0 ? S(1) : S(0);
       su += u;
       sv += v;
       suu += u * u;
