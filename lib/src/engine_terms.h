@@ -72,8 +72,11 @@ ObservedLine<S> ObserveLine(const Moments<S>& m) {
   return o;
 }
 
+// Never inlined: the line-direction initialiser calls it once, and inlined
+// there its 784-byte frame (double, M4F) added to the initialiser's own on
+// the deepest chain of Solve.
 template <typename S>
-CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane,
+[[gnu::noinline]] CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane,
                                 const LineWeight<S>* weight = nullptr) {
   CaptureTerms<S> out;
   const Mat3<S>& rj = c.base_T_flange.rotation;
