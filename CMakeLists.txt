@@ -41,13 +41,24 @@ set(PLANECAL_CONFIG_DEFINITIONS
 
 # Every EIGEN_* setting lives here, once, so that all translation units agree
 # on the layout of fixed-size types.
+# On the targets Eigen unrolls no loops (EIGEN_UNROLLING_LIMIT=0): fully
+# unrolled fixed-size expressions cost 17 KB of the M4F's flash at -Os
+# (docs/performance.md); the host keeps Eigen's default (empty: unset).
+if(PLANECAL_TARGET_BUILD)
+  set(planecal_default_unrolling 0)
+else()
+  set(planecal_default_unrolling "")
+endif()
+set(PLANECAL_EIGEN_UNROLLING_LIMIT "${planecal_default_unrolling}" CACHE STRING
+  "EIGEN_UNROLLING_LIMIT for every unit that includes planecal (empty: Eigen's default)")
 add_library(planecal_eigen INTERFACE)
 target_link_libraries(planecal_eigen INTERFACE Eigen3::Eigen)
 target_compile_definitions(planecal_eigen INTERFACE
   EIGEN_MAX_STATIC_ALIGN_BYTES=0
   EIGEN_NO_MALLOC
   EIGEN_NO_IO
-  EIGEN_DONT_PARALLELIZE)
+  EIGEN_DONT_PARALLELIZE
+  $<$<NOT:$<STREQUAL:${PLANECAL_EIGEN_UNROLLING_LIMIT},>>:EIGEN_UNROLLING_LIMIT=${PLANECAL_EIGEN_UNROLLING_LIMIT}>)
 
 # Warnings for code we own that must be freestanding-clean (lib/, port/).
 add_library(planecal_strict_warnings INTERFACE)
