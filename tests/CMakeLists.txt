@@ -7,7 +7,8 @@ set(PLANECAL_FREESTANDING_TESTS
   lib/engine_test.cc
   lib/session_test.cc
   lib/cell_session_test.cc
-  lib/record_test.cc)
+  lib/record_test.cc
+  lib/symmetric_eigen_test.cc)
 list(TRANSFORM PLANECAL_FREESTANDING_TESTS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 
 if(NOT PLANECAL_TARGET_BUILD)
@@ -15,7 +16,8 @@ if(NOT PLANECAL_TARGET_BUILD)
   include(GoogleTest)
 
   add_executable(planecal_tests ${PLANECAL_FREESTANDING_TESTS})
-  target_include_directories(planecal_tests PRIVATE support)
+  # lib/src for the tests of internal routines (symmetric_eigen.h).
+  target_include_directories(planecal_tests PRIVATE support ${PROJECT_SOURCE_DIR}/lib/src)
   target_compile_definitions(planecal_tests PRIVATE PTEST_HOST=1)
   target_link_libraries(planecal_tests PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
     planecal_test_warnings)
@@ -33,7 +35,7 @@ else()
 
   function(planecal_target_image name)
     add_executable(${name} ${ARGN})
-    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support ${PROJECT_SOURCE_DIR}/lib/src)
     target_link_libraries(${name} PRIVATE planecal planecal_sim planecal_port_cortex_m_stdio planecal_test_warnings)
     set_target_properties(${name} PROPERTIES SUFFIX .elf)
   endfunction()

@@ -4,12 +4,12 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
-#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 
 #include "engine_terms.h"
+#include "symmetric_eigen.h"
 #include "planecal/scalar.h"
 
 namespace planecal {
@@ -52,8 +52,10 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
       ++members;
     }
     if (members < kLifted - 1) continue;
-    const auto& svd = work.lifted_svd.compute(a, Eigen::ComputeFullV);
-    const auto& sv = svd.singularValues();
+    // a is symmetric positive semi-definite: its eigenvalues are its
+    // singular values (a negative one is rounding and counts as zero).
+    if (!SymmetricEigen(a.data(), kLifted, work.lifted_vectors.data(), work.lifted_values.data())) continue;
+    const VecL sv = work.lifted_values.cwiseMax(0.0);
     if (!(sv(0) > 0.0)) continue;
     // A null space of one dimension: the second-smallest singular value is
     // resolvable and well above the smallest (which noise lifts off zero).
@@ -61,21 +63,20 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     if (separation > kLiftedRankRatio && sv(kLifted - 1) < kLiftedGap * sv(kLifted - 2) &&
         separation > best_separation) {
       best_separation = separation;
-      best = svd.matrixV().col(kLifted - 1);
+      best = work.lifted_vectors.col(kLifted - 1);
     }
   }
   // Starts for the direction fit below: the lifted solution where a station
   // had enough orientations, and the 24 axis-aligned mounts.
   Mat3<double>* starts = work.starts;
   std::size_t start_count = 0;
-  if (best_separation > 0.0) {
-    Eigen::Matrix<double, 3, 6> y;
-    for (int i = 0; i < 3; ++i) y.row(i) = best.template segment<6>(i * 6).transpose();
-    // Y's right factor is the top singular vector of Y^T Y (square: a
-    // non-square JacobiSVD takes a QR preconditioner that allocates).
-    const Mat6<double> yty = y.transpose() * y;
-    const auto& rank1 = work.rank1_svd.compute(yty, Eigen::ComputeFullV);
-    Vec6<double> xd = rank1.matrixV().col(0);
+  Eigen::Matrix<double, 3, 6> y;
+  for (int i = 0; i < 3; ++i) y.row(i) = best.template segment<6>(i * 6).transpose();
+  // Y's right factor is the top eigenvector of Y^T Y.
+  work.rank1.noalias() = y.transpose() * y;
+  if (best_separation > 0.0 &&
+      SymmetricEigen(work.rank1.data(), 6, work.rank1_vectors.data(), work.rank1_values.data())) {
+    Vec6<double> xd = work.rank1_vectors.col(0);
     xd *= std::sqrt(2.0) / xd.norm();
     const Vec3<double> r1(xd(0), xd(2), xd(4));
     const Vec3<double> r3(xd(1), xd(3), xd(5));

@@ -5,12 +5,12 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
-#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 
 #include "engine_terms.h"
+#include "symmetric_eigen.h"
 #include "planecal/scalar.h"
 
 namespace planecal {
@@ -235,10 +235,11 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // Rotation perturbation is about the sensor axes; report about the flange axes.
   const Mat3<double> he_rot = he.rotation.template cast<double>();
   const Mat3<double> cov_rot = he_rot * cov.template block<3, 3>(0, 0) * he_rot.transpose();
-  // Singular values of the symmetric positive semi-definite reduced matrix
-  // are its eigenvalues (JacobiSVD is heap-free at fixed size; the iterative
-  // SelfAdjointEigenSolver is not at every optimisation level).
-  const auto& svd = work.svd.compute(h_red);
+  // The reduced matrix's weakest direction (Eigen's iterative
+  // SelfAdjointEigenSolver is not heap-free at every optimisation level).
+  work.reduced = h_red;
+  const bool eigen_ok =
+      SymmetricEigen(work.reduced.data(), 6, work.reduced_vectors.data(), work.reduced_values.data());
 
   cal->flange_T_sensor = he;
   for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];
@@ -249,8 +250,9 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   cal->point_sigma = std::sqrt(point_var);
   cal->pose_sigma_translation = pose_weighted ? std::sqrt(var_t) : S(0);
   cal->pose_sigma_rotation = pose_weighted ? std::sqrt(var_r) : S(0);
-  cal->weakest_direction_eigenvalue = static_cast<S>(svd.singularValues()(5));
-  if (!FiniteTransform(he) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
+  // Positive semi-definite: a negative eigenvalue is rounding.
+  cal->weakest_direction_eigenvalue = static_cast<S>(std::max(work.reduced_values(5), 0.0));
+  if (!eigen_ok || !FiniteTransform(he) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
     return Status::kNotConverged;
   }
   return Status::kOk;

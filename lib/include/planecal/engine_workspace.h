@@ -6,7 +6,7 @@
 /// buffer; each constructs its part in place. Not part of the API.
 #pragma once
 
-#include <Eigen/SVD>
+#include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>
 #include <new>
@@ -124,11 +124,14 @@ template <typename S>
 struct LineDirectionsWork {
   static constexpr int kLifted = 18;
   using MatL = Eigen::Matrix<double, kLifted, kLifted>;
-  MatL lifted;
-  Eigen::JacobiSVD<MatL> lifted_svd;
-  Eigen::Matrix<double, kLifted, 1> best;  // the best station's null vector
-  Eigen::Matrix<double, kLifted, 1> phi;   // one capture's row of the lifted system
-  Eigen::JacobiSVD<Mat6<double>> rank1_svd;
+  MatL lifted;                                     // diagonalised in place
+  MatL lifted_vectors;                             // its eigenvectors
+  Eigen::Matrix<double, kLifted, 1> lifted_values;  // and eigenvalues, descending
+  Eigen::Matrix<double, kLifted, 1> best;          // the best station's null vector
+  Eigen::Matrix<double, kLifted, 1> phi;           // one capture's row of the lifted system
+  Mat6<double> rank1;                              // Y^T Y, diagonalised in place
+  Mat6<double> rank1_vectors;
+  Vec6<double> rank1_values;
   Mat3<double> starts[25];
   Vec3<double> direction_normals[7][kMaxStations];
   Vec3<S> normals[kMaxStations];
@@ -146,7 +149,9 @@ struct RefineWork {
   Mat3<S> hss_inv[kMaxStations];
   NormalEquations<double> normal_d;
   Mat3<double> hss_inv_d[kMaxStations];
-  Eigen::JacobiSVD<Mat6<double>> svd;
+  Mat6<double> reduced;  // the reduced system, diagonalised in place
+  Mat6<double> reduced_vectors;
+  Vec6<double> reduced_values;
 };
 
 constexpr std::size_t MaxOf(std::size_t a, std::size_t b) { return a > b ? a : b; }

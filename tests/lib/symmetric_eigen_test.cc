@@ -1,0 +1,130 @@
+// The Jacobi eigen-decomposition (lib/src/symmetric_eigen.h) against
+// matrices built from known eigenpairs and against Eigen's JacobiSVD.
+#include "symmetric_eigen.h"
+
+#include <Eigen/Core>
+#include <Eigen/SVD>
+#include <cmath>
+#include <limits>
+
+#include "ptest.h"
+
+namespace planecal {
+namespace {
+
+template <int N>
+using Mat = Eigen::Matrix<double, N, N>;
+template <int N>
+using Vec = Eigen::Matrix<double, N, 1>;
+
+// A deterministic orthogonal matrix: the product of three Householder
+// reflections.
+template <int N>
+Mat<N> Orthogonal() {
+  Mat<N> q = Mat<N>::Identity();
+  for (int r = 0; r < 3; ++r) {
+    Vec<N> w;
+    for (int i = 0; i < N; ++i) w(i) = std::sin(1.7 * (i + 1) + 2.3 * r) + 0.1 * r;
+    q = q * (Mat<N>::Identity() - (2.0 / w.squaredNorm()) * w * w.transpose());
+  }
+  return q;
+}
+
+template <int N>
+void CheckDecomposition(const Mat<N>& a, const Vec<N>& values, const Mat<N>& v, double tol) {
+  for (int k = 0; k + 1 < N; ++k) PEXPECT_GE(values(k), values(k + 1));
+  PEXPECT_NEAR((v.transpose() * v - Mat<N>::Identity()).cwiseAbs().maxCoeff(), 0.0, 1e-14 * N);
+  const double scale = a.cwiseAbs().maxCoeff();
+  for (int k = 0; k < N; ++k) {
+    PEXPECT_NEAR((a * v.col(k) - values(k) * v.col(k)).norm() / scale, 0.0, tol);
+  }
+}
+
+PTEST(SymmetricEigen, KnownSpectrumWithTinyAndZeroEigenvalues) {
+  const Mat<5> q = Orthogonal<5>();
+  Vec<5> truth;
+  truth << 1e-9, 10.0, 0.0, 3.0, 1.0;  // unsorted on purpose
+  const Mat<5> a = q * truth.asDiagonal() * q.transpose();
+  Mat<5> work = a;
+  Mat<5> v;
+  Vec<5> values;
+  PEXPECT_TRUE(detail::SymmetricEigen(work.data(), 5, v.data(), values.data()));
+  const double expected[5] = {10.0, 3.0, 1.0, 1e-9, 0.0};
+  for (int k = 0; k < 5; ++k) PEXPECT_NEAR(values(k), expected[k], 1e-14 * 10.0);
+  CheckDecomposition<5>(a, values, v, 1e-14);
+  // The eigenvector of 10 is q's column 1, up to sign.
+  PEXPECT_NEAR(std::fabs(v.col(0).dot(q.col(1))), 1.0, 1e-13);
+}
+
+PTEST(SymmetricEigen, LiftedSizeMatchesJacobiSvd) {
+  // The line-direction initialiser's case: 18 x 18, a sum of outer products
+  // of rank 17 (one exact null vector), singular values spanning decades.
+  constexpr int kN = 18;
+  Vec<kN> null;
+  for (int i = 0; i < kN; ++i) null(i) = std::cos(0.9 * i + 0.3);
+  null.normalize();
+  Mat<kN> a = Mat<kN>::Zero();
+  for (int j = 0; j < 40; ++j) {
+    Vec<kN> phi;
+    for (int i = 0; i < kN; ++i) phi(i) = std::sin(0.37 * (i + 1) * (j + 1) + 0.11 * j) * std::pow(10.0, -(i % 4));
+    phi -= phi.dot(null) * null;
+    a += phi * phi.transpose();
+  }
+  Mat<kN> work = a;
+  Mat<kN> v;
+  Vec<kN> values;
+  PEXPECT_TRUE(detail::SymmetricEigen(work.data(), kN, v.data(), values.data()));
+  CheckDecomposition<kN>(a, values, v, 1e-14);
+  const Eigen::JacobiSVD<Mat<kN>> svd(a);
+  for (int k = 0; k < kN; ++k) PEXPECT_NEAR(values(k), svd.singularValues()(k), 1e-13 * values(0));
+  PEXPECT_LT(std::fabs(values(kN - 1)), 1e-14 * values(0));
+  PEXPECT_NEAR(std::fabs(v.col(kN - 1).dot(null)), 1.0, 1e-10);
+}
+
+PTEST(SymmetricEigen, DiagonalAndOneByOne) {
+  Mat<3> d = Mat<3>::Zero();
+  d.diagonal() << -2.0, 5.0, 1.0;
+  Mat<3> v;
+  Vec<3> values;
+  PEXPECT_TRUE(detail::SymmetricEigen(d.data(), 3, v.data(), values.data()));
+  PEXPECT_EQ(values(0), 5.0);
+  PEXPECT_EQ(values(1), 1.0);
+  PEXPECT_EQ(values(2), -2.0);
+  PEXPECT_EQ(v(1, 0), 1.0);
+  PEXPECT_EQ(v(2, 1), 1.0);
+  PEXPECT_EQ(v(0, 2), 1.0);
+  double one = 4.0;
+  double one_v = 0.0;
+  double one_value = 0.0;
+  PEXPECT_TRUE(detail::SymmetricEigen(&one, 1, &one_v, &one_value));
+  PEXPECT_EQ(one_value, 4.0);
+  PEXPECT_EQ(one_v, 1.0);
+}
+
+PTEST(SymmetricEigen, NonFiniteInputIsRefused) {
+  Mat<3> a = Mat<3>::Identity();
+  a(0, 2) = a(2, 0) = std::numeric_limits<double>::quiet_NaN();
+  Mat<3> v;
+  Vec<3> values;
+  PEXPECT_FALSE(detail::SymmetricEigen(a.data(), 3, v.data(), values.data()));
+  Mat<3> b = Mat<3>::Identity();
+  b(1, 1) = std::numeric_limits<double>::infinity();
+  PEXPECT_FALSE(detail::SymmetricEigen(b.data(), 3, v.data(), values.data()));
+}
+
+PTEST(SymmetricEigen, NegativeDefiniteAndIndefinite) {
+  const Mat<4> q = Orthogonal<4>();
+  Vec<4> truth;
+  truth << -1e3, 2.0, -0.5, 7.0;
+  const Mat<4> a = q * truth.asDiagonal() * q.transpose();
+  Mat<4> work = a;
+  Mat<4> v;
+  Vec<4> values;
+  PEXPECT_TRUE(detail::SymmetricEigen(work.data(), 4, v.data(), values.data()));
+  const double expected[4] = {7.0, 2.0, -0.5, -1e3};
+  for (int k = 0; k < 4; ++k) PEXPECT_NEAR(values(k), expected[k], 1e-12);
+  CheckDecomposition<4>(a, values, v, 1e-14);
+}
+
+}  // namespace
+}  // namespace planecal
