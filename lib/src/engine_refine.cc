@@ -26,7 +26,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   for (std::size_t s = 0; s < station_count_; ++s) planes[s] = cal->planes[s];
   S* weights = work.weights;
   S* scratch = work.scratch;
-  NormalEquations<S>& normal = work.normal;
+  RefineSteps<S>& steps = *work.template Begin<RefineSteps<S>>();
+  NormalEquations<S>& normal = steps.normal;
 
   // Pose-noise weighting (method.md): each capture's line b carries the
   // point noise sigma_pt^2 (H^T H)^-1 plus the robot's pose error projected
@@ -152,7 +153,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       // Damped, Schur-reduced system.
       Mat6<S> h_red;
       Vec6<S> g_red;
-      Mat3<S>* hss_inv = work.hss_inv;
+      Mat3<S>* hss_inv = steps.hss_inv;
       normal.Reduce(mu, station_count_, &h_red, &g_red, hss_inv);
       const Vec6<S> dc = -h_red.ldlt().solve(g_red);
       if (!AllFinite(dc)) {
@@ -162,7 +163,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       Transform<S> he_new = he;
       he_new.rotation = he.rotation * ExpSO3<S>(dc.template head<3>());
       he_new.translation = he.translation + dc.template tail<3>();
-      Plane<S>* planes_new = work.planes_new;
+      Plane<S>* planes_new = steps.planes_new;
       for (std::size_t s = 0; s < station_count_; ++s) {
         const Vec3<S> ds = -hss_inv[s] * (normal.stations[s].g_s + normal.stations[s].h_cs.transpose() * dc);
         planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
@@ -190,7 +191,9 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // Accumulated in double whatever S is: each capture's reduced gradient is
   // a difference of nearly equal terms, which float does not resolve.
   update_weights();
-  NormalEquations<double>& normal_d = work.normal_d;
+  // The iterations' terms are dead from here: `normal` and `steps` must not be used below.
+  RefineCovariance& covariance = *work.template Begin<RefineCovariance>();
+  NormalEquations<double>& normal_d = covariance.normal;
   normal_d.Clear(station_count_);
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
@@ -199,7 +202,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   }
   Mat6<double> h_red;
   Vec6<double> g_red;
-  Mat3<double>* hss_inv = work.hss_inv_d;
+  Mat3<double>* hss_inv = covariance.hss_inv;
   normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv);
   Mat6<double> meat = Mat6<double>::Zero();
   double point_cost = 0.0;
@@ -237,9 +240,9 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   const Mat3<double> cov_rot = he_rot * cov.template block<3, 3>(0, 0) * he_rot.transpose();
   // The reduced matrix's weakest direction (Eigen's iterative
   // SelfAdjointEigenSolver is not heap-free at every optimisation level).
-  work.reduced = h_red;
+  covariance.reduced = h_red;
   const bool eigen_ok =
-      SymmetricEigen(work.reduced.data(), 6, work.reduced_vectors.data(), work.reduced_values.data());
+      SymmetricEigen(covariance.reduced.data(), 6, covariance.reduced_vectors.data(), covariance.reduced_values.data());
 
   cal->flange_T_sensor = he;
   for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];
@@ -251,7 +254,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   cal->pose_sigma_translation = pose_weighted ? std::sqrt(var_t) : S(0);
   cal->pose_sigma_rotation = pose_weighted ? std::sqrt(var_r) : S(0);
   // Positive semi-definite: a negative eigenvalue is rounding.
-  cal->weakest_direction_eigenvalue = static_cast<S>(std::max(work.reduced_values(5), 0.0));
+  cal->weakest_direction_eigenvalue = static_cast<S>(std::max(covariance.reduced_values(5), 0.0));
   if (!eigen_ok || !FiniteTransform(he) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
     return Status::kNotConverged;
   }

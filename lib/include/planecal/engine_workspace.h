@@ -138,23 +138,42 @@ struct LineDirectionsWork {
   TranslationWork<S> translation;
 };
 
+constexpr std::size_t MaxOf(std::size_t a, std::size_t b) { return a > b ? a : b; }
+
+// The refinement's Levenberg-Marquardt iterations.
 template <typename S>
-struct RefineWork {
-  Plane<S> planes[kMaxStations];
-  Plane<S> planes_new[kMaxStations];
-  S weights[kMaxCaptures];
-  S scratch[kMaxCaptures];
-  LineWeight<S> line_weight[kMaxCaptures];
+struct RefineSteps {
   NormalEquations<S> normal;
   Mat3<S> hss_inv[kMaxStations];
-  NormalEquations<double> normal_d;
-  Mat3<double> hss_inv_d[kMaxStations];
+  Plane<S> planes_new[kMaxStations];
+};
+
+// The covariance after them, always in double.
+struct RefineCovariance {
+  NormalEquations<double> normal;
+  Mat3<double> hss_inv[kMaxStations];
   Mat6<double> reduced;  // the reduced system, diagonalised in place
   Mat6<double> reduced_vectors;
   Vec6<double> reduced_values;
 };
 
-constexpr std::size_t MaxOf(std::size_t a, std::size_t b) { return a > b ? a : b; }
+template <typename S>
+struct RefineWork {
+  Plane<S> planes[kMaxStations];
+  S weights[kMaxCaptures];
+  S scratch[kMaxCaptures];
+  LineWeight<S> line_weight[kMaxCaptures];
+
+  // The iterations' terms, then the covariance's in the same bytes.
+  template <typename Phase>
+  Phase* Begin() {
+    static_assert(sizeof(Phase) <= sizeof(phase_) && alignof(Phase) <= alignof(double), "phase storage too small");
+    return new (static_cast<void*>(phase_)) Phase;
+  }
+
+ private:
+  alignas(double) unsigned char phase_[MaxOf(sizeof(RefineSteps<S>), sizeof(RefineCovariance))];
+};
 
 // Raw storage for whichever phase runs; Begin constructs it in place.
 template <typename S>
