@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <type_traits>
 
 #include "planecal/scalar.h"
 
@@ -194,26 +195,42 @@ static_assert(kRobustSubsample <= 1024, "SmallModulus needs m <= 2^10");
 
 #if defined(PLANECAL_SELECT_BY_BISECTION)
 // The k-th smallest of the non-negative a[0, n) (k < n; +inf allowed, no
-// NaN) when more than k of them are below `upper`: a bisection over the
-// bit patterns in [0, upper] (non-negative floats order as their bits),
-// each step one SIMD count of the values at or below the midpoint. Exact,
-// the same value SelectKth returns; about 31 counts of n, which on a wide
-// vector unit is 2.5 times faster than the quickselect's scalar partitions.
+// NaN) when more than k of them are below `upper`: a search over the bit
+// patterns in [0, upper] (non-negative floats order as their bits), each
+// step SIMD counts of the values at or below three probes. Exact, the same
+// value SelectKth returns; about 16 passes of three counts over n, which on
+// a wide vector unit beats the quickselect's scalar partitions.
 PLANECAL_WIDE_VECTORS float SelectKthBelow(const float* a, std::uint32_t n, std::uint32_t k, float upper) {
   std::uint32_t lo = 0;
   std::uint32_t hi = 0;
   std::memcpy(&hi, &upper, sizeof hi);  // the answer's bits lie in [lo, hi]
+  // Four ways at a time: three counts in one pass over a, two bits a pass.
   while (lo < hi) {
-    const std::uint32_t mid = lo + (hi - lo) / 2;
-    float t = 0.0f;
-    std::memcpy(&t, &mid, sizeof t);  // finite: mid < hi <= the bits of +inf
-    std::uint32_t at_or_below = 0;
-#pragma omp simd reduction(+ : at_or_below)
-    for (std::uint32_t i = 0; i < n; ++i) at_or_below += a[i] <= t ? 1u : 0u;
-    if (at_or_below > k) {
-      hi = mid;
+    const std::uint32_t quarter = (hi - lo) / 4;
+    const std::uint32_t b1 = lo + quarter;
+    const std::uint32_t b2 = b1 + quarter;
+    const std::uint32_t b3 = b2 + quarter;  // all below hi <= the bits of +inf: finite
+    float t1 = 0.0f, t2 = 0.0f, t3 = 0.0f;
+    std::memcpy(&t1, &b1, sizeof t1);
+    std::memcpy(&t2, &b2, sizeof t2);
+    std::memcpy(&t3, &b3, sizeof t3);
+    std::uint32_t c1 = 0, c2 = 0, c3 = 0;  // values at or below t1, t2, t3
+#pragma omp simd reduction(+ : c1, c2, c3)
+    for (std::uint32_t i = 0; i < n; ++i) {
+      c1 += a[i] <= t1 ? 1u : 0u;
+      c2 += a[i] <= t2 ? 1u : 0u;
+      c3 += a[i] <= t3 ? 1u : 0u;
+    }
+    if (c1 > k) {
+      hi = b1;
+    } else if (c2 > k) {
+      lo = b1 + 1;
+      hi = b2;
+    } else if (c3 > k) {
+      lo = b2 + 1;
+      hi = b3;
     } else {
-      lo = mid + 1;
+      lo = b3 + 1;
     }
   }
   float value = 0.0f;
@@ -478,14 +495,15 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   const S small_sample = m > 2 ? S(1) + S(5) / static_cast<S>(m - 2) : S(1);
   const S sigma0 = S(1.4826) * small_sample * static_cast<S>(best);
   const S band0 = std::min(std::max(k * sigma0, config.min_band), config.max_band);
-  // The same subsample again, now at the points' own precision, summed in
-  // the hypothesis' frame about its anchor (a point on it): no division and
-  // no chain of dependent updates per point, as Moments::Add would have.
+  // The same subsample again at the points' own precision (in float the
+  // copy is exact; in double the profile is walked again), summed in the
+  // hypothesis' frame about its anchor (a point on it): no division and no
+  // chain of dependent updates per point, as Moments::Add would have.
   const Vec2<S> axis0 = Direction(best_line);
   FrameSums<S> sub_sums;
-  ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) {
-    const S dx = points[idx].x - best_anchor.x();
-    const S dz = points[idx].z - best_anchor.y();
+  const auto add = [&](S x, S z) {
+    const S dx = x - best_anchor.x();
+    const S dz = z - best_anchor.y();
     const S v = best_line.normal.x() * dx + best_line.normal.y() * dz;  // the distance to the line
     if (!(std::abs(v) < band0)) return;
     const S u = axis0.x() * dx + axis0.y() * dz;
@@ -495,7 +513,12 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     sub_sums.suu += u * u;
     sub_sums.suv += u * v;
     sub_sums.svv += v * v;
-  });
+  };
+  if constexpr (std::is_same_v<S, float>) {
+    for (std::uint32_t i = 0; i < m; ++i) add(sub_x[i], sub_z[i]);
+  } else {
+    ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) { add(points[idx].x, points[idx].z); });
+  }
   const Moments<S> sub_moments = MomentsFromSums(sub_sums, best_anchor, axis0);
   Line<S> line1 = best_line;
   S band1 = band0;
