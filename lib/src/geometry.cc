@@ -1,10 +1,11 @@
 // Rigid-body geometry: implementations, instantiated for float and double.
 #include "planecal/geometry.h"
 
-#include <Eigen/SVD>
 #include <cmath>
+#include <limits>
 
 #include "planecal/scalar.h"
+#include "symmetric_eigen.h"
 
 namespace planecal {
 
@@ -57,11 +58,29 @@ Vec3<S> LogSO3(const Mat3<S>& r) {
 
 template <typename S>
 Mat3<S> NearestRotation(const Mat3<S>& m) {
-  Eigen::JacobiSVD<Mat3<S>> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Mat3<S> u = svd.matrixU();
-  const Mat3<S> v = svd.matrixV();
-  if ((u * v.transpose()).determinant() < S(0)) u.col(2) = -u.col(2);
-  return u * v.transpose();
+  // The rotation R maximising trace(R^T m), which is the nearest in the
+  // Frobenius norm: with R the rotation of the unit quaternion q, the trace
+  // is q^T K q for a symmetric 4x4 K of m's entries, so q is K's top
+  // eigenvector (Horn 1987): the Jacobi routine the engine uses, not an SVD.
+  const Mat3<S>& a = m;
+  Eigen::Matrix<S, 4, 4> k;
+  k(0, 0) = a(0, 0) + a(1, 1) + a(2, 2);
+  k(1, 1) = a(0, 0) - a(1, 1) - a(2, 2);
+  k(2, 2) = -a(0, 0) + a(1, 1) - a(2, 2);
+  k(3, 3) = -a(0, 0) - a(1, 1) + a(2, 2);
+  k(0, 1) = k(1, 0) = a(2, 1) - a(1, 2);
+  k(0, 2) = k(2, 0) = a(0, 2) - a(2, 0);
+  k(0, 3) = k(3, 0) = a(1, 0) - a(0, 1);
+  k(1, 2) = k(2, 1) = a(0, 1) + a(1, 0);
+  k(1, 3) = k(3, 1) = a(0, 2) + a(2, 0);
+  k(2, 3) = k(3, 2) = a(1, 2) + a(2, 1);
+  Eigen::Matrix<S, 4, 4> vectors;
+  Eigen::Matrix<S, 4, 1> values;
+  if (!detail::SymmetricEigen<S>(k.data(), 4, vectors.data(), values.data())) {
+    return Mat3<S>::Constant(std::numeric_limits<S>::quiet_NaN());  // m was not finite
+  }
+  const Eigen::Quaternion<S> q(vectors(0, 0), vectors(1, 0), vectors(2, 0), vectors(3, 0));
+  return q.normalized().toRotationMatrix();
 }
 
 template <typename S>

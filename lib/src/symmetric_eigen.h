@@ -16,8 +16,10 @@ namespace detail {
 // accuracy. Work is bounded (at most kJacobiMaxSweeps sweeps). Returns false,
 // with the outputs unspecified, when `a` holds a non-finite value or the
 // sweeps run out.
+// Instantiated for float and double.
 inline constexpr int kJacobiMaxSweeps = 60;
-bool SymmetricEigen(double* a, int n, double* v, double* values);
+template <typename T>
+bool SymmetricEigen(T* a, int n, T* v, T* values);
 
 }  // namespace detail
 }  // namespace planecal

@@ -1,6 +1,7 @@
 // Geometry against hand-computed values, in float and double.
 #include "planecal/geometry.h"
 
+#include <Eigen/SVD>
 #include <cmath>
 #include <limits>
 
@@ -71,6 +72,18 @@ void CheckNearestRotationOfSeedResult() {
   Mat3<S> reflect = Mat3<S>::Identity();
   reflect(2, 2) = S(-1);
   PEXPECT_NEAR(NearestRotation(reflect).determinant(), 1, Tol<S>());
+  // Against the polar factor by SVD, U V^T, on a rotation with 5 % of noise
+  // in every entry (singular values 0.9 to 1.1, determinant positive).
+  Mat3<S> noisy = ExpSO3(Vec3<S>(S(0.3), S(-1.1), S(2.0)));
+  for (int i = 0; i < 9; ++i) noisy(i) += S(0.05) * std::sin(S(3.7) * S(i + 1));
+  const Eigen::JacobiSVD<Mat3<double>> svd(noisy.template cast<double>(), Eigen::ComputeFullU | Eigen::ComputeFullV);
+  PEXPECT_GT((svd.matrixU() * svd.matrixV().transpose()).determinant(), 0.0);
+  const Mat3<double> polar = svd.matrixU() * svd.matrixV().transpose();
+  PEXPECT_NEAR(MaxAbsDiff<double>(NearestRotation(noisy).template cast<double>(), polar), 0, 4 * Tol<S>());
+  // Not finite in, not finite out.
+  Mat3<S> bad = Mat3<S>::Identity();
+  bad(1, 2) = std::numeric_limits<S>::quiet_NaN();
+  PEXPECT_FALSE(std::isfinite(NearestRotation(bad)(0, 0)));
 }
 
 template <typename S>

@@ -56,6 +56,21 @@ PTEST(SymmetricEigen, KnownSpectrumWithTinyAndZeroEigenvalues) {
   PEXPECT_NEAR(std::fabs(v.col(0).dot(q.col(1))), 1.0, 1e-13);
 }
 
+PTEST(SymmetricEigen, FloatKnownSpectrum) {
+  const Mat<4> q = Orthogonal<4>();
+  Vec<4> truth;
+  truth << 2.0, -1.0, 3.0, 0.5;
+  const Eigen::Matrix4f a = (q * truth.asDiagonal() * q.transpose()).cast<float>();
+  Eigen::Matrix4f work = a;
+  Eigen::Matrix4f v;
+  Eigen::Vector4f values;
+  PEXPECT_TRUE(detail::SymmetricEigen(work.data(), 4, v.data(), values.data()));
+  const float expected[4] = {3.0f, 2.0f, 0.5f, -1.0f};
+  for (int k = 0; k < 4; ++k) PEXPECT_NEAR(values(k), expected[k], 2e-6f);
+  PEXPECT_NEAR((v.transpose() * v - Eigen::Matrix4f::Identity()).cwiseAbs().maxCoeff(), 0.0f, 1e-6f);
+  for (int k = 0; k < 4; ++k) PEXPECT_NEAR((a * v.col(k) - values(k) * v.col(k)).norm(), 0.0f, 3e-6f);
+}
+
 PTEST(SymmetricEigen, LiftedSizeMatchesJacobiSvd) {
   // The line-direction initialiser's case: 18 x 18, a sum of outer products
   // of rank 17 (one exact null vector), singular values spanning decades.
