@@ -124,9 +124,9 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
           const Vec3<double> d = c.base_T_flange.rotation.template cast<double>() * (rots[e] * u);
           scatter += d * d.transpose();
         }
-        Eigen::SelfAdjointEigenSolver<Mat3<double>> es;
-        es.computeDirect(scatter);
-        normals[e][st] = es.eigenvectors().col(0);
+        Mat3<double> vectors;
+        SymmetricEigen3(scatter, &vectors);
+        normals[e][st] = vectors.col(0);
       }
     }
     double cost = 0.0;
@@ -191,9 +191,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
   }
   // The directions must fix all three rotation axes, and fit to the noise
   // (a wrong basin leaves degrees of misfit: RMS above 0.5 degrees).
-  Eigen::SelfAdjointEigenSolver<Mat3<double>> jtj_es;
-  jtj_es.computeDirect(best_jtj, Eigen::EigenvaluesOnly);
-  const Vec3<double> jev = jtj_es.eigenvalues();
+  const Vec3<double> jev = SymmetricEigen3(best_jtj);
   const double rms = std::sqrt(best_direction_cost / static_cast<double>(count_));
   if (!(jev(2) > 0.0) || jev(0) / jev(2) < 1e-8 || !(rms < 8.7e-3)) return Status::kDegenerateOrientations;
   // R and R turned half a turn about the sensor's y axis fit the directions
@@ -217,11 +215,10 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
         const Vec3<S> d = c.base_T_flange.rotation * rot * Vec3<S>(-c.line.normal.y(), S(0), c.line.normal.x());
         scatter += d * d.transpose();
       }
-      Eigen::SelfAdjointEigenSolver<Mat3<S>> es;
-      es.computeDirect(scatter);
-      const Vec3<S> ev = es.eigenvalues();
+      Mat3<S> vectors;
+      const Vec3<S> ev = SymmetricEigen3(scatter, &vectors);
       planar = ev(2) > S(0) && ev(1) / ev(2) >= kRankRatio<S>;
-      normals[s] = es.eigenvectors().col(0);
+      normals[s] = vectors.col(0);
     }
     if (!planar) continue;
     Calibration<S> trial;

@@ -3,21 +3,37 @@
 // pose Jacobian, small numerical helpers and the rank thresholds.
 #pragma once
 
-#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "planecal/engine.h"
+#include "symmetric_eigen.h"
 
 namespace planecal {
 namespace detail {
 
+// Eigenvalues of a symmetric 3x3 in ascending order and, when asked, the
+// unit eigenvectors in the same order (columns), by the Jacobi routine of
+// symmetric_eigen.h. A non-finite matrix gives NaN throughout, so every
+// comparison downstream fails.
+template <typename S>
+Vec3<S> SymmetricEigen3(const Mat3<S>& a, Mat3<S>* vectors = nullptr) {
+  Mat3<S> work = a;
+  Mat3<S> v;
+  Vec3<S> descending;
+  if (!SymmetricEigen<S>(work.data(), 3, v.data(), descending.data())) {
+    if (vectors != nullptr) vectors->setConstant(std::numeric_limits<S>::quiet_NaN());
+    return Vec3<S>::Constant(std::numeric_limits<S>::quiet_NaN());
+  }
+  if (vectors != nullptr) *vectors = v.rowwise().reverse();
+  return descending.reverse();
+}
+
 // Smallest over largest eigenvalue of a symmetric 3x3 (0 for a zero matrix).
 template <typename S>
 S ConditionRatio(const Mat3<S>& a, S* smallest = nullptr) {
-  Eigen::SelfAdjointEigenSolver<Mat3<S>> es;
-  es.computeDirect(a, Eigen::EigenvaluesOnly);
-  const Vec3<S> ev = es.eigenvalues();
+  const Vec3<S> ev = SymmetricEigen3(a);
   if (smallest != nullptr) *smallest = ev(0);
   return ev(2) > S(0) ? ev(0) / ev(2) : S(0);
 }
