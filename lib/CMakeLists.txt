@@ -8,7 +8,7 @@ add_library(planecal STATIC
   src/engine_line_directions.cc
   src/engine_refine.cc
   src/session.cc
-  src/symmetric_eigen.cc
+  src/small_matrix.cc
   src/record.cc
   src/c_api.cc)
 add_library(planecal::planecal ALIAS planecal)

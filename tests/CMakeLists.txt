@@ -8,7 +8,7 @@ set(PLANECAL_FREESTANDING_TESTS
   lib/session_test.cc
   lib/cell_session_test.cc
   lib/record_test.cc
-  lib/symmetric_eigen_test.cc)
+  lib/small_matrix_test.cc)
 list(TRANSFORM PLANECAL_FREESTANDING_TESTS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 
 if(NOT PLANECAL_TARGET_BUILD)
@@ -16,7 +16,7 @@ if(NOT PLANECAL_TARGET_BUILD)
   include(GoogleTest)
 
   add_executable(planecal_tests ${PLANECAL_FREESTANDING_TESTS})
-  # lib/src for the tests of internal routines (symmetric_eigen.h).
+  # lib/src for the tests of internal routines (small_matrix.h).
   target_include_directories(planecal_tests PRIVATE support ${PROJECT_SOURCE_DIR}/lib/src)
   target_compile_definitions(planecal_tests PRIVATE PTEST_HOST=1)
   target_link_libraries(planecal_tests PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main

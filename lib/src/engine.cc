@@ -4,7 +4,6 @@
 // (engine_line_directions.cc, engine_refine.cc), which compile in parallel.
 #include "planecal/engine.h"
 
-#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
@@ -86,7 +85,7 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
     const S ratio = ConditionRatio(a, &smallest);
     const S min_spread = static_cast<S>(kMinTranslationSpreadMm);
     if (ratio < kRankRatio<S> || smallest < min_spread * min_spread) continue;
-    const Vec3<S> u = a.ldlt().solve(b);
+    const Vec3<S> u = SolveSpd(a, b);
     const S u_norm = u.norm();
     if (!(u_norm > S(0)) || !std::isfinite(u_norm)) continue;
     const Vec3<S> n = u / u_norm;
@@ -105,9 +104,11 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
     if (station_normal_sum[s].squaredNorm() == S(0)) return Status::kDegenerateTranslations;
   }
   if (useful_groups < 3 || ConditionRatio(mtm) < kRankRatio<S>) return Status::kDegenerateOrientations;
-  const Eigen::LDLT<Mat3<S>> mtm_ldlt(mtm);
-  const Vec3<S> r1 = mtm_ldlt.solve(mk_x);
-  const Vec3<S> r3 = mtm_ldlt.solve(mk_z);
+  Eigen::Matrix<S, 3, 2> rhs;
+  rhs << mk_x, mk_z;
+  const Eigen::Matrix<S, 3, 2> r13 = SolveSpd(mtm, rhs);
+  const Vec3<S> r1 = r13.col(0);
+  const Vec3<S> r3 = r13.col(1);
   Mat3<S> approx;
   approx.col(0) = r1;
   approx.col(1) = r3.cross(r1);
@@ -158,7 +159,7 @@ Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, de
     b += g_rhs[s] - g_sum[s] * (rhs_sum[s] / n_s[s]);
   }
   if (ConditionRatio(a) < kRankRatio<S>) return Status::kDegenerateRotations;
-  const Vec3<S> t = a.ldlt().solve(b);
+  const Vec3<S> t = SolveSpd(a, b);
 
   out->closed_form.rotation = rot;
   out->closed_form.translation = t;

@@ -2,14 +2,13 @@
 // the directions of the captures' lines when there are no translation groups.
 #include "planecal/engine.h"
 
-#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 
 #include "engine_terms.h"
-#include "symmetric_eigen.h"
+#include "small_matrix.h"
 #include "planecal/scalar.h"
 
 namespace planecal {
@@ -168,7 +167,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     for (int iter = 0; iter < 30; ++iter) {
       Mat3<double> h = jtj;
       h.diagonal() += mu * (jtj.diagonal().array() + 1e-12).matrix();
-      const Vec3<double> step = -h.ldlt().solve(jtr);
+      const Vec3<double> step = -SolveSpd(h, jtr);
       if (!AllFinite(step)) break;
       const Mat3<double> trial = rot * ExpSO3<double>(step);
       const double trial_cost = direction_cost(trial, nullptr, nullptr);

@@ -3,14 +3,13 @@
 // cluster-robust covariance.
 #include "planecal/engine.h"
 
-#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 
 #include "engine_terms.h"
-#include "symmetric_eigen.h"
+#include "small_matrix.h"
 #include "planecal/scalar.h"
 
 namespace planecal {
@@ -155,7 +154,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       Vec6<S> g_red;
       Mat3<S>* hss_inv = steps.hss_inv;
       normal.Reduce(mu, station_count_, &h_red, &g_red, hss_inv);
-      const Vec6<S> dc = -h_red.ldlt().solve(g_red);
+      const Vec6<S> dc = -SolveSpd(h_red, g_red);
       if (!AllFinite(dc)) {
         mu *= S(10);
         continue;
@@ -223,11 +222,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     point_cost += r_mm.squaredNorm();
     points += static_cast<double>(c.moments.count());
   }
-  const Eigen::LDLT<Mat6<double>> h_ldlt(h_red);
-  // Column by column: a matrix right-hand side takes Eigen's blocked
-  // triangular solver, which allocates its workspace.
-  Mat6<double> h_inv;
-  for (int i = 0; i < 6; ++i) h_inv.col(i) = h_ldlt.solve(Vec6<double>::Unit(i));
+  // Not positive definite (an undetermined direction): NaN, caught below.
+  const Mat6<double> h_inv = SolveSpd(h_red, Mat6<double>::Identity().eval());
   // CR1 small-sample correction: the captures' residuals have given up
   // 6 + 3 per station degrees of freedom to the fit, which the plain
   // sandwich ignores (it then understates sigma by 20-30 % at 77 captures).

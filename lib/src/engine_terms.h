@@ -8,14 +8,14 @@
 #include <limits>
 
 #include "planecal/engine.h"
-#include "symmetric_eigen.h"
+#include "small_matrix.h"
 
 namespace planecal {
 namespace detail {
 
 // Eigenvalues of a symmetric 3x3 in ascending order and, when asked, the
 // unit eigenvectors in the same order (columns), by the Jacobi routine of
-// symmetric_eigen.h. A non-finite matrix gives NaN throughout, so every
+// small_matrix.h. A non-finite matrix gives NaN throughout, so every
 // comparison downstream fails.
 template <typename S>
 Vec3<S> SymmetricEigen3(const Mat3<S>& a, Mat3<S>* vectors = nullptr) {
@@ -28,6 +28,17 @@ Vec3<S> SymmetricEigen3(const Mat3<S>& a, Mat3<S>* vectors = nullptr) {
   }
   if (vectors != nullptr) *vectors = v.rowwise().reverse();
   return descending.reverse();
+}
+
+// x with a x = b for a symmetric positive definite a (damped normal
+// equations, systems whose conditioning was checked): a Cholesky solve; NaN
+// throughout when a is not positive definite, so finiteness checks catch it.
+template <typename S, int N, int C>
+Eigen::Matrix<S, N, C> SolveSpd(const Eigen::Matrix<S, N, N>& a, const Eigen::Matrix<S, N, C>& b) {
+  Eigen::Matrix<S, N, N> factor = a;
+  Eigen::Matrix<S, N, C> x = b;
+  if (!CholeskySolve<S>(factor.data(), N, x.data(), C)) x.setConstant(std::numeric_limits<S>::quiet_NaN());
+  return x;
 }
 
 // Smallest over largest eigenvalue of a symmetric 3x3 (0 for a zero matrix).

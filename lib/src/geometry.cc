@@ -5,7 +5,7 @@
 #include <limits>
 
 #include "planecal/scalar.h"
-#include "symmetric_eigen.h"
+#include "small_matrix.h"
 
 namespace planecal {
 

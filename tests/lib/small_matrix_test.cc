@@ -1,6 +1,7 @@
-// The Jacobi eigen-decomposition (lib/src/symmetric_eigen.h) against
-// matrices built from known eigenpairs and against Eigen's JacobiSVD.
-#include "symmetric_eigen.h"
+// The small dense routines of lib/src/small_matrix.h: the Jacobi
+// eigen-decomposition against matrices built from known eigenpairs and
+// against Eigen's JacobiSVD, the Cholesky solve against known solutions.
+#include "small_matrix.h"
 
 #include <Eigen/Core>
 #include <Eigen/SVD>
@@ -139,6 +140,49 @@ PTEST(SymmetricEigen, NegativeDefiniteAndIndefinite) {
   const double expected[4] = {7.0, 2.0, -0.5, -1e3};
   for (int k = 0; k < 4; ++k) PEXPECT_NEAR(values(k), expected[k], 1e-12);
   CheckDecomposition<4>(a, values, v, 1e-14);
+}
+
+PTEST(CholeskySolve, KnownSolutionsOfAWellAndAPoorlyConditionedSystem) {
+  const Mat<6> q = Orthogonal<6>();
+  for (const double spread : {10.0, 1e8}) {
+    Vec<6> eigen_values;
+    for (int i = 0; i < 6; ++i) eigen_values(i) = std::pow(spread, -i / 5.0);
+    const Mat<6> a = q * eigen_values.asDiagonal() * q.transpose();
+    Eigen::Matrix<double, 6, 2> x;
+    for (int i = 0; i < 6; ++i) {
+      x(i, 0) = 1.0 + i;
+      x(i, 1) = std::cos(0.7 * i);
+    }
+    Mat<6> factor = a;
+    Eigen::Matrix<double, 6, 2> b = a * x;
+    PEXPECT_TRUE(detail::CholeskySolve(factor.data(), 6, b.data(), 2));
+    // Forward error within the condition number times rounding.
+    PEXPECT_NEAR((b - x).cwiseAbs().maxCoeff() / x.cwiseAbs().maxCoeff(), 0.0, 20.0 * spread * 2.2e-16);
+  }
+}
+
+PTEST(CholeskySolve, FloatSolve) {
+  Eigen::Matrix3f a;
+  a << 4.0f, 1.0f, 0.5f, 1.0f, 3.0f, -0.2f, 0.5f, -0.2f, 2.0f;
+  const Eigen::Vector3f x(1.0f, -2.0f, 0.25f);
+  Eigen::Vector3f b = a * x;
+  Eigen::Matrix3f factor = a;
+  PEXPECT_TRUE(detail::CholeskySolve(factor.data(), 3, b.data(), 1));
+  PEXPECT_NEAR((b - x).cwiseAbs().maxCoeff(), 0.0f, 1e-6f);
+}
+
+PTEST(CholeskySolve, RefusesWhatIsNotPositiveDefinite) {
+  Mat<3> indefinite = Mat<3>::Identity();
+  indefinite(2, 2) = -1.0;
+  Vec<3> b = Vec<3>::Ones();
+  PEXPECT_FALSE(detail::CholeskySolve(indefinite.data(), 3, b.data(), 1));
+  Mat<3> singular = Mat<3>::Ones();  // rank one
+  b = Vec<3>::Ones();
+  PEXPECT_FALSE(detail::CholeskySolve(singular.data(), 3, b.data(), 1));
+  Mat<3> bad = Mat<3>::Identity();
+  bad(1, 1) = std::numeric_limits<double>::quiet_NaN();
+  b = Vec<3>::Ones();
+  PEXPECT_FALSE(detail::CholeskySolve(bad.data(), 3, b.data(), 1));
 }
 
 }  // namespace

@@ -1,4 +1,4 @@
-#include "symmetric_eigen.h"
+#include "small_matrix.h"
 
 #include <cmath>
 #include <limits>
@@ -83,8 +83,42 @@ bool SymmetricEigen(T* a, int n, T* v, T* values) {
   return true;
 }
 
+template <typename T>
+bool CholeskySolve(T* a, int n, T* b, int nrhs) {
+  const auto at = [n](int row, int col) { return row + col * n; };
+  // a = L L^T, L in the lower triangle (column by column).
+  for (int j = 0; j < n; ++j) {
+    T d = a[at(j, j)];
+    for (int k = 0; k < j; ++k) d -= a[at(j, k)] * a[at(j, k)];
+    if (!(d > T(0)) || !std::isfinite(d)) return false;
+    const T l = std::sqrt(d);
+    a[at(j, j)] = l;
+    for (int i = j + 1; i < n; ++i) {
+      T s = a[at(i, j)];
+      for (int k = 0; k < j; ++k) s -= a[at(i, k)] * a[at(j, k)];
+      a[at(i, j)] = s / l;
+    }
+  }
+  for (int c = 0; c < nrhs; ++c) {
+    T* x = b + c * n;
+    for (int i = 0; i < n; ++i) {  // L y = b
+      T s = x[i];
+      for (int k = 0; k < i; ++k) s -= a[at(i, k)] * x[k];
+      x[i] = s / a[at(i, i)];
+    }
+    for (int i = n - 1; i >= 0; --i) {  // L^T x = y
+      T s = x[i];
+      for (int k = i + 1; k < n; ++k) s -= a[at(k, i)] * x[k];
+      x[i] = s / a[at(i, i)];
+    }
+  }
+  return true;
+}
+
 template bool SymmetricEigen<float>(float*, int, float*, float*);
 template bool SymmetricEigen<double>(double*, int, double*, double*);
+template bool CholeskySolve<float>(float*, int, float*, int);
+template bool CholeskySolve<double>(double*, int, double*, int);
 
 }  // namespace detail
 }  // namespace planecal

@@ -1,7 +1,7 @@
-// Internal: the eigen-decomposition of a small symmetric matrix by cyclic
-// Jacobi rotations, on raw column-major storage so that one routine serves
-// every size (Eigen's JacobiSVD is one instantiation per size, with three
-// matrices of workspace beside its input). Not part of the API.
+// Internal: small dense symmetric routines on raw column-major storage, so
+// that one routine per scalar type serves every size (Eigen instantiates its
+// decompositions once per size and type, and JacobiSVD keeps three matrices
+// of workspace beside its input). Not part of the API.
 #pragma once
 
 namespace planecal {
@@ -20,6 +20,15 @@ namespace detail {
 inline constexpr int kJacobiMaxSweeps = 60;
 template <typename T>
 bool SymmetricEigen(T* a, int n, T* v, T* values);
+
+// Solves a x = b for a symmetric positive definite n x n `a` (column-major,
+// overwritten by its Cholesky factor) and `nrhs` right-hand sides `b`
+// (column-major n x nrhs, overwritten by x). Returns false, with b
+// unspecified, when a pivot is not positive and finite (a is not positive
+// definite to working precision, or not finite). Instantiated for float and
+// double.
+template <typename T>
+bool CholeskySolve(T* a, int n, T* b, int nrhs);
 
 }  // namespace detail
 }  // namespace planecal
