@@ -17,6 +17,24 @@ namespace planecal {
 // The engine's internals: engine_terms.h and engine_workspace.h.
 using namespace detail;
 
+template <typename T>
+void detail::NormalEquations<T>::Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red,
+                                        Mat3<T>* hss_inv) const {
+  *h_red = h_cc;
+  h_red->diagonal() += mu * (h_cc.diagonal().array() + T(1e-9)).matrix();
+  *g_red = g_c;
+  for (std::size_t s = 0; s < station_count; ++s) {
+    Mat3<T> hss = stations[s].h_ss;
+    hss.diagonal() += mu * (stations[s].h_ss.diagonal().array() + T(1e-9)).matrix();
+    // A plate's block is positive definite once it was seen (NaN otherwise,
+    // which the finiteness checks of the step and the covariance catch).
+    hss_inv[s] = SolveSpd(hss, Mat3<T>::Identity().eval());
+    const Mat63<T> k = stations[s].h_cs * hss_inv[s];
+    *h_red -= k * stations[s].h_cs.transpose();
+    *g_red -= k * stations[s].g_s;
+  }
+}
+
 template <typename S>
 Status Engine<S>::Refine(Calibration<S>* cal) const {
   detail::RefineWork<S>& work = *ws_.template Begin<detail::RefineWork<S>>();

@@ -183,10 +183,26 @@ class IndexStream {
 // x / m from the next integer.
 class SmallModulus {
  public:
-  explicit SmallModulus(std::uint32_t m) : m_(m), inv_(((std::uint64_t{1} << 40) + m - 1) / m) {}
+  explicit SmallModulus(std::uint32_t m) : m_(m), inv_(CeilTwoToFortyOver(m)) {}
   std::uint32_t Of(std::uint32_t x) const { return x - static_cast<std::uint32_t>((x * inv_) >> 40) * m_; }
 
  private:
+  // ceil(2^40 / m) by long division, one bit at a time: a 32-bit core then
+  // needs no 64-bit division routine (800 bytes of a Cortex-M's flash).
+  static std::uint64_t CeilTwoToFortyOver(std::uint32_t m) {
+    std::uint64_t quotient = 0;
+    std::uint64_t rest = 1;  // the numerator's leading bit, then its 40 zeros
+    for (int bit = 40; bit >= 0; --bit) {
+      quotient <<= 1;
+      if (rest >= m) {
+        rest -= m;
+        quotient |= 1u;
+      }
+      if (bit > 0) rest <<= 1;
+    }
+    return quotient + (rest != 0 ? 1u : 0u);
+  }
+
   std::uint32_t m_;
   std::uint64_t inv_;
 };

@@ -12,15 +12,17 @@ namespace {
 constexpr std::uint32_t kMagic = 0x4C414350u;  // "PCAL" little-endian
 constexpr std::size_t kCrcOffset = kRecordBytes - 4;
 
-// The CRC-32 table, built at compile time (no static constructor).
+// The CRC-32 table for four bits at a time, built at compile time (no
+// static constructor): 64 bytes of flash instead of a byte table's 1,024,
+// two lookups a byte (records are 152 bytes and rarely written).
 struct CrcTable {
-  std::uint32_t entry[256];
+  std::uint32_t entry[16];
 };
 constexpr CrcTable MakeCrcTable() {
   CrcTable t{};
-  for (std::uint32_t i = 0; i < 256; ++i) {
+  for (std::uint32_t i = 0; i < 16; ++i) {
     std::uint32_t c = i;
-    for (int k = 0; k < 8; ++k) c = (c & 1u) != 0 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+    for (int k = 0; k < 4; ++k) c = (c & 1u) != 0 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
     t.entry[i] = c;
   }
   return t;
@@ -162,7 +164,10 @@ Transform<S> RecordTransform(const CalibrationRecord& r) {
 
 std::uint32_t Crc32(Span<const std::uint8_t> data, std::uint32_t crc) {
   crc = ~crc;
-  for (std::uint8_t byte : data) crc = kCrcTable.entry[(crc ^ byte) & 0xFFu] ^ (crc >> 8);
+  for (std::uint8_t byte : data) {
+    crc = kCrcTable.entry[(crc ^ byte) & 0xFu] ^ (crc >> 4);
+    crc = kCrcTable.entry[(crc ^ (static_cast<std::uint32_t>(byte) >> 4)) & 0xFu] ^ (crc >> 4);
+  }
   return ~crc;
 }
 

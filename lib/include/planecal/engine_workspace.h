@@ -84,20 +84,8 @@ struct NormalEquations {
 
   // The stations eliminated by a Schur complement, with Marquardt damping mu
   // (0: the undamped system). Fills the reduced 6x6 system and each
-  // station's damped inverse block.
-  void Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red, Mat3<T>* hss_inv) const {
-    *h_red = h_cc;
-    h_red->diagonal() += mu * (h_cc.diagonal().array() + T(1e-9)).matrix();
-    *g_red = g_c;
-    for (std::size_t s = 0; s < station_count; ++s) {
-      Mat3<T> hss = stations[s].h_ss;
-      hss.diagonal() += mu * (stations[s].h_ss.diagonal().array() + T(1e-9)).matrix();
-      hss_inv[s] = hss.inverse();
-      const Mat63<T> k = stations[s].h_cs * hss_inv[s];
-      *h_red -= k * stations[s].h_cs.transpose();
-      *g_red -= k * stations[s].g_s;
-    }
-  }
+  // station's damped inverse block. Defined in engine_refine.cc.
+  void Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red, Mat3<T>* hss_inv) const;
 };
 
 // The translation step shared by both initialisers: per station sums from
