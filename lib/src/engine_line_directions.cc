@@ -109,7 +109,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     for (int k = 0; k < 6; ++k) {
       Vec3<double> d = Vec3<double>::Zero();
       d(k / 2) = (k % 2 == 0) ? kStep : -kStep;
-      rots[1 + k] = rot * ExpSO3<double>(d);
+      rots[1 + k] = rot * CayleySO3<double>(d);
     }
     const int evaluations = jtj != nullptr ? 7 : 1;
     auto& normals = work.direction_normals;
@@ -169,7 +169,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
       h.diagonal() += mu * (jtj.diagonal().array() + 1e-12).matrix();
       const Vec3<double> step = -SolveSpd(h, jtr);
       if (!AllFinite(step)) break;
-      const Mat3<double> trial = rot * ExpSO3<double>(step);
+      const Mat3<double> trial = rot * CayleySO3<double>(step);
       const double trial_cost = direction_cost(trial, nullptr, nullptr);
       if (trial_cost < cost) {
         rot = trial;

@@ -41,6 +41,17 @@ Eigen::Matrix<S, N, C> SolveSpd(const Eigen::Matrix<S, N, N>& a, const Eigen::Ma
   return x;
 }
 
+// The rotation of the Cayley map of w, (I - W/2)^-1 (I + W/2) with W =
+// hat(w): a rotation for every w, equal to exp(W) to second order, without
+// trigonometry (the line-direction initialiser's local steps; a float
+// firmware then links no double sine or cosine).
+template <typename S>
+Mat3<S> CayleySO3(const Vec3<S>& w) {
+  const Vec3<S> v = S(0.5) * w;
+  const Mat3<S> h = Hat(v);
+  return Mat3<S>::Identity() + (S(2) / (S(1) + v.squaredNorm())) * (h + h * h);
+}
+
 // Smallest over largest eigenvalue of a symmetric 3x3 (0 for a zero matrix).
 template <typename S>
 S ConditionRatio(const Mat3<S>& a, S* smallest = nullptr) {

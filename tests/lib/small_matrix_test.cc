@@ -3,6 +3,8 @@
 // against Eigen's JacobiSVD, the Cholesky solve against known solutions.
 #include "small_matrix.h"
 
+#include "engine_terms.h"
+
 #include <Eigen/Core>
 #include <Eigen/SVD>
 #include <cmath>
@@ -140,6 +142,20 @@ PTEST(SymmetricEigen, NegativeDefiniteAndIndefinite) {
   const double expected[4] = {7.0, 2.0, -0.5, -1e3};
   for (int k = 0; k < 4; ++k) PEXPECT_NEAR(values(k), expected[k], 1e-12);
   CheckDecomposition<4>(a, values, v, 1e-14);
+}
+
+PTEST(CayleySO3, IsARotationAboutTheAxisByTwiceTheArctangent) {
+  for (const double scale : {1e-4, 0.1, 1.0, 5.0}) {
+    const Vec<3> w = scale * Vec<3>(0.3, -0.8, 0.52);
+    const Mat<3> r = detail::CayleySO3<double>(w);
+    PEXPECT_NEAR((r.transpose() * r - Mat<3>::Identity()).cwiseAbs().maxCoeff(), 0.0, 1e-15);
+    PEXPECT_NEAR(r.determinant(), 1.0, 1e-15);
+    // A rotation about w's axis by 2 atan(|w| / 2).
+    PEXPECT_NEAR((r - ExpSO3<double>((2.0 * std::atan(w.norm() / 2.0) / w.norm()) * w)).cwiseAbs().maxCoeff(), 0.0,
+                 1e-15);
+    // exp(w) to second order: the difference shrinks as |w|^3.
+    PEXPECT_LT((r - ExpSO3<double>(w)).cwiseAbs().maxCoeff(), 0.1 * std::pow(w.norm(), 3) + 1e-15);
+  }
 }
 
 PTEST(CholeskySolve, KnownSolutionsOfAWellAndAPoorlyConditionedSystem) {
