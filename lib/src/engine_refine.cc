@@ -137,9 +137,10 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       const S per = pose_weighted ? S(1) : static_cast<S>(captures_[j].moments.count());
       scratch[j] = t.ok ? t.r.squaredNorm() / per : S(0);
       weights[j] = scratch[j];
+      // NaN ranks last for the median (the selection needs ordered values).
+      if (!(scratch[j] <= std::numeric_limits<S>::max())) scratch[j] = std::numeric_limits<S>::infinity();
     }
-    std::nth_element(scratch, scratch + count_ / 2, scratch + count_);
-    const S median = scratch[count_ / 2];
+    const S median = SelectKth<S>(scratch, static_cast<std::uint32_t>(count_), static_cast<std::uint32_t>(count_ / 2));
     const S scale = config_.capture_outlier_scale * (median > S(0) ? median : S(1));
     for (std::size_t j = 0; j < count_; ++j) weights[j] = S(1) / (S(1) + weights[j] / scale);
   };

@@ -15,19 +15,20 @@ namespace detail {
 
 // Eigenvalues of a symmetric 3x3 in ascending order and, when asked, the
 // unit eigenvectors in the same order (columns), by the Jacobi routine of
-// small_matrix.h. A non-finite matrix gives NaN throughout, so every
-// comparison downstream fails.
+// small_matrix.h, in double whatever S is (one instantiation; these run per
+// group or plate, not per point). A non-finite matrix gives NaN throughout,
+// so every comparison downstream fails.
 template <typename S>
 Vec3<S> SymmetricEigen3(const Mat3<S>& a, Mat3<S>* vectors = nullptr) {
-  Mat3<S> work = a;
-  Mat3<S> v;
-  Vec3<S> descending;
-  if (!SymmetricEigen<S>(work.data(), 3, v.data(), descending.data())) {
+  Mat3<double> work = a.template cast<double>();
+  Mat3<double> v;
+  Vec3<double> descending;
+  if (!SymmetricEigen<double>(work.data(), 3, v.data(), descending.data())) {
     if (vectors != nullptr) vectors->setConstant(std::numeric_limits<S>::quiet_NaN());
     return Vec3<S>::Constant(std::numeric_limits<S>::quiet_NaN());
   }
-  if (vectors != nullptr) *vectors = v.rowwise().reverse();
-  return descending.reverse();
+  if (vectors != nullptr) *vectors = v.rowwise().reverse().template cast<S>();
+  return descending.reverse().template cast<S>();
 }
 
 // x with a x = b for a symmetric positive definite a (damped normal

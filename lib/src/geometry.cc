@@ -6,6 +6,7 @@
 
 #include "planecal/scalar.h"
 #include "small_matrix.h"
+#include "trig.h"
 
 namespace planecal {
 
@@ -27,8 +28,10 @@ Mat3<S> ExpSO3(const Vec3<S>& w) {
     a = S(1) - theta2 / S(6);
     b = S(0.5) - theta2 / S(24);
   } else {
-    a = std::sin(theta) / theta;
-    b = (S(1) - std::cos(theta)) / theta2;
+    S sin_theta, cos_theta;
+    detail::SinCos(theta, &sin_theta, &cos_theta);
+    a = sin_theta / theta;
+    b = (S(1) - cos_theta) / theta2;
   }
   return Mat3<S>::Identity() + a * k + b * (k * k);
 }
@@ -36,10 +39,11 @@ Mat3<S> ExpSO3(const Vec3<S>& w) {
 template <typename S>
 Vec3<S> LogSO3(const Mat3<S>& r) {
   const Vec3<S> vee(r(2, 1) - r(1, 2), r(0, 2) - r(2, 0), r(1, 0) - r(0, 1));
-  S c = (r.trace() - S(1)) / S(2);
-  if (c > S(1)) c = S(1);
-  if (c < S(-1)) c = S(-1);
-  const S theta = std::acos(c);
+  // vee = 2 sin(theta) axis and trace = 1 + 2 cos(theta): the angle by
+  // atan2, accurate near 0 and pi alike (acos loses half the digits there).
+  const S c = (r.trace() - S(1)) / S(2);
+  const S half_vee = vee.norm() / S(2);
+  const S theta = std::atan2(half_vee, c);
   if (theta < ScalarTraits<S>::kSmallAngle) {
     return (S(0.5) + theta * theta / S(12)) * vee;
   }
@@ -53,7 +57,7 @@ Vec3<S> LogSO3(const Mat3<S>& r) {
     if (axis.dot(vee) < S(0)) axis = -axis;
     return theta * axis.normalized();
   }
-  return (theta / (S(2) * std::sin(theta))) * vee;
+  return (theta / (S(2) * half_vee)) * vee;
 }
 
 template <typename S>
@@ -61,9 +65,10 @@ Mat3<S> NearestRotation(const Mat3<S>& m) {
   // The rotation R maximising trace(R^T m), which is the nearest in the
   // Frobenius norm: with R the rotation of the unit quaternion q, the trace
   // is q^T K q for a symmetric 4x4 K of m's entries, so q is K's top
-  // eigenvector (Horn 1987): the Jacobi routine the engine uses, not an SVD.
-  const Mat3<S>& a = m;
-  Eigen::Matrix<S, 4, 4> k;
+  // eigenvector (Horn 1987): the Jacobi routine the engine uses, not an SVD,
+  // in double whatever S is (one instantiation).
+  const Mat3<double> a = m.template cast<double>();
+  Eigen::Matrix<double, 4, 4> k;
   k(0, 0) = a(0, 0) + a(1, 1) + a(2, 2);
   k(1, 1) = a(0, 0) - a(1, 1) - a(2, 2);
   k(2, 2) = -a(0, 0) + a(1, 1) - a(2, 2);
@@ -74,13 +79,13 @@ Mat3<S> NearestRotation(const Mat3<S>& m) {
   k(1, 2) = k(2, 1) = a(0, 1) + a(1, 0);
   k(1, 3) = k(3, 1) = a(0, 2) + a(2, 0);
   k(2, 3) = k(3, 2) = a(1, 2) + a(2, 1);
-  Eigen::Matrix<S, 4, 4> vectors;
-  Eigen::Matrix<S, 4, 1> values;
-  if (!detail::SymmetricEigen<S>(k.data(), 4, vectors.data(), values.data())) {
+  Eigen::Matrix<double, 4, 4> vectors;
+  Eigen::Matrix<double, 4, 1> values;
+  if (!detail::SymmetricEigen<double>(k.data(), 4, vectors.data(), values.data())) {
     return Mat3<S>::Constant(std::numeric_limits<S>::quiet_NaN());  // m was not finite
   }
-  const Eigen::Quaternion<S> q(vectors(0, 0), vectors(1, 0), vectors(2, 0), vectors(3, 0));
-  return q.normalized().toRotationMatrix();
+  const Eigen::Quaterniond q(vectors(0, 0), vectors(1, 0), vectors(2, 0), vectors(3, 0));
+  return q.normalized().toRotationMatrix().template cast<S>();
 }
 
 template <typename S>
@@ -90,8 +95,8 @@ S RotationAngle(const Mat3<S>& a, const Mat3<S>& b) {
 
 template <typename S>
 Mat3<S> RotX(S angle) {
-  const S c = std::cos(angle);
-  const S s = std::sin(angle);
+  S s, c;
+  detail::SinCos(angle, &s, &c);
   Mat3<S> m;
   m << S(1), S(0), S(0), S(0), c, -s, S(0), s, c;
   return m;
@@ -99,8 +104,8 @@ Mat3<S> RotX(S angle) {
 
 template <typename S>
 Mat3<S> RotZ(S angle) {
-  const S c = std::cos(angle);
-  const S s = std::sin(angle);
+  S s, c;
+  detail::SinCos(angle, &s, &c);
   Mat3<S> m;
   m << c, -s, S(0), s, c, S(0), S(0), S(0), S(1);
   return m;
@@ -117,7 +122,22 @@ Result<Quat<S>> QuaternionFromWxyz(S w, S x, S y, S z) {
 
 template <typename S>
 Quat<S> Slerp(const Quat<S>& q0, const Quat<S>& q1, S fraction) {
-  return q0.slerp(fraction, q1);
+  // The shorter arc (q and -q are one rotation); the angle by atan2 and the
+  // library's sine (Eigen's slerp calls acos and sin).
+  S d = q0.dot(q1);
+  const S sign = d < S(0) ? S(-1) : S(1);
+  d = std::abs(d);
+  S scale0 = S(1) - fraction;
+  S scale1 = fraction;
+  if (d < S(1) - std::numeric_limits<S>::epsilon()) {
+    const S sin_theta = std::sqrt(S(1) - d * d);
+    const S theta = std::atan2(sin_theta, d);
+    scale0 = detail::Sin((S(1) - fraction) * theta) / sin_theta;
+    scale1 = detail::Sin(fraction * theta) / sin_theta;
+  }
+  Quat<S> out;
+  out.coeffs() = scale0 * q0.coeffs() + (sign * scale1) * q1.coeffs();
+  return out;
 }
 
 template <typename S>
@@ -135,7 +155,9 @@ Transform<S> DhLink(const DhJoint<S>& joint, S q) {
   const S theta = q + joint.theta_offset;
   Transform<S> out;
   out.rotation = RotZ(theta) * RotX(joint.alpha);
-  out.translation = Vec3<S>(joint.a * std::cos(theta), joint.a * std::sin(theta), joint.d);
+  S sin_theta, cos_theta;
+  detail::SinCos(theta, &sin_theta, &cos_theta);
+  out.translation = Vec3<S>(joint.a * cos_theta, joint.a * sin_theta, joint.d);
   return out;
 }
 

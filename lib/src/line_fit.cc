@@ -9,6 +9,8 @@
 #include <type_traits>
 
 #include "planecal/scalar.h"
+#include "small_matrix.h"
+#include "trig.h"
 
 namespace planecal {
 namespace {
@@ -264,52 +266,11 @@ PLANECAL_WIDE_VECTORS float SelectKthBelow(const float* a, std::uint32_t n, std:
   return value;
 }
 #else
-// The k-th smallest of a[0, n) (k < n), a reordered. Quickselect with a
-// branch-free partition: std::nth_element's partition mispredicts about
-// every other comparison on random residuals and took 40 % of a robust fit.
-float SelectKth(float* a, std::uint32_t n, std::uint32_t k) {
-  std::uint32_t lo = 0;
-  std::uint32_t hi = n;  // k lies in [lo, hi)
-  while (hi - lo > 8) {
-    // Median of three as the pivot: an element of the range, so each round
-    // removes at least that element.
-    const float p0 = a[lo];
-    const float p1 = a[lo + (hi - lo) / 2];
-    const float p2 = a[hi - 1];
-    const float pivot = std::max(std::min(p0, p1), std::min(std::max(p0, p1), p2));
-    std::uint32_t store = lo;  // [lo, store) < pivot, [store, i) >= pivot
-    for (std::uint32_t i = lo; i < hi; ++i) {
-      const float v = a[i];
-      a[i] = a[store];
-      a[store] = v;
-      store += v < pivot ? 1u : 0u;
-    }
-    if (k < store) {
-      hi = store;
-      continue;
-    }
-    std::uint32_t equal = store;  // then [store, equal) == pivot
-    for (std::uint32_t i = store; i < hi; ++i) {
-      const float v = a[i];
-      a[i] = a[equal];
-      a[equal] = v;
-      equal += v <= pivot ? 1u : 0u;
-    }
-    if (k < equal) return pivot;
-    lo = equal;
-  }
-  // Few left: insertion sort.
-  for (std::uint32_t i = lo + 1; i < hi; ++i) {
-    const float v = a[i];
-    std::uint32_t j = i;
-    for (; j > lo && a[j - 1] > v; --j) a[j] = a[j - 1];
-    a[j] = v;
-  }
-  return a[k];
-}
 
-// Elsewhere (a Cortex-M has no vector unit) the quickselect.
-float SelectKthBelow(float* a, std::uint32_t n, std::uint32_t k, float /*upper*/) { return SelectKth(a, n, k); }
+// Elsewhere (a Cortex-M has no vector unit) the quickselect of small_matrix.h.
+float SelectKthBelow(float* a, std::uint32_t n, std::uint32_t k, float /*upper*/) {
+  return detail::SelectKth<float>(a, n, k);
+}
 #endif
 
 // Calls visit(index) for one valid point in each of `slots` even slots of
@@ -437,8 +398,8 @@ Result<LineEstimate<S>> FitLine(const Moments<S>& moments) {
   // The small eigenvalue as det / lambda_max: no cancellation of large terms.
   const S lambda_min = std::max(S(0), (cuu * cvv - cuv * cuv) / lambda_max);
   const S theta = S(0.5) * std::atan2(S(2) * cuv, cuu - cvv);
-  const S ct = std::cos(theta);
-  const S st = std::sin(theta);
+  S st, ct;
+  detail::SinCos(theta, &st, &ct);
   const Vec2<S>& a = moments.axis();
   const Vec2<S> direction(a.x() * ct - a.y() * st, a.y() * ct + a.x() * st);
   Vec2<S> normal(-direction.y(), direction.x());

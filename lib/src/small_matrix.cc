@@ -1,6 +1,8 @@
 #include "small_matrix.h"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 
 namespace planecal {
@@ -115,10 +117,54 @@ bool CholeskySolve(T* a, int n, T* b, int nrhs) {
   return true;
 }
 
+template <typename T>
+T SelectKth(T* a, std::uint32_t n, std::uint32_t k) {
+  std::uint32_t lo = 0;
+  std::uint32_t hi = n;  // k lies in [lo, hi)
+  while (hi - lo > 8) {
+    // Median of three as the pivot: an element of the range, so each round
+    // removes at least that element.
+    const T p0 = a[lo];
+    const T p1 = a[lo + (hi - lo) / 2];
+    const T p2 = a[hi - 1];
+    const T pivot = std::max(std::min(p0, p1), std::min(std::max(p0, p1), p2));
+    std::uint32_t store = lo;  // [lo, store) < pivot, [store, i) >= pivot
+    for (std::uint32_t i = lo; i < hi; ++i) {
+      const T v = a[i];
+      a[i] = a[store];
+      a[store] = v;
+      store += v < pivot ? 1u : 0u;
+    }
+    if (k < store) {
+      hi = store;
+      continue;
+    }
+    std::uint32_t equal = store;  // then [store, equal) == pivot
+    for (std::uint32_t i = store; i < hi; ++i) {
+      const T v = a[i];
+      a[i] = a[equal];
+      a[equal] = v;
+      equal += v <= pivot ? 1u : 0u;
+    }
+    if (k < equal) return pivot;
+    lo = equal;
+  }
+  // Few left: insertion sort.
+  for (std::uint32_t i = lo + 1; i < hi; ++i) {
+    const T v = a[i];
+    std::uint32_t j = i;
+    for (; j > lo && a[j - 1] > v; --j) a[j] = a[j - 1];
+    a[j] = v;
+  }
+  return a[k];
+}
+
 template bool SymmetricEigen<float>(float*, int, float*, float*);
 template bool SymmetricEigen<double>(double*, int, double*, double*);
 template bool CholeskySolve<float>(float*, int, float*, int);
 template bool CholeskySolve<double>(double*, int, double*, int);
+template float SelectKth<float>(float*, std::uint32_t, std::uint32_t);
+template double SelectKth<double>(double*, std::uint32_t, std::uint32_t);
 
 }  // namespace detail
 }  // namespace planecal

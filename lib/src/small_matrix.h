@@ -4,6 +4,8 @@
 // of workspace beside its input). Not part of the API.
 #pragma once
 
+#include <cstdint>
+
 namespace planecal {
 namespace detail {
 
@@ -29,6 +31,13 @@ bool SymmetricEigen(T* a, int n, T* v, T* values);
 // double.
 template <typename T>
 bool CholeskySolve(T* a, int n, T* b, int nrhs);
+
+// The k-th smallest of a[0, n) (k < n, no NaN), a reordered. Quickselect
+// with a branch-free partition (std::nth_element's partition mispredicts
+// about every other comparison on random data) and a median-of-three
+// pivot; bounded work. Instantiated for float and double.
+template <typename T>
+T SelectKth(T* a, std::uint32_t n, std::uint32_t k);
 
 }  // namespace detail
 }  // namespace planecal

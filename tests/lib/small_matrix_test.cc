@@ -8,6 +8,7 @@
 #include <Eigen/Core>
 #include <Eigen/SVD>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 
 #include "ptest.h"
@@ -157,6 +158,33 @@ PTEST(CayleySO3, IsARotationAboutTheAxisByTwiceTheArctangent) {
     PEXPECT_LT((r - ExpSO3<double>(w)).cwiseAbs().maxCoeff(), 0.1 * std::pow(w.norm(), 3) + 1e-15);
   }
 }
+
+template <typename T>
+void CheckSelectKthAgainstSorting() {
+  // Ties, runs and a pseudo-random spread, every k, for sizes around the
+  // insertion-sort cut-off and beyond.
+  for (std::uint32_t n : {1u, 2u, 7u, 8u, 9u, 33u, 128u}) {
+    T values[128];
+    for (std::uint32_t i = 0; i < n; ++i) values[i] = static_cast<T>(std::floor(8.0 * std::sin(2.1 * i + 0.3)));
+    T sorted[128];
+    for (std::uint32_t i = 0; i < n; ++i) sorted[i] = values[i];
+    for (std::uint32_t i = 1; i < n; ++i) {
+      for (std::uint32_t j = i; j > 0 && sorted[j - 1] > sorted[j]; --j) {
+        const T t = sorted[j];
+        sorted[j] = sorted[j - 1];
+        sorted[j - 1] = t;
+      }
+    }
+    for (std::uint32_t k = 0; k < n; ++k) {
+      T work[128];
+      for (std::uint32_t i = 0; i < n; ++i) work[i] = values[i];
+      PEXPECT_EQ(detail::SelectKth<T>(work, n, k), sorted[k]);
+    }
+  }
+}
+
+PTEST(SelectKth, MatchesSortingFloat) { CheckSelectKthAgainstSorting<float>(); }
+PTEST(SelectKth, MatchesSortingDouble) { CheckSelectKthAgainstSorting<double>(); }
 
 PTEST(CholeskySolve, KnownSolutionsOfAWellAndAPoorlyConditionedSystem) {
   const Mat<6> q = Orthogonal<6>();
