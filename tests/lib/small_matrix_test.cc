@@ -4,9 +4,11 @@
 #include "small_matrix.h"
 
 #include "engine_terms.h"
+#include "trig.h"
 
 #include <Eigen/Core>
 #include <Eigen/SVD>
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -157,6 +159,38 @@ PTEST(CayleySO3, IsARotationAboutTheAxisByTwiceTheArctangent) {
     // exp(w) to second order: the difference shrinks as |w|^3.
     PEXPECT_LT((r - ExpSO3<double>(w)).cwiseAbs().maxCoeff(), 0.1 * std::pow(w.norm(), 3) + 1e-15);
   }
+}
+
+PTEST(Trig, FloatSinCosAgainstDouble) {
+  // Every 0.001 rad over +-20 rad, then a sweep up to 1e6 rad: within two
+  // float ulps of 1 of the double value at the same (float) angle.
+  double worst = 0.0;
+  for (int i = -20000; i <= 20000; ++i) {
+    const float x = static_cast<float>(i) * 0.001f;
+    float s = 0.0f, c = 0.0f;
+    detail::SinCos(x, &s, &c);
+    worst = std::max(worst, std::fabs(static_cast<double>(s) - std::sin(static_cast<double>(x))));
+    worst = std::max(worst, std::fabs(static_cast<double>(c) - std::cos(static_cast<double>(x))));
+  }
+  for (float x = 20.0f; x < 1e6f; x *= 1.37f) {
+    for (const float y : {x, -x}) {
+      float s = 0.0f, c = 0.0f;
+      detail::SinCos(y, &s, &c);
+      worst = std::max(worst, std::fabs(static_cast<double>(s) - std::sin(static_cast<double>(y))));
+      worst = std::max(worst, std::fabs(static_cast<double>(c) - std::cos(static_cast<double>(y))));
+    }
+  }
+  PEXPECT_LT(worst, 1.2e-7);
+  float s = 0.0f, c = 0.0f;
+  detail::SinCos(1.1e9f, &s, &c);
+  PEXPECT_FALSE(std::isfinite(s));
+  detail::SinCos(std::numeric_limits<float>::infinity(), &s, &c);
+  PEXPECT_FALSE(std::isfinite(c));
+  detail::SinCos(std::numeric_limits<float>::quiet_NaN(), &s, &c);
+  PEXPECT_FALSE(std::isfinite(s));
+  detail::SinCos(0.0f, &s, &c);
+  PEXPECT_EQ(s, 0.0f);
+  PEXPECT_EQ(c, 1.0f);
 }
 
 template <typename T>
