@@ -69,21 +69,22 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
   // had enough orientations, and the 24 axis-aligned mounts.
   Mat3<double>* starts = work.starts;
   std::size_t start_count = 0;
-  Eigen::Matrix<double, 3, 6> y;
-  for (int i = 0; i < 3; ++i) y.row(i) = best.template segment<6>(i * 6).transpose();
-  // Y's right factor is the top eigenvector of Y^T Y.
-  work.rank1.noalias() = y.transpose() * y;
-  if (best_separation > 0.0 &&
-      SymmetricEigen(work.rank1.data(), 6, work.rank1_vectors.data(), work.rank1_values.data())) {
-    Vec6<double> xd = work.rank1_vectors.col(0);
-    xd *= std::sqrt(2.0) / xd.norm();
-    const Vec3<double> r1(xd(0), xd(2), xd(4));
-    const Vec3<double> r3(xd(1), xd(3), xd(5));
-    Mat3<double> approx;
-    approx.col(0) = r1;
-    approx.col(1) = r3.cross(r1);
-    approx.col(2) = r3;
-    starts[start_count++] = NearestRotation<double>(approx);
+  if (best_separation > 0.0) {
+    Eigen::Matrix<double, 3, 6> y;
+    for (int i = 0; i < 3; ++i) y.row(i) = best.template segment<6>(i * 6).transpose();
+    // Y's right factor is the top eigenvector of Y^T Y.
+    work.rank1.noalias() = y.transpose() * y;
+    if (SymmetricEigen(work.rank1.data(), 6, work.rank1_vectors.data(), work.rank1_values.data())) {
+      Vec6<double> xd = work.rank1_vectors.col(0);
+      xd *= std::sqrt(2.0) / xd.norm();
+      const Vec3<double> r1(xd(0), xd(2), xd(4));
+      const Vec3<double> r3(xd(1), xd(3), xd(5));
+      Mat3<double> approx;
+      approx.col(0) = r1;
+      approx.col(1) = r3.cross(r1);
+      approx.col(2) = r3;
+      starts[start_count++] = NearestRotation<double>(approx);
+    }
   }
   for (int axis = 0; axis < 6; ++axis) {
     Vec3<double> z = Vec3<double>::Zero();
