@@ -12,7 +12,9 @@ set(CMAKE_TRY_COMPILE_TARGET_TYPE STATIC_LIBRARY)
 
 set(PLANECAL_ARM_COMMON_FLAGS "-mthumb ${PLANECAL_ARM_CPU_FLAGS} -ffunction-sections -fdata-sections")
 set(CMAKE_C_FLAGS_INIT "${PLANECAL_ARM_COMMON_FLAGS}")
-set(CMAKE_CXX_FLAGS_INIT "${PLANECAL_ARM_COMMON_FLAGS} -fno-exceptions -fno-rtti -fno-threadsafe-statics -fno-use-cxa-atexit")
+# -Wno-psabi: GCC notes that passing some Eigen expressions by value changed
+# ABI in GCC 7.1; every object here is built by one compiler, so it is noise.
+set(CMAKE_CXX_FLAGS_INIT "${PLANECAL_ARM_COMMON_FLAGS} -fno-exceptions -fno-rtti -fno-threadsafe-statics -fno-use-cxa-atexit -Wno-psabi")
 set(CMAKE_ASM_FLAGS_INIT "${PLANECAL_ARM_COMMON_FLAGS}")
 set(CMAKE_EXE_LINKER_FLAGS_INIT "-Wl,--gc-sections")
 
