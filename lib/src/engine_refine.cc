@@ -256,8 +256,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // The reduced matrix's weakest direction (Eigen's iterative
   // SelfAdjointEigenSolver is not heap-free at every optimisation level).
   covariance.reduced = h_red;
-  const bool eigen_ok =
-      SymmetricEigen(covariance.reduced.data(), 6, covariance.reduced_vectors.data(), covariance.reduced_values.data());
+  const bool eigen_ok = SymmetricEigen(covariance.reduced.data(), 6, static_cast<double*>(nullptr),
+                                       covariance.reduced_values.data());
 
   cal->flange_T_sensor = he;
   for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];

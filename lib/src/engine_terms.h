@@ -23,7 +23,7 @@ Vec3<S> SymmetricEigen3(const Mat3<S>& a, Mat3<S>* vectors = nullptr) {
   Mat3<double> work = a.template cast<double>();
   Mat3<double> v;
   Vec3<double> descending;
-  if (!SymmetricEigen<double>(work.data(), 3, v.data(), descending.data())) {
+  if (!SymmetricEigen<double>(work.data(), 3, vectors != nullptr ? v.data() : nullptr, descending.data())) {
     if (vectors != nullptr) vectors->setConstant(std::numeric_limits<S>::quiet_NaN());
     return Vec3<S>::Constant(std::numeric_limits<S>::quiet_NaN());
   }

@@ -14,8 +14,10 @@ bool SymmetricEigen(T* a, int n, T* v, T* values) {
   for (int i = 0; i < n * n; ++i) {
     if (!std::isfinite(a[i])) return false;
   }
-  for (int col = 0; col < n; ++col) {
-    for (int row = 0; row < n; ++row) v[at(row, col)] = row == col ? T(1) : T(0);
+  if (v != nullptr) {
+    for (int col = 0; col < n; ++col) {
+      for (int row = 0; row < n; ++row) v[at(row, col)] = row == col ? T(1) : T(0);
+    }
   }
   constexpr T kEps = std::numeric_limits<T>::epsilon();
   constexpr T kTiny = std::numeric_limits<T>::min();
@@ -56,7 +58,7 @@ bool SymmetricEigen(T* a, int n, T* v, T* values) {
         }
         a[at(p, q)] = T(0);
         a[at(q, p)] = T(0);
-        for (int k = 0; k < n; ++k) {  // v <- v J
+        for (int k = 0; v != nullptr && k < n; ++k) {  // v <- v J
           const T kp = v[at(k, p)];
           const T kq = v[at(k, q)];
           v[at(k, p)] = c * kp - s * kq;
@@ -76,7 +78,7 @@ bool SymmetricEigen(T* a, int n, T* v, T* values) {
     const T value = values[i];
     values[i] = values[top];
     values[top] = value;
-    for (int k = 0; k < n; ++k) {
+    for (int k = 0; v != nullptr && k < n; ++k) {
       const T x = v[at(k, i)];
       v[at(k, i)] = v[at(k, top)];
       v[at(k, top)] = x;

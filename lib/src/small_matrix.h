@@ -12,10 +12,11 @@ namespace detail {
 // Diagonalises the symmetric n x n matrix `a` (column-major, overwritten) by
 // Jacobi rotations: on return values[0..n) holds the eigenvalues in
 // descending order and column k of `v` (column-major, n x n) the unit
-// eigenvector of values[k]. A rotation is skipped once its element is
-// negligible against the geometric mean of its two diagonal entries, so
-// small eigenvalues of a positive semi-definite matrix keep their relative
-// accuracy. Work is bounded (at most kJacobiMaxSweeps sweeps). Returns false,
+// eigenvector of values[k]; v = nullptr gives the eigenvalues alone (the
+// same values, the rotations not accumulated). A rotation is skipped once
+// its element is negligible against the geometric mean of its two diagonal
+// entries, so small eigenvalues of a positive semi-definite matrix keep
+// their relative accuracy. Work is bounded (at most kJacobiMaxSweeps sweeps). Returns false,
 // with the outputs unspecified, when `a` holds a non-finite value or the
 // sweeps run out.
 // Instantiated for float and double.

@@ -100,6 +100,11 @@ PTEST(SymmetricEigen, LiftedSizeMatchesJacobiSvd) {
   for (int k = 0; k < kN; ++k) PEXPECT_NEAR(values(k), svd.singularValues()(k), 1e-13 * values(0));
   PEXPECT_LT(std::fabs(values(kN - 1)), 1e-14 * values(0));
   PEXPECT_NEAR(std::fabs(v.col(kN - 1).dot(null)), 1.0, 1e-10);
+  // Without vectors: the same values, digit for digit.
+  Mat<kN> again = a;
+  Vec<kN> values_only;
+  PEXPECT_TRUE(detail::SymmetricEigen(again.data(), kN, static_cast<double*>(nullptr), values_only.data()));
+  for (int k = 0; k < kN; ++k) PEXPECT_EQ(values_only(k), values(k));
 }
 
 PTEST(SymmetricEigen, DiagonalAndOneByOne) {

@@ -141,7 +141,6 @@ struct RefineCovariance {
   NormalEquations<double> normal;
   Mat3<double> hss_inv[kMaxStations];
   Mat6<double> reduced;  // the reduced system, diagonalised in place
-  Mat6<double> reduced_vectors;
   Vec6<double> reduced_values;
 };
 
