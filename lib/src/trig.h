@@ -70,12 +70,5 @@ S Sin(S x) {
   return s;
 }
 
-template <typename S>
-S Cos(S x) {
-  S s, c;
-  SinCos(x, &s, &c);
-  return c;
-}
-
 }  // namespace detail
 }  // namespace planecal
