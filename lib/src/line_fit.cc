@@ -101,31 +101,46 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // (nx, nz), against the m-point subsample: writes the absolute residuals and
 // returns how many are below `best`. The hypothesis can beat the best
 // median only with more than `median` of them; once the residuals at or
-// above `best` make that impossible it stops early (checked every 32
-// points) and returns a count at or below `median`, with `residual` partly
-// written.
-PLANECAL_WIDE_VECTORS std::uint32_t ScoreHypothesis(const float* sub_x, const float* sub_z, std::uint32_t m, float xi,
-                                                    float zi, float nx, float nz, float best, std::uint32_t median,
-                                                    float* residual) {
+// above `best` make that impossible it stops early and returns a count at or
+// below `median`, with `residual` partly written. That cannot happen before
+// m - median residuals are seen: the first check comes there, the next
+// every 32 points. kFixedM, when not 0, is m known at compile time (the
+// usual full subsample: whole vectors, no remainder loops).
+template <std::uint32_t kFixedM>
+[[gnu::always_inline]] inline std::uint32_t ScoreKernel(const float* sub_x, const float* sub_z, std::uint32_t m_given,
+                                                       float xi, float zi, float nx, float nz, float best,
+                                                       std::uint32_t median, float* residual) {
   constexpr std::uint32_t kChunk = 32;
   constexpr float kInf = std::numeric_limits<float>::infinity();
+  const std::uint32_t m = kFixedM != 0 ? kFixedM : m_given;
   const std::uint32_t ruled_out = m - median;  // residuals at or above best that rule it out
   std::uint32_t below = 0;
-  for (std::uint32_t begin = 0; begin < m; begin += kChunk) {
-    const std::uint32_t end = m - begin > kChunk ? begin + kChunk : m;
+  std::uint32_t begin = 0;
+  std::uint32_t end = ruled_out;
+  for (;;) {
     std::uint32_t chunk_below = 0;
 #pragma omp simd reduction(+ : chunk_below)
     for (std::uint32_t k = begin; k < end; ++k) {
       const float r = std::abs(nx * (sub_x[k] - xi) + nz * (sub_z[k] - zi));
       // NaN (a double point beyond float's range) ranks as infinitely far:
-      // SelectKth needs ordered values to make progress.
+      // the median selection needs ordered values to make progress.
       residual[k] = r < kInf ? r : kInf;
       chunk_below += r < best ? 1u : 0u;
     }
     below += chunk_below;
-    if (end - below >= ruled_out) return below;  // then below <= median
+    if (end == m || end - below >= ruled_out) return below;  // when it stops early, below <= median
+    begin = end;
+    end = m - end > kChunk ? end + kChunk : m;
   }
-  return below;
+}
+
+PLANECAL_WIDE_VECTORS std::uint32_t ScoreHypothesis(const float* sub_x, const float* sub_z, std::uint32_t m, float xi,
+                                                    float zi, float nx, float nz, float best, std::uint32_t median,
+                                                    float* residual) {
+  if (m == kRobustSubsample && median == kRobustSubsample / 2) {
+    return ScoreKernel<kRobustSubsample>(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
+  }
+  return ScoreKernel<0>(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
 }
 
 // Moments of the gated points from their sums (axis (c, s), reference p0).
@@ -220,29 +235,51 @@ class SmallModulus {
 };
 static_assert(kRobustSubsample <= 1024, "SmallModulus needs m <= 2^10");
 
+// The consensus search ranks hypotheses by the median of their absolute
+// residuals to a relative resolution of 2^-6, not exactly: by its bucket,
+// the residual's bit pattern without its low kBucketShift bits
+// (non-negative floats order as their bits, so buckets do too, each 1/64 of
+// an octave wide). Ranking finer than the median's own sampling spread (some
+// 10 % over 128 points) buys nothing, and the bucket takes half the passes of
+// the exact value.
+constexpr int kBucketShift = 17;
+constexpr std::uint32_t kBucketOfInf = 0x7F800000u >> kBucketShift;  // +inf's low bits are zero
+
+std::uint32_t BitsOf(float value) {
+  std::uint32_t bits = 0;
+  std::memcpy(&bits, &value, sizeof bits);
+  return bits;
+}
+float FloatOf(std::uint32_t bits) {
+  float value = 0.0f;
+  std::memcpy(&value, &bits, sizeof value);
+  return value;
+}
+// The smallest value of a bucket, and its middle (the median's estimate).
+float BucketEdge(std::uint32_t bucket) { return FloatOf(bucket << kBucketShift); }
+float BucketMiddle(std::uint32_t bucket) { return FloatOf((bucket << kBucketShift) | (1u << (kBucketShift - 1))); }
 
 #if defined(PLANECAL_SELECT_BY_BISECTION)
-// The k-th smallest of the non-negative a[0, n) (k < n; +inf allowed, no
-// NaN) when more than k of them are below `upper`: a search over the bit
-// patterns in [0, upper] (non-negative floats order as their bits), each
-// step SIMD counts of the values at or below three probes. Exact, the same
-// value SelectKth returns; about 16 passes of three counts over n, which on
-// a wide vector unit beats the quickselect's scalar partitions.
-PLANECAL_WIDE_VECTORS float SelectKthBelow(const float* a, std::uint32_t n, std::uint32_t k, float upper) {
+// The bucket of the k-th smallest of the non-negative a[0, n) (k < n; +inf
+// allowed, no NaN), known to lie in [0, last]: a search over the buckets,
+// each pass SIMD counts of the values in or below three probe buckets. About
+// 7 passes over n, which on a wide vector unit beats a quickselect's scalar
+// partitions; the same bucket as the exact k-th smallest has.
+PLANECAL_WIDE_VECTORS std::uint32_t SelectKthBucket(const float* a, std::uint32_t n, std::uint32_t k,
+                                                    std::uint32_t last) {
   std::uint32_t lo = 0;
-  std::uint32_t hi = 0;
-  std::memcpy(&hi, &upper, sizeof hi);  // the answer's bits lie in [lo, hi]
+  std::uint32_t hi = last;  // the answer lies in [lo, hi]
   // Four ways at a time: three counts in one pass over a, two bits a pass.
+  constexpr std::uint32_t kLowBits = (1u << kBucketShift) - 1u;
   while (lo < hi) {
     const std::uint32_t quarter = (hi - lo) / 4;
     const std::uint32_t b1 = lo + quarter;
     const std::uint32_t b2 = b1 + quarter;
-    const std::uint32_t b3 = b2 + quarter;  // all below hi <= the bits of +inf: finite
-    float t1 = 0.0f, t2 = 0.0f, t3 = 0.0f;
-    std::memcpy(&t1, &b1, sizeof t1);
-    std::memcpy(&t2, &b2, sizeof t2);
-    std::memcpy(&t3, &b3, sizeof t3);
-    std::uint32_t c1 = 0, c2 = 0, c3 = 0;  // values at or below t1, t2, t3
+    const std::uint32_t b3 = b2 + quarter;  // below hi <= the bucket of +inf: finite tops
+    const float t1 = FloatOf((b1 << kBucketShift) | kLowBits);  // the buckets' largest values
+    const float t2 = FloatOf((b2 << kBucketShift) | kLowBits);
+    const float t3 = FloatOf((b3 << kBucketShift) | kLowBits);
+    std::uint32_t c1 = 0, c2 = 0, c3 = 0;  // values in buckets up to b1, b2, b3
 #pragma omp simd reduction(+ : c1, c2, c3)
     for (std::uint32_t i = 0; i < n; ++i) {
       c1 += a[i] <= t1 ? 1u : 0u;
@@ -261,15 +298,14 @@ PLANECAL_WIDE_VECTORS float SelectKthBelow(const float* a, std::uint32_t n, std:
       lo = b3 + 1;
     }
   }
-  float value = 0.0f;
-  std::memcpy(&value, &lo, sizeof value);
-  return value;
+  return lo;
 }
 #else
 
-// Elsewhere (a Cortex-M has no vector unit) the quickselect of small_matrix.h.
-float SelectKthBelow(float* a, std::uint32_t n, std::uint32_t k, float /*upper*/) {
-  return detail::SelectKth<float>(a, n, k);
+// Elsewhere (a Cortex-M has no vector unit) the exact quickselect of
+// small_matrix.h, then its bucket: the same bucket.
+std::uint32_t SelectKthBucket(float* a, std::uint32_t n, std::uint32_t k, std::uint32_t /*last*/) {
+  return BitsOf(detail::SelectKth<float>(a, n, k)) >> kBucketShift;
 }
 #endif
 
@@ -448,7 +484,8 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   // 2. Least median of squares over point pairs that are well apart.
   float residual[kRobustSubsample];
   const std::uint32_t median = m / 2;
-  float best = std::numeric_limits<float>::infinity();
+  float best = std::numeric_limits<float>::infinity();  // the best median bucket's edge
+  std::uint32_t best_bucket = kBucketOfInf;
   Line<S> best_line;
   Vec2<S> best_anchor = Vec2<S>::Zero();
   IndexStream stream;
@@ -468,8 +505,11 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     const float nx = -dz / length;
     const float nz = dx / length;
     const std::uint32_t below = ScoreHypothesis(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
-    if (below <= median) continue;  // its median cannot beat the best
-    best = SelectKthBelow(residual, m, median, best);
+    if (below <= median) continue;  // its median's bucket is not below the best's
+    // More than `median` residuals below the best bucket's edge: its median
+    // lies in a lower bucket (never +inf's).
+    best_bucket = SelectKthBucket(residual, m, median, (BitsOf(best) >> kBucketShift) - 1u);
+    best = BucketEdge(best_bucket);
     best_line.normal = Vec2<S>(static_cast<S>(nx), static_cast<S>(nz));
     best_line.offset = -(static_cast<S>(nx) * static_cast<S>(xi) + static_cast<S>(nz) * static_cast<S>(zi));
     best_anchor = Vec2<S>(static_cast<S>(xi), static_cast<S>(zi));
@@ -480,7 +520,7 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   const S k = config.band_sigmas;
   const S truncation = TruncatedVarianceFactor(k);
   const S small_sample = m > 2 ? S(1) + S(5) / static_cast<S>(m - 2) : S(1);
-  const S sigma0 = S(1.4826) * small_sample * static_cast<S>(best);
+  const S sigma0 = S(1.4826) * small_sample * static_cast<S>(BucketMiddle(best_bucket));
   const S band0 = std::min(std::max(k * sigma0, config.min_band), config.max_band);
   // The same subsample again at the points' own precision (in float the
   // copy is exact; in double the profile is walked again), summed in the
@@ -491,10 +531,13 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   const auto add = [&](S x, S z) {
     const S dx = x - best_anchor.x();
     const S dz = z - best_anchor.y();
-    const S v = best_line.normal.x() * dx + best_line.normal.y() * dz;  // the distance to the line
-    if (!(std::abs(v) < band0)) return;
-    const S u = axis0.x() * dx + axis0.y() * dz;
-    sub_sums.count += S(1);
+    const S distance = best_line.normal.x() * dx + best_line.normal.y() * dz;
+    // Branch-free (the outliers would make a branch mispredict): points
+    // outside the band add zeros; selects, not products, so NaN adds none.
+    const bool inside = std::abs(distance) < band0;
+    const S v = inside ? distance : S(0);
+    const S u = inside ? axis0.x() * dx + axis0.y() * dz : S(0);
+    sub_sums.count += inside ? S(1) : S(0);
     sub_sums.su += u;
     sub_sums.sv += v;
     sub_sums.suu += u * u;
