@@ -137,9 +137,11 @@ template <std::uint32_t kFixedM>
 PLANECAL_WIDE_VECTORS std::uint32_t ScoreHypothesis(const float* sub_x, const float* sub_z, std::uint32_t m, float xi,
                                                     float zi, float nx, float nz, float best, std::uint32_t median,
                                                     float* residual) {
+#if defined(PLANECAL_SELECT_BY_BISECTION)  // not on a Cortex-M: flash matters more there than a few cycles
   if (m == kRobustSubsample && median == kRobustSubsample / 2) {
     return ScoreKernel<kRobustSubsample>(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
   }
+#endif
   return ScoreKernel<0>(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
 }
 
