@@ -24,6 +24,19 @@ struct FrameSums {
   S su = S(0), sv = S(0), suu = S(0), suv = S(0), svv = S(0);
 };
 
+// On an x86-64 host the kernel is compiled three times, for AVX-512, AVX2
+// and the baseline (SSE2), and the loader picks the widest the processor
+// has (GCC's and clang's target_clones; an ifunc, so ELF only). The lanes
+// change the order of the additions, so float sums differ in their last
+// bits between processors, as they do between the host and a Cortex-M.
+// Define PLANECAL_NO_MULTIVERSION for the baseline everywhere.
+#if defined(__x86_64__) && defined(__ELF__) && defined(__linux__) && !defined(PLANECAL_NO_MULTIVERSION)
+#define PLANECAL_WIDE_VECTORS __attribute__((target_clones("avx512f", "avx2", "default")))
+#define PLANECAL_SELECT_BY_BISECTION 1
+#else
+#define PLANECAL_WIDE_VECTORS
+#endif
+
 // The hot loop. Points are valid when both coordinates are finite; they pass
 // when also |nx dx + nz dz| < band. Branch-free, and the sums are declared
 // a SIMD reduction (OpenMP simd, -fopenmp-simd: no runtime) so the compiler
@@ -31,10 +44,17 @@ struct FrameSums {
 // the additions forbids vectorising. Blocks of kBlock points are summed
 // apart and then added, so float rounding grows with the block, not the
 // profile, also on a core without SIMD.
-template <typename S>
+//
+// kGateIsFrame: the gate's normal is the frame's v axis (nx = -s, nz = c),
+// so the distance is v and is not computed twice.
+template <typename S, bool kGateIsFrame>
 [[gnu::always_inline]] inline FrameSums<S> AccumulateFrameKernel(const ProfilePoint<S>* points, std::size_t n, S x0,
                                                                 S z0, S c, S s, S nx, S nz, S band) {
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+  constexpr std::size_t kBlock = 1024;  // 64 points a lane of AVX-512, 256 of SSE2
+#else
   constexpr std::size_t kBlock = 256;
+#endif
   constexpr S kMax = std::numeric_limits<S>::max();
   FrameSums<S> out;
   for (std::size_t begin = 0; begin < n; begin += kBlock) {
@@ -44,9 +64,9 @@ template <typename S>
     for (std::size_t i = begin; i < end; ++i) {
       const S dx = points[i].x - x0;
       const S dz = points[i].z - z0;
-      const S dist = nx * dx + nz * dz;
       const S u0 = c * dx + s * dz;
       const S v0 = c * dz - s * dx;
+      const S dist = kGateIsFrame ? v0 : nx * dx + nz * dz;
       // Non-finite points give NaN or Inf and fail both tests; only values
       // are selected, nothing branches: bitwise on purpose (&& would be
       // kept as control flow and GCC would not vectorise).
@@ -73,28 +93,25 @@ template <typename S>
   return out;
 }
 
-// On an x86-64 host the kernel is compiled three times, for AVX-512, AVX2
-// and the baseline (SSE2), and the loader picks the widest the processor
-// has (GCC's and clang's target_clones; an ifunc, so ELF only). The lanes
-// change the order of the additions, so float sums differ in their last
-// bits between processors, as they do between the host and a Cortex-M.
-// Define PLANECAL_NO_MULTIVERSION for the baseline everywhere.
-#if defined(__x86_64__) && defined(__ELF__) && defined(__linux__) && !defined(PLANECAL_NO_MULTIVERSION)
-#define PLANECAL_WIDE_VECTORS __attribute__((target_clones("avx512f", "avx2", "default")))
-#define PLANECAL_SELECT_BY_BISECTION 1
-#else
-#define PLANECAL_WIDE_VECTORS
-#endif
-
 // Not templates: clang's target_clones takes only plain functions.
+// On the host the first fit's gate, whose frame is its line's, has a kernel
+// of its own; a Cortex-M keeps one kernel (flash).
+template <typename S>
+[[gnu::always_inline]] inline FrameSums<S> AccumulateFrameAny(const ProfilePoint<S>* points, std::size_t n, S x0, S z0,
+                                                             S c, S s, S nx, S nz, S band) {
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+  if (nx == -s && nz == c) return AccumulateFrameKernel<S, true>(points, n, x0, z0, c, s, nx, nz, band);
+#endif
+  return AccumulateFrameKernel<S, false>(points, n, x0, z0, c, s, nx, nz, band);
+}
 PLANECAL_WIDE_VECTORS FrameSums<float> AccumulateFrame(const ProfilePoint<float>* points, std::size_t n, float x0,
                                                        float z0, float c, float s, float nx, float nz, float band) {
-  return AccumulateFrameKernel<float>(points, n, x0, z0, c, s, nx, nz, band);
+  return AccumulateFrameAny<float>(points, n, x0, z0, c, s, nx, nz, band);
 }
 PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<double>* points, std::size_t n, double x0,
                                                         double z0, double c, double s, double nx, double nz,
                                                         double band) {
-  return AccumulateFrameKernel<double>(points, n, x0, z0, c, s, nx, nz, band);
+  return AccumulateFrameAny<double>(points, n, x0, z0, c, s, nx, nz, band);
 }
 
 // One consensus hypothesis, the line through (xi, zi) with unit normal
