@@ -151,16 +151,6 @@ template <std::uint32_t kFixedM>
   }
 }
 
-PLANECAL_WIDE_VECTORS std::uint32_t ScoreHypothesis(const float* sub_x, const float* sub_z, std::uint32_t m, float xi,
-                                                    float zi, float nx, float nz, float best, std::uint32_t median,
-                                                    float* residual) {
-#if defined(PLANECAL_SELECT_BY_BISECTION)  // not on a Cortex-M: flash matters more there than a few cycles
-  if (m == kRobustSubsample && median == kRobustSubsample / 2) {
-    return ScoreKernel<kRobustSubsample>(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
-  }
-#endif
-  return ScoreKernel<0>(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
-}
 
 // Moments of the gated points from their sums (axis (c, s), reference p0).
 template <typename S>
@@ -284,8 +274,10 @@ float BucketMiddle(std::uint32_t bucket) { return FloatOf((bucket << kBucketShif
 // each pass SIMD counts of the values in or below three probe buckets. About
 // 7 passes over n, which on a wide vector unit beats a quickselect's scalar
 // partitions; the same bucket as the exact k-th smallest has.
-PLANECAL_WIDE_VECTORS std::uint32_t SelectKthBucket(const float* a, std::uint32_t n, std::uint32_t k,
-                                                    std::uint32_t last) {
+template <std::uint32_t kFixedN>
+[[gnu::always_inline]] inline std::uint32_t SelectKthBucket(float* a, std::uint32_t n_given, std::uint32_t k,
+                                                           std::uint32_t last) {
+  const std::uint32_t n = kFixedN != 0 ? kFixedN : n_given;
   std::uint32_t lo = 0;
   std::uint32_t hi = last;  // the answer lies in [lo, hi]
   // Four ways at a time: three counts in one pass over a, two bits a pass.
@@ -323,10 +315,69 @@ PLANECAL_WIDE_VECTORS std::uint32_t SelectKthBucket(const float* a, std::uint32_
 
 // Elsewhere (a Cortex-M has no vector unit) the exact quickselect of
 // small_matrix.h, then its bucket: the same bucket.
+template <std::uint32_t kFixedN>
 std::uint32_t SelectKthBucket(float* a, std::uint32_t n, std::uint32_t k, std::uint32_t /*last*/) {
+  static_assert(kFixedN == 0, "one instance on a Cortex-M");
   return BitsOf(detail::SelectKth<float>(a, n, k)) >> kBucketShift;
 }
 #endif
+
+// The best hypothesis of the consensus search (bucket kBucketOfInf: none).
+struct Hypothesis {
+  float xi = 0.0f, zi = 0.0f;  // a point on it
+  float nx = 0.0f, nz = 0.0f;  // its unit normal
+  std::uint32_t bucket = kBucketOfInf;
+};
+
+// Least median of squares over kRobustHypotheses point pairs of the
+// m-point subsample that are well apart, in a deterministic order.
+template <std::uint32_t kFixedM>
+[[gnu::always_inline]] inline Hypothesis ConsensusKernel(const float* sub_x, const float* sub_z,
+                                                        std::uint32_t m_given) {
+  const std::uint32_t m = kFixedM != 0 ? kFixedM : m_given;
+  float residual[kRobustSubsample];
+  const std::uint32_t median = m / 2;
+  float best = std::numeric_limits<float>::infinity();  // the best median bucket's edge
+  Hypothesis out;
+  IndexStream stream;
+  const std::uint32_t min_gap = m / 4 > 0 ? m / 4 : 1;
+  const SmallModulus mod_m(m);
+  const SmallModulus mod_gap(m / 2 > 0 ? m / 2 : 1);
+  for (std::size_t h = 0; h < kRobustHypotheses; ++h) {
+    const std::uint32_t i = mod_m.Of(stream.Next());
+    const std::uint32_t ahead = i + min_gap + mod_gap.Of(stream.Next());  // < 2 m
+    const std::uint32_t j = ahead >= m ? ahead - m : ahead;
+    const float xi = sub_x[i];
+    const float zi = sub_z[i];
+    const float dx = sub_x[j] - xi;
+    const float dz = sub_z[j] - zi;
+    const float length = std::sqrt(dx * dx + dz * dz);
+    if (i == j || !(length > 0.0f)) continue;
+    const float nx = -dz / length;
+    const float nz = dx / length;
+    const std::uint32_t below = ScoreKernel<kFixedM>(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
+    if (below <= median) continue;  // its median's bucket is not below the best's
+    // More than `median` residuals below the best bucket's edge: its median
+    // lies in a lower bucket (never +inf's).
+    out.bucket = SelectKthBucket<kFixedM>(residual, m, median, (BitsOf(best) >> kBucketShift) - 1u);
+    best = BucketEdge(out.bucket);
+    out.xi = xi;
+    out.zi = zi;
+    out.nx = nx;
+    out.nz = nz;
+  }
+  return out;
+}
+
+// One function for the whole search, cloned on the host: the scoring and
+// the selection inline into it (no call through the loader's dispatch per
+// hypothesis), and with the full subsample a compile-time size.
+PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(const float* sub_x, const float* sub_z, std::uint32_t m) {
+#if defined(PLANECAL_SELECT_BY_BISECTION)  // not on a Cortex-M: flash matters more there than a few cycles
+  if (m == kRobustSubsample) return ConsensusKernel<kRobustSubsample>(sub_x, sub_z, m);
+#endif
+  return ConsensusKernel<0>(sub_x, sub_z, m);
+}
 
 // Calls visit(index) for one valid point in each of `slots` even slots of
 // n points, the one nearest the slot's middle, slot by slot. The slot
@@ -501,45 +552,18 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   if (m < 2) return Status::kTooFewPoints;
 
   // 2. Least median of squares over point pairs that are well apart.
-  float residual[kRobustSubsample];
-  const std::uint32_t median = m / 2;
-  float best = std::numeric_limits<float>::infinity();  // the best median bucket's edge
-  std::uint32_t best_bucket = kBucketOfInf;
+  const Hypothesis best = ConsensusSearch(sub_x, sub_z, m);
+  if (best.bucket == kBucketOfInf) return Status::kTooFewPoints;
   Line<S> best_line;
-  Vec2<S> best_anchor = Vec2<S>::Zero();
-  IndexStream stream;
-  const std::uint32_t min_gap = m / 4 > 0 ? m / 4 : 1;
-  const SmallModulus mod_m(m);
-  const SmallModulus mod_gap(m / 2 > 0 ? m / 2 : 1);
-  for (std::size_t h = 0; h < kRobustHypotheses; ++h) {
-    const std::uint32_t i = mod_m.Of(stream.Next());
-    const std::uint32_t ahead = i + min_gap + mod_gap.Of(stream.Next());  // < 2 m
-    const std::uint32_t j = ahead >= m ? ahead - m : ahead;
-    const float xi = sub_x[i];
-    const float zi = sub_z[i];
-    const float dx = sub_x[j] - xi;
-    const float dz = sub_z[j] - zi;
-    const float length = std::sqrt(dx * dx + dz * dz);
-    if (i == j || !(length > 0.0f)) continue;
-    const float nx = -dz / length;
-    const float nz = dx / length;
-    const std::uint32_t below = ScoreHypothesis(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
-    if (below <= median) continue;  // its median's bucket is not below the best's
-    // More than `median` residuals below the best bucket's edge: its median
-    // lies in a lower bucket (never +inf's).
-    best_bucket = SelectKthBucket(residual, m, median, (BitsOf(best) >> kBucketShift) - 1u);
-    best = BucketEdge(best_bucket);
-    best_line.normal = Vec2<S>(static_cast<S>(nx), static_cast<S>(nz));
-    best_line.offset = -(static_cast<S>(nx) * static_cast<S>(xi) + static_cast<S>(nz) * static_cast<S>(zi));
-    best_anchor = Vec2<S>(static_cast<S>(xi), static_cast<S>(zi));
-  }
-  if (!(best < std::numeric_limits<float>::infinity())) return Status::kTooFewPoints;
+  best_line.normal = Vec2<S>(static_cast<S>(best.nx), static_cast<S>(best.nz));
+  const Vec2<S> best_anchor(static_cast<S>(best.xi), static_cast<S>(best.zi));
+  best_line.offset = -best_line.normal.dot(best_anchor);
 
   // 3. Refit the subsample's inliers for a better line and noise scale.
   const S k = config.band_sigmas;
   const S truncation = TruncatedVarianceFactor(k);
   const S small_sample = m > 2 ? S(1) + S(5) / static_cast<S>(m - 2) : S(1);
-  const S sigma0 = S(1.4826) * small_sample * static_cast<S>(BucketMiddle(best_bucket));
+  const S sigma0 = S(1.4826) * small_sample * static_cast<S>(BucketMiddle(best.bucket));
   const S band0 = std::min(std::max(k * sigma0, config.min_band), config.max_band);
   // The same subsample again at the points' own precision (in float the
   // copy is exact; in double the profile is walked again), summed in the
