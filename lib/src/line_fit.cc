@@ -122,7 +122,7 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // below `median`, with `residual` partly written. That cannot happen before
 // m - median residuals are seen: the first check comes there, the next
 // every 32 points. kFixedM, when not 0, is m known at compile time (the
-// usual full subsample: whole vectors, no remainder loops).
+// usual full subsample: whole vectors, no remainder loops, no early stop).
 template <std::uint32_t kFixedM>
 [[gnu::always_inline]] inline std::uint32_t ScoreKernel(const float* sub_x, const float* sub_z, std::uint32_t m_given,
                                                        float xi, float zi, float nx, float nz, float best,
@@ -133,7 +133,10 @@ template <std::uint32_t kFixedM>
   const std::uint32_t ruled_out = m - median;  // residuals at or above best that rule it out
   std::uint32_t below = 0;
   std::uint32_t begin = 0;
-  std::uint32_t end = ruled_out;
+  // With the size fixed (on the host's vector units) the whole subsample
+  // in one pass is cheaper than the checks: 8 AVX-512 vectors, one
+  // reduction, no branch to mispredict.
+  std::uint32_t end = kFixedM != 0 ? kFixedM : ruled_out;
   for (;;) {
     std::uint32_t chunk_below = 0;
 #pragma omp simd reduction(+ : chunk_below)
