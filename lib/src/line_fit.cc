@@ -121,8 +121,9 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // above `best` make that impossible it stops early and returns a count at or
 // below `median`, with `residual` partly written. That cannot happen before
 // m - median residuals are seen: the first check comes there, the next
-// every 32 points. kFixedM, when not 0, is m known at compile time (the
-// usual full subsample: whole vectors, no remainder loops, no early stop).
+// every 32 points. kFixedM, when not 0, is the arrays' length known at
+// compile time, passed as m (points past the real ones are NaN, +inf
+// residuals): whole vectors, no remainder loops, no early stop.
 template <std::uint32_t kFixedM>
 [[gnu::always_inline]] inline std::uint32_t ScoreKernel(const float* sub_x, const float* sub_z, std::uint32_t m_given,
                                                        float xi, float zi, float nx, float nz, float best,
@@ -335,9 +336,10 @@ struct Hypothesis {
 // Least median of squares over kRobustHypotheses point pairs of the
 // m-point subsample that are well apart, in a deterministic order.
 template <std::uint32_t kFixedM>
-[[gnu::always_inline]] inline Hypothesis ConsensusKernel(const float* sub_x, const float* sub_z,
-                                                        std::uint32_t m_given) {
-  const std::uint32_t m = kFixedM != 0 ? kFixedM : m_given;
+[[gnu::always_inline]] inline Hypothesis ConsensusKernel(const float* sub_x, const float* sub_z, std::uint32_t m) {
+  // The arrays' length: m, or kFixedM with NaN after the m points (their
+  // residuals are +inf: never below a best, always above a median).
+  const std::uint32_t n = kFixedM != 0 ? kFixedM : m;
   float residual[kRobustSubsample];
   const std::uint32_t median = m / 2;
   float best = std::numeric_limits<float>::infinity();  // the best median bucket's edge
@@ -358,11 +360,11 @@ template <std::uint32_t kFixedM>
     if (i == j || !(length > 0.0f)) continue;
     const float nx = -dz / length;
     const float nz = dx / length;
-    const std::uint32_t below = ScoreKernel<kFixedM>(sub_x, sub_z, m, xi, zi, nx, nz, best, median, residual);
+    const std::uint32_t below = ScoreKernel<kFixedM>(sub_x, sub_z, n, xi, zi, nx, nz, best, median, residual);
     if (below <= median) continue;  // its median's bucket is not below the best's
     // More than `median` residuals below the best bucket's edge: its median
     // lies in a lower bucket (never +inf's).
-    out.bucket = SelectKthBucket<kFixedM>(residual, m, median, (BitsOf(best) >> kBucketShift) - 1u);
+    out.bucket = SelectKthBucket<kFixedM>(residual, n, median, (BitsOf(best) >> kBucketShift) - 1u);
     best = BucketEdge(out.bucket);
     out.xi = xi;
     out.zi = zi;
@@ -374,12 +376,19 @@ template <std::uint32_t kFixedM>
 
 // One function for the whole search, cloned on the host: the scoring and
 // the selection inline into it (no call through the loader's dispatch per
-// hypothesis), and with the full subsample a compile-time size.
-PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(const float* sub_x, const float* sub_z, std::uint32_t m) {
+// hypothesis), and with the subsample's full size a compile-time constant:
+// a shorter one (a short profile, or slots without a valid point) is padded
+// with NaN. sub_x and sub_z hold kRobustSubsample values.
+PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(float* sub_x, float* sub_z, std::uint32_t m) {
 #if defined(PLANECAL_SELECT_BY_BISECTION)  // not on a Cortex-M: flash matters more there than a few cycles
-  if (m == kRobustSubsample) return ConsensusKernel<kRobustSubsample>(sub_x, sub_z, m);
-#endif
+  for (std::uint32_t k = m; k < kRobustSubsample; ++k) {
+    sub_x[k] = std::numeric_limits<float>::quiet_NaN();
+    sub_z[k] = std::numeric_limits<float>::quiet_NaN();
+  }
+  return ConsensusKernel<kRobustSubsample>(sub_x, sub_z, m);
+#else
   return ConsensusKernel<0>(sub_x, sub_z, m);
+#endif
 }
 
 // Calls visit(index) for one valid point in each of `slots` even slots of

@@ -104,7 +104,14 @@ PTEST(LineFit, ExactLineDouble) { CheckExactLine<double>(); }
 // Robust fit with outliers: the error statistic is the RMS over seeds of the
 // angle error, which must stay within 1.5x of the noise prediction for the
 // plate points (0.8x-1.25x expected from sampling at 40 seeds).
-void CheckRobustAccuracy(double background, double spikes, double dropouts) {
+// A run of the last tail_gap of the points without a return (inside the
+// background: the plate points are all kept) empties whole subsample slots.
+// The band is k robust sigmas of the subsample (some 90 plate points: their
+// sigma spreads by about 8 %), so it keeps 98.5-99.9 % of the plate, and
+// the sigma of few points spreads more: the floors are parameters.
+void CheckRobustAccuracy(double background, double spikes, double dropouts, std::size_t points = 800,
+                         double tail_gap = 0.0, double inlier_floor = 0.985, double sigma_tolerance = 0.25) {
+  PASSERT_TRUE(tail_gap <= background);
   ProfileSpec spec;
   spec.slope = 0.25;
   spec.sigma_z = 0.02;
@@ -120,14 +127,18 @@ void CheckRobustAccuracy(double background, double spikes, double dropouts) {
   double predicted_z_sq = 0;
   for (int seed = 0; seed < kSeeds; ++seed) {
     Rng rng(1000 + static_cast<std::uint64_t>(seed));
-    Span<ProfilePoint<double>> pts(g_points_d, 800);
+    Span<ProfilePoint<double>> pts(g_points_d, points);
     const std::size_t on_plate = sim::GenerateProfile(spec, rng, pts);
+    const auto gap = static_cast<std::size_t>(tail_gap * static_cast<double>(points));
+    for (std::size_t i = points - gap; i < points; ++i) {
+      pts[i] = {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::quiet_NaN()};
+    }
     const Result<LineFit<double>> fit = FitLineRobust<double>(pts);
     PASSERT_TRUE(fit.ok());
     // Nearly all plate points are inliers (3 sigma keeps 99.7 %), almost no outlier.
-    PEXPECT_GE(static_cast<double>(fit->counts.inliers), 0.985 * static_cast<double>(on_plate));
+    PEXPECT_GE(static_cast<double>(fit->counts.inliers), inlier_floor * static_cast<double>(on_plate));
     PEXPECT_LE(static_cast<double>(fit->counts.inliers), 1.01 * static_cast<double>(on_plate) + 2);
-    PEXPECT_NEAR(fit->sigma, spec.sigma_z / std::sqrt(1 + spec.slope * spec.slope), 0.25 * spec.sigma_z);
+    PEXPECT_NEAR(fit->sigma, spec.sigma_z / std::sqrt(1 + spec.slope * spec.slope), sigma_tolerance * spec.sigma_z);
     const double e = AngleError(fit->line, truth);
     sum_sq += e * e;
     const double ez = ZAtZeroError(fit->line, truth);
@@ -149,6 +160,14 @@ PTEST(LineFit, RobustNoOutliers) { CheckRobustAccuracy(0.0, 0.0, 0.0); }
 PTEST(LineFit, RobustBackground20Spikes1) { CheckRobustAccuracy(0.20, 0.01, 0.02); }
 PTEST(LineFit, RobustBackground30Spikes5) { CheckRobustAccuracy(0.30, 0.05, 0.05); }
 PTEST(LineFit, RobustBackground40Spikes5) { CheckRobustAccuracy(0.40, 0.05, 0.0); }
+// Fewer points than the subsample has slots (100 of 128): 65 plate points,
+// whose sigma alone spreads by 9 % (one plate point lost is 1.5 %).
+PTEST(LineFit, RobustShortProfile) { CheckRobustAccuracy(0.30, 0.05, 0.0, 100, 0.0, 0.95, 0.35); }
+// 3,200 points whose last 640 have no return: 25 of the 128 slots are empty.
+// At this length the band of two seeds in 40 is 2.3 sigma, not 3: their 86
+// subsample plate points happen to scatter by 0.76 sigma (checked against
+// the true line, with or without the gap), so 97 % of the plate is kept.
+PTEST(LineFit, RobustDropoutRun) { CheckRobustAccuracy(0.30, 0.05, 0.0, 3200, 0.20, 0.965); }
 
 // Float keeps the micrometre digits: 3,200 points at 100-200 mm range with
 // 0.01 mm noise; the float error against truth stays within twice the
