@@ -18,23 +18,53 @@ namespace planecal {
 using namespace detail;
 
 template <typename S>
-Status Engine<S>::AddCapture(std::uint32_t station_id, const Transform<S>& base_T_flange, const LineFit<S>& fit) {
-  if (!FiniteTransform(base_T_flange) || fit.moments.count() < 2 || !AllFinite(fit.line.normal) ||
-      !std::isfinite(fit.line.offset)) {
-    return Status::kBadInput;
+Result<Capture<S>> Capture<S>::Make(const Transform<S>& base_T_flange, const Moments<S>& moments,
+                                    std::uint8_t station) {
+  if (!FiniteTransform(base_T_flange)) return Status::kBadInput;
+  if (moments.count() > 0xFFFFFFFFu) return Status::kCapacityExceeded;
+  const Result<LineEstimate<S>> fit = FitLine(moments);
+  if (!fit.ok()) return fit.status();
+  Capture c;
+  const Quat<S> q(base_T_flange.rotation);
+  const S inverse_norm = S(1) / std::sqrt(q.coeffs().squaredNorm());
+  for (int i = 0; i < 4; ++i) c.q_[i] = q.coeffs()((i + 3) % 4) * inverse_norm;  // coeffs are x, y, z, w
+  // It must give the rotation back: otherwise the matrix was none (not
+  // orthonormal, or a reflection) and the quaternion would silently stand
+  // for another one.
+  const Mat3<S> back = c.rotation();
+  for (int i = 0; i < 9; ++i) {
+    if (!(std::abs(back(i) - base_T_flange.rotation(i)) < S(1e-3))) return Status::kBadInput;
   }
+  for (int i = 0; i < 3; ++i) c.t_[i] = base_T_flange.translation(i);
+  c.mean_[0] = moments.mean().x();
+  c.mean_[1] = moments.mean().y();
+  // The line's direction (its normal is the direction's left normal), and
+  // the scatter's eigenvalues: the small one as FitLine found it (no
+  // cancellation), the large one from the trace.
+  const Vec2<S>& n = fit->line.normal;
+  c.axis_[0] = n.y();
+  c.axis_[1] = -n.x();
+  const S count = static_cast<S>(moments.count());
+  c.across_ = fit->residual_variance * count;
+  c.along_ = std::max(moments.frame_scatter().trace() - c.across_, S(0));
+  c.count_ = static_cast<std::uint32_t>(moments.count());
+  c.station_ = station;
+  return c;
+}
+
+template <typename S>
+Status Engine<S>::AddCapture(std::uint32_t station_id, const Transform<S>& base_T_flange, const LineFit<S>& fit) {
   std::size_t station = 0;
   while (station < station_count_ && station_ids_[station] != station_id) ++station;
+  const Result<Capture<S>> made =
+      Capture<S>::Make(base_T_flange, fit.moments, static_cast<std::uint8_t>(station < kMaxStations ? station : 0));
+  if (!made.ok()) return made.status() == Status::kCapacityExceeded ? made.status() : Status::kBadInput;
   if (station == station_count_) {
     if (station_count_ == kMaxStations) return Status::kCapacityExceeded;
     station_ids_[station_count_++] = station_id;
   }
   if (count_ == kMaxCaptures) return Status::kCapacityExceeded;
-  Capture<S>& c = captures_[count_++];
-  c.base_T_flange = base_T_flange;
-  c.moments = fit.moments;
-  c.line = fit.line;
-  c.station = static_cast<std::uint8_t>(station);
+  captures_[count_++] = *made;
   return Status::kOk;
 }
 
@@ -61,10 +91,10 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
     std::size_t members = 0;
     for (std::size_t j = ref; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      if (group_of[j] != 0xFFFF || c.station != r.station) continue;
-      if (RotationAngle(r.base_T_flange.rotation, c.base_T_flange.rotation) > config_.group_rotation_tolerance) continue;
+      if (group_of[j] != 0xFFFF || c.station() != r.station()) continue;
+      if (RotationAngle(r.rotation(), c.rotation()) > config_.group_rotation_tolerance) continue;
       group_of[j] = g;
-      normal_sum += static_cast<S>(c.moments.count()) * c.line.normal;
+      normal_sum += static_cast<S>(c.count()) * c.line().normal;
       ++members;
     }
     if (members < 4) continue;  // three translations need four captures
@@ -72,12 +102,12 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
     // (t_j - t_ref) . u = o_j - o_ref, with o_j through each capture's mean.
     Mat3<S> a = Mat3<S>::Zero();
     Vec3<S> b = Vec3<S>::Zero();
-    const S o_ref = -l.dot(r.moments.mean());
+    const S o_ref = -l.dot(r.mean());
     for (std::size_t j = ref + 1; j < count_; ++j) {
       if (group_of[j] != g) continue;
       const Capture<S>& c = captures_[j];
-      const Vec3<S> dt = c.base_T_flange.translation - r.base_T_flange.translation;
-      const S d_o = -l.dot(c.moments.mean()) - o_ref;
+      const Vec3<S> dt = c.translation() - r.translation();
+      const S d_o = -l.dot(c.mean()) - o_ref;
       a += dt * dt.transpose();
       b += dt * d_o;
     }
@@ -90,13 +120,13 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
     if (!(u_norm > S(0)) || !std::isfinite(u_norm)) continue;
     const Vec3<S> n = u / u_norm;
     const S lambda = S(1) / u_norm;
-    const Vec3<S> m = r.base_T_flange.rotation.transpose() * n;
+    const Vec3<S> m = r.rotation().transpose() * n;
     const Vec2<S> k = lambda * l;
     mtm += m * m.transpose();
     mk_x += m * k.x();
     mk_z += m * k.y();
     // The sign of n follows the line's sign convention; align per station.
-    Vec3<S>& sum = station_normal_sum[r.station];
+    Vec3<S>& sum = station_normal_sum[r.station()];
     sum += (sum.dot(n) < S(0) ? -n : n) * static_cast<S>(members);
     ++useful_groups;
   }
@@ -140,17 +170,17 @@ Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, de
   }
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
-    const Vec3<S>& n = normals[c.station];
-    const Mat3<S>& rj = c.base_T_flange.rotation;
+    const Vec3<S>& n = normals[c.station()];
+    const Mat3<S> rj = c.rotation();
     const Vec2<S> a01(n.dot(rj * rot.col(0)), n.dot(rj * rot.col(2)));
-    const S lambda_j = a01.dot(c.line.normal);
+    const S lambda_j = a01.dot(c.line().normal);
     const Vec3<S> g = rj.transpose() * n;
-    const S rhs = lambda_j * c.line.offset - n.dot(c.base_T_flange.translation);
-    gg[c.station] += g * g.transpose();
-    g_sum[c.station] += g;
-    g_rhs[c.station] += g * rhs;
-    rhs_sum[c.station] += rhs;
-    n_s[c.station] += S(1);
+    const S rhs = lambda_j * c.line().offset - n.dot(c.translation());
+    gg[c.station()] += g * g.transpose();
+    g_sum[c.station()] += g;
+    g_rhs[c.station()] += g * rhs;
+    rhs_sum[c.station()] += rhs;
+    n_s[c.station()] += S(1);
   }
   Mat3<S> a = Mat3<S>::Zero();
   Vec3<S> b = Vec3<S>::Zero();
@@ -191,6 +221,8 @@ Status Engine<S>::Solve(Calibration<S>* out) const {
 
 // Instantiates the members defined here; LineDirections and Refine are
 // instantiated in their own files.
+template class Capture<float>;
+template class Capture<double>;
 template class Engine<float>;
 template class Engine<double>;
 

@@ -37,9 +37,9 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     std::size_t members = 0;
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      if (c.station != s) continue;
-      const Vec2<double> u(-static_cast<double>(c.line.normal.y()), static_cast<double>(c.line.normal.x()));
-      const Mat3<double> rj = c.base_T_flange.rotation.template cast<double>();
+      if (c.station() != s) continue;
+      const Vec2<double> u(-static_cast<double>(c.line().normal.y()), static_cast<double>(c.line().normal.x()));
+      const Mat3<double> rj = c.rotation().template cast<double>();
       VecL& phi = work.phi;
       for (int i = 0; i < 3; ++i) {
         for (int k = 0; k < 3; ++k) {
@@ -119,9 +119,9 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
         Mat3<double> scatter = Mat3<double>::Zero();
         for (std::size_t j = 0; j < count_; ++j) {
           const Capture<S>& c = captures_[j];
-          if (c.station != st) continue;
-          const Vec3<double> u(-static_cast<double>(c.line.normal.y()), 0.0, static_cast<double>(c.line.normal.x()));
-          const Vec3<double> d = c.base_T_flange.rotation.template cast<double>() * (rots[e] * u);
+          if (c.station() != st) continue;
+          const Vec3<double> u(-static_cast<double>(c.line().normal.y()), 0.0, static_cast<double>(c.line().normal.x()));
+          const Vec3<double> d = c.rotation().template cast<double>() * (rots[e] * u);
           scatter += d * d.transpose();
         }
         Mat3<double> vectors;
@@ -136,9 +136,9 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     }
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const Vec3<double> u(-static_cast<double>(c.line.normal.y()), 0.0, static_cast<double>(c.line.normal.x()));
-      const Mat3<double> rj = c.base_T_flange.rotation.template cast<double>();
-      auto residual = [&](int e) { return normals[e][c.station].dot(rj * (rots[e] * u)); };
+      const Vec3<double> u(-static_cast<double>(c.line().normal.y()), 0.0, static_cast<double>(c.line().normal.x()));
+      const Mat3<double> rj = c.rotation().template cast<double>();
+      auto residual = [&](int e) { return normals[e][c.station()].dot(rj * (rots[e] * u)); };
       const double r = residual(0);
       cost += r * r;
       if (jtj == nullptr) continue;
@@ -147,8 +147,8 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
         // The normal's sign is arbitrary per evaluation; align it to r's.
         double plus = residual(1 + 2 * k);
         double minus = residual(2 + 2 * k);
-        if (normals[1 + 2 * k][c.station].dot(normals[0][c.station]) < 0.0) plus = -plus;
-        if (normals[2 + 2 * k][c.station].dot(normals[0][c.station]) < 0.0) minus = -minus;
+        if (normals[1 + 2 * k][c.station()].dot(normals[0][c.station()]) < 0.0) plus = -plus;
+        if (normals[2 + 2 * k][c.station()].dot(normals[0][c.station()]) < 0.0) minus = -minus;
         g(k) = (plus - minus) / (2 * kStep);
       }
       *jtj += g * g.transpose();
@@ -211,8 +211,8 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
       Mat3<S> scatter = Mat3<S>::Zero();
       for (std::size_t j = 0; j < count_; ++j) {
         const Capture<S>& c = captures_[j];
-        if (c.station != s) continue;
-        const Vec3<S> d = c.base_T_flange.rotation * rot * Vec3<S>(-c.line.normal.y(), S(0), c.line.normal.x());
+        if (c.station() != s) continue;
+        const Vec3<S> d = c.rotation() * rot * Vec3<S>(-c.line().normal.y(), S(0), c.line().normal.x());
         scatter += d * d.transpose();
       }
       Mat3<S> vectors;
@@ -230,7 +230,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     S cost = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, trial.flange_T_sensor, trial.planes[c.station]);
+      const CaptureTerms<S> t = EvaluateCapture(c, trial.flange_T_sensor, trial.planes[c.station()]);
       cost += t.ok ? t.r.squaredNorm() : std::numeric_limits<S>::infinity();
     }
     if (status != Status::kOk || cost < best_cost) {

@@ -57,8 +57,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     S rss = S(0);
     S dof = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
-      rss += ObserveLine(captures_[j].moments).rss;
-      dof += static_cast<S>(captures_[j].moments.count()) - S(2);
+      rss += ObserveLine(captures_[j].moments()).rss;
+      dof += static_cast<S>(captures_[j].count()) - S(2);
     }
     point_var = dof > S(0) ? rss / dof : S(0);
   }
@@ -71,8 +71,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     const Capture<S>& c = captures_[j];
     Eigen::Matrix<S, 2, 6> jp;
     Vec2<S> b;
-    if (!PoseJacobian(c, he, planes[c.station], &jp, &b)) return false;
-    const ObservedLine<S> seen = ObserveLine(c.moments);
+    if (!PoseJacobian(c, he, planes[c.station()], &jp, &b)) return false;
+    const ObservedLine<S> seen = ObserveLine(c.moments());
     *e = b - seen.b;
     *c0 = point_var * seen.inv_hth;
     *a_t = jp.template leftCols<3>() * jp.template leftCols<3>().transpose();
@@ -121,7 +121,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   auto cost_at = [&](const Transform<S>& x, const Plane<S>* p, const S* w) -> S {
     S total = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
-      const CaptureTerms<S> t = EvaluateCapture(captures_[j], x, p[captures_[j].station], weight_of(j));
+      const CaptureTerms<S> t = EvaluateCapture(captures_[j], x, p[captures_[j].station()], weight_of(j));
       if (!t.ok) return std::numeric_limits<S>::infinity();
       total += w[j] * t.r.squaredNorm();
     }
@@ -133,8 +133,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   auto update_weights = [&]() {
     update_line_weights();
     for (std::size_t j = 0; j < count_; ++j) {
-      const CaptureTerms<S> t = EvaluateCapture(captures_[j], he, planes[captures_[j].station], weight_of(j));
-      const S per = pose_weighted ? S(1) : static_cast<S>(captures_[j].moments.count());
+      const CaptureTerms<S> t = EvaluateCapture(captures_[j], he, planes[captures_[j].station()], weight_of(j));
+      const S per = pose_weighted ? S(1) : static_cast<S>(captures_[j].count());
       scratch[j] = t.ok ? t.r.squaredNorm() / per : S(0);
       weights[j] = scratch[j];
       // NaN ranks last for the median (the selection needs ordered values).
@@ -151,10 +151,10 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     normal.Clear(station_count_);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station], weight_of(j));
+      const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station()], weight_of(j));
       if (!t.ok) return std::numeric_limits<S>::infinity();
       total += weights[j] * t.r.squaredNorm();
-      normal.Add(t, c.station, weights[j]);
+      normal.Add(t, c.station(), weights[j]);
     }
     return total;
   };
@@ -215,8 +215,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   normal_d.Clear(station_count_);
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
-    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station], weight_of(j));
-    if (t.ok) normal_d.Add(t, c.station, static_cast<double>(weights[j]));
+    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station()], weight_of(j));
+    if (t.ok) normal_d.Add(t, c.station(), static_cast<double>(weights[j]));
   }
   Mat6<double> h_red;
   Vec6<double> g_red;
@@ -227,19 +227,19 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   double points = 0.0;
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
-    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station], weight_of(j));
+    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station()], weight_of(j));
     if (!t.ok) continue;
     const Vec3<double> r = t.r.template cast<double>();
     // The residual in millimetres (moment form) for the reported RMS.
     const Vec3<double> r_mm =
-        pose_weighted ? EvaluateCapture(c, he, planes[c.station]).r.template cast<double>() : r;
+        pose_weighted ? EvaluateCapture(c, he, planes[c.station()]).r.template cast<double>() : r;
     const Vec6<double> gj =
         static_cast<double>(weights[j]) *
         (t.j_c.template cast<double>().transpose() * r -
-         normal_d.stations[c.station].h_cs * (hss_inv[c.station] * (t.j_s.template cast<double>().transpose() * r)));
+         normal_d.stations[c.station()].h_cs * (hss_inv[c.station()] * (t.j_s.template cast<double>().transpose() * r)));
     meat += gj * gj.transpose();
     point_cost += r_mm.squaredNorm();
-    points += static_cast<double>(c.moments.count());
+    points += static_cast<double>(c.count());
   }
   // Not positive definite (an undetermined direction): NaN, caught below.
   const Mat6<double> h_inv = SolveSpd(h_red, Mat6<double>::Identity().eval());

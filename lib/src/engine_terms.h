@@ -118,11 +118,11 @@ template <typename S>
 [[gnu::noinline]] CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane,
                                 const LineWeight<S>* weight = nullptr) {
   CaptureTerms<S> out;
-  const Mat3<S>& rj = c.base_T_flange.rotation;
+  const Mat3<S> rj = c.rotation();
   const Vec3<S>& n = plane.normal;
   const Vec3<S> e1 = rj * he.rotation.col(0);
   const Vec3<S> e3 = rj * he.rotation.col(2);
-  const Vec3<S> origin = rj * he.translation + c.base_T_flange.translation;
+  const Vec3<S> origin = rj * he.translation + c.translation();
   const S a0 = n.dot(e1);
   const S a1 = n.dot(e3);
   const S a2 = n.dot(origin) + plane.offset;
@@ -149,7 +149,7 @@ template <typename S>
   da_ds(2, 2) = S(1);
   if (weight != nullptr) {
     // Pose-weighted form: r = L^T (b - b_hat), one zero row to keep the shape.
-    const ObservedLine<S> seen = ObserveLine(c.moments);
+    const ObservedLine<S> seen = ObserveLine(c.moments());
     Eigen::Matrix<S, 3, 2> lt = Eigen::Matrix<S, 3, 2>::Zero();
     lt << weight->l00, weight->l10, S(0), weight->l11, S(0), S(0);
     out.r = lt * (Vec2<S>(b0, b2) - seen.b);
@@ -158,14 +158,15 @@ template <typename S>
     out.j_s = dr_da * da_ds;
     return out;
   }
-  // Moments in the capture's line frame.
-  const Mat2<S>& cm = c.moments.frame_scatter();
-  const Vec2<S>& ax = c.moments.axis();
-  const Vec2<S>& mean = c.moments.mean();
+  // Moments in the capture's line frame, where the scatter is diagonal.
+  const Moments<S> moments = c.moments();
+  const Mat2<S>& cm = moments.frame_scatter();
+  const Vec2<S>& ax = moments.axis();
+  const Vec2<S>& mean = moments.mean();
   const S l00 = std::sqrt(std::max(cm(0, 0), S(0)));
   const S l10 = l00 > S(0) ? cm(0, 1) / l00 : S(0);
   const S l11 = std::sqrt(std::max(cm(1, 1) - l10 * l10, S(0)));
-  const S sqrt_n = std::sqrt(static_cast<S>(c.moments.count()));
+  const S sqrt_n = std::sqrt(static_cast<S>(c.count()));
   const S wu = ax.x() * b0 + ax.y();
   const S wv = -ax.y() * b0 + ax.x();
   out.r = Vec3<S>(sqrt_n * (b0 * mean.x() + mean.y() + b2), l00 * wu + l10 * wv, l11 * wv);
@@ -184,14 +185,14 @@ template <typename S>
 template <typename S>
 bool PoseJacobian(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane, Eigen::Matrix<S, 2, 6>* jp,
                   Vec2<S>* b) {
-  const Mat3<S>& rj = c.base_T_flange.rotation;
+  const Mat3<S> rj = c.rotation();
   const Vec3<S>& n = plane.normal;
   const Vec3<S> e1 = rj * he.rotation.col(0);
   const Vec3<S> e3 = rj * he.rotation.col(2);
   const Vec3<S> lever = rj * he.translation;
   const S a0 = n.dot(e1);
   const S a1 = n.dot(e3);
-  const S a2 = n.dot(lever + c.base_T_flange.translation) + plane.offset;
+  const S a2 = n.dot(lever + c.translation()) + plane.offset;
   if (!(std::abs(a1) > S(1e-3))) return false;
   Eigen::Matrix<S, 2, 3> db_da;
   db_da << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;

@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <limits>
+#include <type_traits>
 
 #include "planecal/scalar.h"
 #include "small_matrix.h"
@@ -66,7 +67,10 @@ Mat3<S> NearestRotation(const Mat3<S>& m) {
   // Frobenius norm: with R the rotation of the unit quaternion q, the trace
   // is q^T K q for a symmetric 4x4 K of m's entries, so q is K's top
   // eigenvector (Horn 1987): the Jacobi routine the engine uses, not an SVD,
-  // in double whatever S is (one instantiation).
+  // in double whatever S is (one instantiation: float calls double's).
+  if constexpr (!std::is_same_v<S, double>) {
+    return NearestRotation<double>(m.template cast<double>()).template cast<S>();
+  }
   const Mat3<double> a = m.template cast<double>();
   Eigen::Matrix<double, 4, 4> k;
   k(0, 0) = a(0, 0) + a(1, 1) + a(2, 2);

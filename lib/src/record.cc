@@ -134,7 +134,10 @@ template <typename S>
 CalibrationRecord MakeRecord(const Calibration<S>& c, std::uint32_t profiles_used, std::uint32_t profiles_rejected) {
   CalibrationRecord r;
   r.scalar = sizeof(S) == sizeof(float) ? ScalarKind::kFloat : ScalarKind::kDouble;
-  const Quat<double> q = Quat<double>(c.flange_T_sensor.rotation.template cast<double>()).normalized();
+  // The quaternion in S (a float firmware then links one conversion from a
+  // matrix, the engine's), normalised in double: a unit norm to 1e-16 for
+  // the record's check whatever S is.
+  const Quat<double> q = Quat<S>(c.flange_T_sensor.rotation).template cast<double>().normalized();
   r.quaternion_wxyz[0] = q.w();
   r.quaternion_wxyz[1] = q.x();
   r.quaternion_wxyz[2] = q.y();

@@ -46,8 +46,8 @@ Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<doub
   const double h = 1e-6;
   for (std::size_t j = 0; j < engine.capture_count(); ++j) {
     const Capture<double>& c = engine.capture(j);
-    const std::uint32_t sid = engine.station_id(c.station);
-    const int s = static_cast<int>(c.station);
+    const std::uint32_t sid = engine.station_id(c.station());
+    const int s = static_cast<int>(c.station());
     const Transform<double>& pose = scene.captures[j].base_T_flange;
     const Vec3<double>& n = scene.planes[sid].normal;
     const double d = scene.planes[sid].offset;
@@ -67,9 +67,9 @@ Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<doub
       jb.col(k) = (plus - b_at(dp)) / (2 * h);
     }
     // Point noise: b-hat is the least-squares z-line of the capture's points.
-    const std::size_t count = c.moments.count();
-    const Mat2<double> sc = c.moments.Scatter();
-    const double mx = c.moments.mean().x();
+    const std::size_t count = c.count();
+    const Mat2<double> sc = c.moments().Scatter();
+    const double mx = c.mean().x();
     Eigen::Matrix2d hth;
     hth << sc(0, 0) + static_cast<double>(count) * mx * mx, static_cast<double>(count) * mx,
         static_cast<double>(count) * mx, static_cast<double>(count);

@@ -253,5 +253,57 @@ PTEST(Engine, TooFewAndCapacity) {
   PEXPECT_EQ(g_engine_d.AddCapture(0, bad, fit), Status::kBadInput);
 }
 
+// The compact capture gives back its pose, line and moments, and refuses a
+// matrix that is no rotation rather than storing another one.
+template <typename S>
+void CheckCaptureStorage(double tolerance) {
+  Moments<S> moments(Vec2<S>(S(0.97), S(0.243)).normalized());
+  sim::Rng rng(77);
+  for (int i = 0; i < 400; ++i) {
+    const double x = -25.0 + 0.125 * i;
+    moments.Add(static_cast<S>(x), static_cast<S>(150.0 + 0.25 * x + 0.01 * rng.Gaussian()));
+  }
+  Transform<S> pose;
+  pose.rotation = (ExpSO3<double>(Vec3<double>(0.4, -1.1, 2.5)).template cast<S>());
+  pose.translation = Vec3<S>(S(812.5), S(-130.25), S(1204.0));
+  const Result<Capture<S>> c = Capture<S>::Make(pose, moments, 3);
+  PASSERT_TRUE(c.ok());
+  PEXPECT_LT(static_cast<double>((c->rotation() - pose.rotation).cwiseAbs().maxCoeff()), tolerance);
+  PEXPECT_TRUE(c->translation() == pose.translation);
+  PEXPECT_EQ(c->count(), 400u);
+  PEXPECT_EQ(c->station(), 3u);
+  const Result<LineEstimate<S>> direct = FitLine(moments);
+  const Result<LineEstimate<S>> stored = FitLine(c->moments());
+  PASSERT_TRUE(direct.ok() && stored.ok());
+  PEXPECT_LT(static_cast<double>((c->line().normal - direct->line.normal).cwiseAbs().maxCoeff()), tolerance);
+  PEXPECT_LT(std::abs(static_cast<double>(c->line().offset - direct->line.offset)), 150 * tolerance);
+  PEXPECT_LT(static_cast<double>((stored->line.normal - direct->line.normal).cwiseAbs().maxCoeff()), tolerance);
+  PEXPECT_NEAR(static_cast<double>(stored->residual_variance), static_cast<double>(direct->residual_variance),
+               1e-3 * static_cast<double>(direct->residual_variance));
+  // No rotation: scaled, a reflection, sheared; and moments without a line.
+  Transform<S> scaled = pose;
+  scaled.rotation *= S(1.01);
+  PEXPECT_EQ(Capture<S>::Make(scaled, moments, 0).status(), Status::kBadInput);
+  Transform<S> reflected = pose;
+  reflected.rotation.col(2) = -reflected.rotation.col(2);
+  PEXPECT_EQ(Capture<S>::Make(reflected, moments, 0).status(), Status::kBadInput);
+  Transform<S> sheared = pose;
+  sheared.rotation(0, 1) += S(0.01);
+  PEXPECT_EQ(Capture<S>::Make(sheared, moments, 0).status(), Status::kBadInput);
+  Moments<S> one;
+  one.Add(S(1), S(150));
+  PEXPECT_EQ(Capture<S>::Make(pose, one, 0).status(), Status::kTooFewPoints);
+  g_engine_d.Reset();
+  LineFit<double> fit;
+  fit.moments.Add(0, 150);
+  fit.moments.Add(1, 151);
+  Transform<double> mirror;
+  mirror.rotation(2, 2) = -1.0;
+  PEXPECT_EQ(g_engine_d.AddCapture(0, mirror, fit), Status::kBadInput);
+  PEXPECT_EQ(g_engine_d.capture_count(), 0u);
+}
+PTEST(Engine, CaptureStorageFloat) { CheckCaptureStorage<float>(2e-6); }
+PTEST(Engine, CaptureStorageDouble) { CheckCaptureStorage<double>(1e-14); }
+
 }  // namespace
 }  // namespace planecal

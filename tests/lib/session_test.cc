@@ -93,9 +93,9 @@ PTEST(Session, InterleavingDoesNotChangeTheCapture) {
     }
     PEXPECT_EQ(s.Finish(), Status::kOk);
     PASSERT_TRUE(s.engine().capture_count() == 1u);
-    mean[order] = s.engine().capture(0).moments.mean();
-    translation[order] = s.engine().capture(0).base_T_flange.translation;
-    PEXPECT_GT(s.engine().capture(0).moments.count(), 390u);  // two profiles' inliers
+    mean[order] = s.engine().capture(0).mean();
+    translation[order] = s.engine().capture(0).translation();
+    PEXPECT_GT(s.engine().capture(0).count(), 390u);  // two profiles' inliers
   }
   PEXPECT_EQ(mean[0].x(), mean[1].x());
   PEXPECT_EQ(mean[0].y(), mean[1].y());
@@ -188,7 +188,7 @@ PTEST(Session, CapturesSplitByPoseAndStationAndGateOtherLines) {
   PEXPECT_EQ(s.Finish(), Status::kOk);
   PEXPECT_EQ(s.engine().capture_count(), 3u);
   PEXPECT_EQ(s.engine().station_count(), 2u);
-  PEXPECT_GT(s.engine().capture(0).moments.count(), 390u);
+  PEXPECT_GT(s.engine().capture(0).count(), 390u);
   PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kInconsistent)], 1u);
   PASSERT_TRUE(rec.count == 5u);
   const std::size_t expected_capture[5] = {0, 0, 0, 1, 2};
@@ -219,8 +219,8 @@ PTEST(Session, JointFeedThroughDh) {
   const Result<Transform<double>> fk =
       ForwardKinematics<double>(Span<const DhJoint<double>>(table), Span<const double>(q));
   PASSERT_TRUE(fk.ok());
-  PEXPECT_LT((s.engine().capture(0).base_T_flange.translation - fk->translation).norm(), 1e-9);
-  PEXPECT_LT(RotationAngle<double>(s.engine().capture(0).base_T_flange.rotation, fk->rotation), 1e-9);
+  PEXPECT_LT((s.engine().capture(0).translation() - fk->translation).norm(), 1e-9);
+  PEXPECT_LT(RotationAngle<double>(s.engine().capture(0).rotation(), fk->rotation), 1e-9);
 }
 
 PTEST(Session, PumpDrainsScriptedDevicesWithLatency) {

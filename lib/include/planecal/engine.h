@@ -16,13 +16,60 @@
 namespace planecal {
 
 /// One capture: one flange pose at one station, and the moments of its
-/// inlier points.
+/// inlier points, stored compactly (60 bytes in float, 112 in double, where
+/// the pose matrix and the line alone took 84 and 168): the pose's rotation
+/// as a unit quaternion, the moments in the frame of their own
+/// total-least-squares line, where the scatter is diagonal and the line is
+/// the frame (so it is not stored twice). The accessors rebuild the rest.
 template <typename S>
-struct Capture {
-  Transform<S> base_T_flange;  ///< the robot's flange pose of the capture
-  Moments<S> moments;          ///< of the inlier points, sensor frame (x, z)
-  Line<S> line;                ///< the total-least-squares line of moments
-  std::uint8_t station = 0;  ///< index into the engine's station table
+class Capture {
+ public:
+  Capture() = default;
+  /// From a pose and the inliers' moments. kBadInput for a non-finite pose
+  /// or a rotation that is not orthonormal with det +1 (to 1e-3), the
+  /// statuses of FitLine for the moments, kCapacityExceeded for more than
+  /// 2^32 - 1 points.
+  static Result<Capture> Make(const Transform<S>& base_T_flange, const Moments<S>& moments, std::uint8_t station);
+
+  Mat3<S> rotation() const { return Quat<S>(q_[0], q_[1], q_[2], q_[3]).toRotationMatrix(); }  ///< flange in base
+  Vec3<S> translation() const { return Vec3<S>(t_[0], t_[1], t_[2]); }  ///< flange origin in base, mm
+  /// The robot's flange pose of the capture.
+  Transform<S> base_T_flange() const {
+    Transform<S> t;
+    t.rotation = rotation();
+    t.translation = translation();
+    return t;
+  }
+  std::size_t count() const { return count_; }                       ///< inlier points
+  Vec2<S> mean() const { return Vec2<S>(mean_[0], mean_[1]); }        ///< their mean (x, z), mm
+  Vec2<S> axis() const { return Vec2<S>(axis_[0], axis_[1]); }        ///< the line's unit direction
+  /// The moments of the inliers, sensor frame (x, z), in the line's frame.
+  Moments<S> moments() const {
+    Mat2<S> scatter = Mat2<S>::Zero();
+    scatter(0, 0) = along_;
+    scatter(1, 1) = across_;
+    return Moments<S>::FromParts(count_, mean(), axis(), scatter);
+  }
+  /// Their total-least-squares line (normal.z > 0).
+  Line<S> line() const {
+    Line<S> l;
+    l.normal = Vec2<S>(-axis_[1], axis_[0]);
+    l.offset = -(l.normal.x() * mean_[0] + l.normal.y() * mean_[1]);
+    return l;
+  }
+  std::uint8_t station() const { return station_; }  ///< index into the engine's station table
+
+ private:
+  // No initialisers: the engine's array of captures needs no start-up code
+  // (it is written before it is read; Make sets every member).
+  S q_[4];  // w, x, y, z
+  S t_[3];
+  S mean_[2];
+  S axis_[2];
+  S along_;   // scatter along the line
+  S across_;  // and across it: the residual scatter
+  std::uint32_t count_;
+  std::uint8_t station_;
 };
 
 /// How the refinement treats the robot's pose error (method.md, "Robot pose
@@ -83,9 +130,12 @@ class Engine {
   /// An empty engine with the given configuration.
   explicit Engine(const EngineConfig<S>& config = EngineConfig<S>()) : config_(config) {}
 
-  /// Adds a capture. Returns kBadInput for a non-finite pose or a fit without
-  /// points, kCapacityExceeded when kMaxCaptures captures or kMaxStations
-  /// stations are already held.
+  /// Adds a capture: the pose and the moments of the fit's inliers (their
+  /// own line is the capture's line; fit.line is not read). Returns
+  /// kBadInput for a pose that is not a finite rotation and translation or
+  /// moments without a line (FitLine fails), kCapacityExceeded when
+  /// kMaxCaptures captures or kMaxStations stations are already held or the
+  /// fit has more than 2^32 - 1 inliers.
   Status AddCapture(std::uint32_t station_id, const Transform<S>& base_T_flange, const LineFit<S>& fit);
 
   /// The closed form alone. Returns kTooFewProfiles for fewer than six

@@ -289,13 +289,13 @@ std::vector<std::vector<Vec3<double>>> UsedPointsInBase(const SessionData& data,
     const ProfileUse& use = run.uses[k];
     if (use.outcome != ProfileOutcome::kUsed || use.capture >= engine.capture_count()) continue;
     const Capture<double>& capture = engine.capture(use.capture);
-    const Transform<double> base_T_sensor = capture.base_T_flange * flange_T_sensor;
+    const Transform<double> base_T_sensor = capture.base_T_flange() * flange_T_sensor;
     const Record& r = data.records[run.profile_records[k]];
     for (std::size_t i = 0; i < r.count; ++i) {
       const ProfilePoint<double>& p = data.points[r.first + i];
       if (!std::isfinite(p.x) || !std::isfinite(p.z)) continue;
       if (!(std::abs(use.line.Distance(p.x, p.z)) < use.band)) continue;  // the fit's own gate
-      stations[capture.station].push_back(base_T_sensor.rotation * Vec3<double>(p.x, 0.0, p.z) +
+      stations[capture.station()].push_back(base_T_sensor.rotation * Vec3<double>(p.x, 0.0, p.z) +
                                           base_T_sensor.translation);
     }
   }
