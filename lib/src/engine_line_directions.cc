@@ -31,16 +31,18 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
   double best_separation = 0.0;
   VecL& best = work.best;
   best.setZero();
+  using Work = detail::LineDirectionsWork<S>;
+  typename Work::Lifted& lifted = *work.template Begin<typename Work::Lifted>();
   for (std::size_t s = 0; s < station_count_; ++s) {
-    auto& a = work.lifted;
+    auto& a = lifted.lifted;
     a.setZero();
     std::size_t members = 0;
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       if (c.station() != s) continue;
-      const Vec2<double> u(-static_cast<double>(c.line().normal.y()), static_cast<double>(c.line().normal.x()));
+      const Vec2<double> u = -c.axis().template cast<double>();  // the line normal turned clockwise
       const Mat3<double> rj = c.rotation().template cast<double>();
-      VecL& phi = work.phi;
+      VecL& phi = lifted.phi;
       for (int i = 0; i < 3; ++i) {
         for (int k = 0; k < 3; ++k) {
           phi(i * 6 + k * 2) = rj(i, k) * u.x();
@@ -53,8 +55,8 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     if (members < kLifted - 1) continue;
     // a is symmetric positive semi-definite: its eigenvalues are its
     // singular values (a negative one is rounding and counts as zero).
-    if (!SymmetricEigen(a.data(), kLifted, work.lifted_vectors.data(), work.lifted_values.data())) continue;
-    const VecL sv = work.lifted_values.cwiseMax(0.0);
+    if (!SymmetricEigen(a.data(), kLifted, lifted.lifted_vectors.data(), lifted.lifted_values.data())) continue;
+    const VecL sv = lifted.lifted_values.cwiseMax(0.0);
     if (!(sv(0) > 0.0)) continue;
     // A null space of one dimension: the second-smallest singular value is
     // resolvable and well above the smallest (which noise lifts off zero).
@@ -62,13 +64,13 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     if (separation > kLiftedRankRatio && sv(kLifted - 1) < kLiftedGap * sv(kLifted - 2) &&
         separation > best_separation) {
       best_separation = separation;
-      best = work.lifted_vectors.col(kLifted - 1);
+      best = lifted.lifted_vectors.col(kLifted - 1);
     }
   }
   // Starts for the direction fit below: the lifted solution where a station
-  // had enough orientations, and the 24 axis-aligned mounts.
-  Mat3<double>* starts = work.starts;
-  std::size_t start_count = 0;
+  // had enough orientations, then the 24 axis-aligned mounts (made when
+  // tried, not stored).
+  bool lifted_start = false;
   if (best_separation > 0.0) {
     Eigen::Matrix<double, 3, 6> y;
     for (int i = 0; i < 3; ++i) y.row(i) = best.template segment<6>(i * 6).transpose();
@@ -83,21 +85,30 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
       approx.col(0) = r1;
       approx.col(1) = r3.cross(r1);
       approx.col(2) = r3;
-      starts[start_count++] = NearestRotation<double>(approx);
+      work.lifted_start = NearestRotation<double>(approx);
+      lifted_start = true;
     }
   }
-  for (int axis = 0; axis < 6; ++axis) {
+  const std::size_t start_count = (lifted_start ? 1 : 0) + 24;
+  const auto start = [&](std::size_t k) -> Mat3<double> {
+    if (lifted_start) {
+      if (k == 0) return work.lifted_start;
+      --k;
+    }
+    const int axis = static_cast<int>(k / 4);  // the sensor's z along +-x, +-y, +-z of the flange
+    const int turn = static_cast<int>(k % 4);  // and its x along the next axes, both signs
     Vec3<double> z = Vec3<double>::Zero();
     z(axis % 3) = axis < 3 ? 1.0 : -1.0;
-    for (int turn = 0; turn < 4; ++turn) {
-      Vec3<double> x = Vec3<double>::Zero();
-      x((axis + 1 + turn % 2) % 3) = turn < 2 ? 1.0 : -1.0;
-      starts[start_count].col(0) = x;
-      starts[start_count].col(1) = z.cross(x);
-      starts[start_count].col(2) = z;
-      ++start_count;
-    }
-  }
+    Vec3<double> x = Vec3<double>::Zero();
+    x((axis + 1 + turn % 2) % 3) = turn < 2 ? 1.0 : -1.0;
+    Mat3<double> m;
+    m.col(0) = x;
+    m.col(1) = z.cross(x);
+    m.col(2) = z;
+    return m;
+  };
+  // The lifted systems are done: their bytes hold the fit's from here on.
+  typename Work::Directions& fit = *work.template Begin<typename Work::Directions>();
   // Fit R to the line directions alone: every plate normal (the smallest
   // eigenvector of its lines' direction scatter) orthogonal to every line it
   // shows. Levenberg-Marquardt over a rotation increment, plates eliminated;
@@ -113,14 +124,14 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
       rots[1 + k] = rot * CayleySO3<double>(d);
     }
     const int evaluations = jtj != nullptr ? 7 : 1;
-    auto& normals = work.direction_normals;
+    auto& normals = fit.direction_normals;
     for (int e = 0; e < evaluations; ++e) {
       for (std::size_t st = 0; st < station_count_; ++st) {
         Mat3<double> scatter = Mat3<double>::Zero();
         for (std::size_t j = 0; j < count_; ++j) {
           const Capture<S>& c = captures_[j];
           if (c.station() != st) continue;
-          const Vec3<double> u(-static_cast<double>(c.line().normal.y()), 0.0, static_cast<double>(c.line().normal.x()));
+          const Vec3<double> u(-static_cast<double>(c.axis().x()), 0.0, -static_cast<double>(c.axis().y()));
           const Vec3<double> d = c.rotation().template cast<double>() * (rots[e] * u);
           scatter += d * d.transpose();
         }
@@ -136,7 +147,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     }
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const Vec3<double> u(-static_cast<double>(c.line().normal.y()), 0.0, static_cast<double>(c.line().normal.x()));
+      const Vec3<double> u(-static_cast<double>(c.axis().x()), 0.0, -static_cast<double>(c.axis().y()));
       const Mat3<double> rj = c.rotation().template cast<double>();
       auto residual = [&](int e) { return normals[e][c.station()].dot(rj * (rots[e] * u)); };
       const double r = residual(0);
@@ -160,7 +171,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
   double best_direction_cost = std::numeric_limits<double>::infinity();
   Mat3<double> best_jtj = Mat3<double>::Zero();
   for (std::size_t k = 0; k < start_count; ++k) {
-    Mat3<double> rot = starts[k];
+    Mat3<double> rot = start(k);
     double mu = 1e-3;
     Mat3<double> jtj;
     Vec3<double> jtr;
@@ -205,14 +216,14 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     const Mat3<S> rot = (best_rot * flip).template cast<S>();
     // Each plate's normal is orthogonal to every line it showed, now in the
     // base frame.
-    Vec3<S>* normals = work.normals;
+    Vec3<S>* normals = fit.normals;
     bool planar = true;
     for (std::size_t s = 0; s < station_count_ && planar; ++s) {
       Mat3<S> scatter = Mat3<S>::Zero();
       for (std::size_t j = 0; j < count_; ++j) {
         const Capture<S>& c = captures_[j];
         if (c.station() != s) continue;
-        const Vec3<S> d = c.rotation() * rot * Vec3<S>(-c.line().normal.y(), S(0), c.line().normal.x());
+        const Vec3<S> d = c.rotation() * rot * Vec3<S>(-c.axis().x(), S(0), -c.axis().y());
         scatter += d * d.transpose();
       }
       Mat3<S> vectors;
@@ -222,7 +233,7 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     }
     if (!planar) continue;
     Calibration<S> trial;
-    const Status st = TranslationStep(rot, normals, &work.translation, &trial);
+    const Status st = TranslationStep(rot, normals, &fit.translation, &trial);
     if (st != Status::kOk) {
       if (status == Status::kDegenerateOrientations) status = st;
       continue;

@@ -107,26 +107,41 @@ struct ClosedFormWork {
   TranslationWork<S> translation;
 };
 
-// The line-direction initialiser works in double whatever S is.
+constexpr std::size_t MaxOf(std::size_t a, std::size_t b) { return a > b ? a : b; }
+
+// The line-direction initialiser works in double whatever S is. Its two
+// phases share bytes: the lifted linear systems (one station at a time),
+// then the direction fit and the translation step.
 template <typename S>
 struct LineDirectionsWork {
   static constexpr int kLifted = 18;
   using MatL = Eigen::Matrix<double, kLifted, kLifted>;
-  MatL lifted;                                     // diagonalised in place
-  MatL lifted_vectors;                             // its eigenvectors
-  Eigen::Matrix<double, kLifted, 1> lifted_values;  // and eigenvalues, descending
-  Eigen::Matrix<double, kLifted, 1> best;          // the best station's null vector
-  Eigen::Matrix<double, kLifted, 1> phi;           // one capture's row of the lifted system
-  Mat6<double> rank1;                              // Y^T Y, diagonalised in place
+  struct Lifted {
+    MatL lifted;                                      // diagonalised in place
+    MatL lifted_vectors;                              // its eigenvectors
+    Eigen::Matrix<double, kLifted, 1> lifted_values;  // and eigenvalues, descending
+    Eigen::Matrix<double, kLifted, 1> phi;            // one capture's row of the lifted system
+  };
+  struct Directions {
+    Vec3<double> direction_normals[7][kMaxStations];  // per evaluation of the cost
+    Vec3<S> normals[kMaxStations];
+    TranslationWork<S> translation;
+  };
+  Eigen::Matrix<double, kLifted, 1> best;  // the best station's null vector
+  Mat6<double> rank1;                      // Y^T Y, diagonalised in place
   Mat6<double> rank1_vectors;
   Vec6<double> rank1_values;
-  Mat3<double> starts[25];
-  Vec3<double> direction_normals[7][kMaxStations];
-  Vec3<S> normals[kMaxStations];
-  TranslationWork<S> translation;
-};
+  Mat3<double> lifted_start;  // the direction fit's start from it
 
-constexpr std::size_t MaxOf(std::size_t a, std::size_t b) { return a > b ? a : b; }
+  template <typename Phase>
+  Phase* Begin() {
+    static_assert(sizeof(Phase) <= sizeof(phase_) && alignof(Phase) <= alignof(double), "phase storage too small");
+    return new (static_cast<void*>(phase_)) Phase;
+  }
+
+ private:
+  alignas(double) unsigned char phase_[MaxOf(sizeof(Lifted), sizeof(Directions))];
+};
 
 // The refinement's Levenberg-Marquardt iterations.
 template <typename S>
