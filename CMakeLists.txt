@@ -23,7 +23,15 @@ include(CMakePackageConfigHelpers)
 # They are public compile definitions of planecal, so every translation unit
 # that includes planecal's headers, here or in an installed consumer, sees
 # the values the library was built with.
-set(PLANECAL_MAX_CAPTURES 256 CACHE STRING "Captures an engine holds")
+# A Cortex-M defaults to 128 captures (1.7x the seed protocol's 77; the
+# library then fits 24 KiB of RAM, docs/performance.md), a host to 256;
+# config.h makes the same choice for builds without this file.
+if(PLANECAL_TARGET_BUILD)
+  set(planecal_default_captures 128)
+else()
+  set(planecal_default_captures 256)
+endif()
+set(PLANECAL_MAX_CAPTURES ${planecal_default_captures} CACHE STRING "Captures an engine holds")
 set(PLANECAL_MAX_STATIONS 16 CACHE STRING "Plate placements an engine holds")
 set(PLANECAL_MAX_DH_JOINTS 7 CACHE STRING "Joints of a DH pose feed")
 set(PLANECAL_MAX_PROFILE_POINTS 4096 CACHE STRING "Points in one profile")

@@ -9,7 +9,11 @@
 #include <cstddef>
 
 #ifndef PLANECAL_MAX_CAPTURES
-#define PLANECAL_MAX_CAPTURES 256  ///< captures (one flange pose at one station)
+#if defined(__ARM_ARCH_PROFILE) && __ARM_ARCH_PROFILE == 'M'
+#define PLANECAL_MAX_CAPTURES 128  ///< captures (one flange pose at one station); 256 on a host
+#else
+#define PLANECAL_MAX_CAPTURES 256  ///< captures (one flange pose at one station); 128 on a Cortex-M
+#endif
 #endif
 #ifndef PLANECAL_MAX_STATIONS
 #define PLANECAL_MAX_STATIONS 16  ///< plate placements
