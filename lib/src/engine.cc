@@ -86,13 +86,14 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
   for (std::size_t ref = 0; ref < count_; ++ref) {
     if (group_of[ref] != 0xFFFF) continue;
     const Capture<S>& r = captures_[ref];
+    const Mat3<S> r_rotation = r.rotation();
     const std::uint16_t g = static_cast<std::uint16_t>(groups++);
     Vec2<S> normal_sum = Vec2<S>::Zero();
     std::size_t members = 0;
     for (std::size_t j = ref; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       if (group_of[j] != 0xFFFF || c.station() != r.station()) continue;
-      if (RotationAngle(r.rotation(), c.rotation()) > config_.group_rotation_tolerance) continue;
+      if (RotationAngle(r_rotation, c.rotation()) > config_.group_rotation_tolerance) continue;
       group_of[j] = g;
       normal_sum += static_cast<S>(c.count()) * c.line().normal;
       ++members;
@@ -120,7 +121,7 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
     if (!(u_norm > S(0)) || !std::isfinite(u_norm)) continue;
     const Vec3<S> n = u / u_norm;
     const S lambda = S(1) / u_norm;
-    const Vec3<S> m = r.rotation().transpose() * n;
+    const Vec3<S> m = r_rotation.transpose() * n;
     const Vec2<S> k = lambda * l;
     mtm += m * m.transpose();
     mk_x += m * k.x();

@@ -57,7 +57,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     S rss = S(0);
     S dof = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
-      rss += ObserveLine(captures_[j].moments()).rss;
+      rss += ObserveLine(captures_[j]).rss;
       dof += static_cast<S>(captures_[j].count()) - S(2);
     }
     point_var = dof > S(0) ? rss / dof : S(0);
@@ -72,7 +72,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     Eigen::Matrix<S, 2, 6> jp;
     Vec2<S> b;
     if (!PoseJacobian(c, he, planes[c.station()], &jp, &b)) return false;
-    const ObservedLine<S> seen = ObserveLine(c.moments());
+    const ObservedLine<S> seen = ObserveLine(c);
     *e = b - seen.b;
     *c0 = point_var * seen.inv_hth;
     *a_t = jp.template leftCols<3>() * jp.template leftCols<3>().transpose();

@@ -99,13 +99,21 @@ struct ObservedLine {
 };
 
 template <typename S>
-ObservedLine<S> ObserveLine(const Moments<S>& m) {
-  const Mat2<S> sc = m.Scatter();
-  const S n = static_cast<S>(m.count());
-  const S mx = m.mean().x();
+ObservedLine<S> ObserveLine(const Capture<S>& c) {
+  // The scatter in the sensor frame from its diagonal form in the line's.
+  const Vec2<S> a = c.axis();
+  const S along = c.scatter_along();
+  const S across = c.scatter_across();
+  Mat2<S> sc;
+  sc(0, 0) = a.x() * a.x() * along + a.y() * a.y() * across;
+  sc(0, 1) = sc(1, 0) = a.x() * a.y() * (along - across);
+  sc(1, 1) = a.y() * a.y() * along + a.x() * a.x() * across;
+  const S n = static_cast<S>(c.count());
+  const Vec2<S> mean = c.mean();
+  const S mx = mean.x();
   ObservedLine<S> o;
   const S b0 = -sc(0, 1) / sc(0, 0);
-  o.b = Vec2<S>(b0, -(m.mean().y() + b0 * mx));
+  o.b = Vec2<S>(b0, -(mean.y() + b0 * mx));
   o.inv_hth << S(1) / sc(0, 0), -mx / sc(0, 0), -mx / sc(0, 0), S(1) / n + mx * mx / sc(0, 0);
   o.rss = std::max(sc(1, 1) - sc(0, 1) * sc(0, 1) / sc(0, 0), S(0));
   return o;
@@ -149,7 +157,7 @@ template <typename S>
   da_ds(2, 2) = S(1);
   if (weight != nullptr) {
     // Pose-weighted form: r = L^T (b - b_hat), one zero row to keep the shape.
-    const ObservedLine<S> seen = ObserveLine(c.moments());
+    const ObservedLine<S> seen = ObserveLine(c);
     Eigen::Matrix<S, 3, 2> lt = Eigen::Matrix<S, 3, 2>::Zero();
     lt << weight->l00, weight->l10, S(0), weight->l11, S(0), S(0);
     out.r = lt * (Vec2<S>(b0, b2) - seen.b);
@@ -158,14 +166,13 @@ template <typename S>
     out.j_s = dr_da * da_ds;
     return out;
   }
-  // Moments in the capture's line frame, where the scatter is diagonal.
-  const Moments<S> moments = c.moments();
-  const Mat2<S>& cm = moments.frame_scatter();
-  const Vec2<S>& ax = moments.axis();
-  const Vec2<S>& mean = moments.mean();
-  const S l00 = std::sqrt(std::max(cm(0, 0), S(0)));
-  const S l10 = l00 > S(0) ? cm(0, 1) / l00 : S(0);
-  const S l11 = std::sqrt(std::max(cm(1, 1) - l10 * l10, S(0)));
+  // Moments in the capture's line frame, where the scatter is diagonal:
+  // its Cholesky factor is the square roots of the diagonal.
+  const Vec2<S> ax = c.axis();
+  const Vec2<S> mean = c.mean();
+  const S l00 = std::sqrt(std::max(c.scatter_along(), S(0)));
+  const S l10 = S(0);
+  const S l11 = std::sqrt(std::max(c.scatter_across(), S(0)));
   const S sqrt_n = std::sqrt(static_cast<S>(c.count()));
   const S wu = ax.x() * b0 + ax.y();
   const S wv = -ax.y() * b0 + ax.x();

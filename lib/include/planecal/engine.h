@@ -43,6 +43,8 @@ class Capture {
   std::size_t count() const { return count_; }                       ///< inlier points
   Vec2<S> mean() const { return Vec2<S>(mean_[0], mean_[1]); }        ///< their mean (x, z), mm
   Vec2<S> axis() const { return Vec2<S>(axis_[0], axis_[1]); }        ///< the line's unit direction
+  S scatter_along() const { return along_; }    ///< the inliers' scatter along the line, mm^2
+  S scatter_across() const { return across_; }  ///< and across it (the residual scatter), mm^2
   /// The moments of the inliers, sensor frame (x, z), in the line's frame.
   Moments<S> moments() const {
     Mat2<S> scatter = Mat2<S>::Zero();
