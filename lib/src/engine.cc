@@ -173,10 +173,11 @@ Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, de
     const Capture<S>& c = captures_[j];
     const Vec3<S>& n = normals[c.station()];
     const Mat3<S> rj = c.rotation();
+    const Line<S> line = c.line();
     const Vec2<S> a01(n.dot(rj * rot.col(0)), n.dot(rj * rot.col(2)));
-    const S lambda_j = a01.dot(c.line().normal);
+    const S lambda_j = a01.dot(line.normal);
     const Vec3<S> g = rj.transpose() * n;
-    const S rhs = lambda_j * c.line().offset - n.dot(c.translation());
+    const S rhs = lambda_j * line.offset - n.dot(c.translation());
     gg[c.station()] += g * g.transpose();
     g_sum[c.station()] += g;
     g_rhs[c.station()] += g * rhs;

@@ -26,9 +26,10 @@ class Capture {
  public:
   Capture() = default;
   /// From a pose and the inliers' moments. kBadInput for a non-finite pose
-  /// or a rotation that is not orthonormal with det +1 (to 1e-3), the
-  /// statuses of FitLine for the moments, kCapacityExceeded for more than
-  /// 2^32 - 1 points.
+  /// or a matrix that is no rotation (its quaternion does not give it back
+  /// to 1e-3 in every entry: scaled, sheared, a reflection), the statuses of
+  /// FitLine for the moments, kCapacityExceeded for more than 2^32 - 1
+  /// points.
   static Result<Capture> Make(const Transform<S>& base_T_flange, const Moments<S>& moments, std::uint8_t station);
 
   Mat3<S> rotation() const { return Quat<S>(q_[0], q_[1], q_[2], q_[3]).toRotationMatrix(); }  ///< flange in base
