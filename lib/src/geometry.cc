@@ -70,26 +70,27 @@ Mat3<S> NearestRotation(const Mat3<S>& m) {
   // in double whatever S is (one instantiation: float calls double's).
   if constexpr (!std::is_same_v<S, double>) {
     return NearestRotation<double>(m.template cast<double>()).template cast<S>();
+  } else {
+    const Mat3<double>& a = m;
+    Eigen::Matrix<double, 4, 4> k;
+    k(0, 0) = a(0, 0) + a(1, 1) + a(2, 2);
+    k(1, 1) = a(0, 0) - a(1, 1) - a(2, 2);
+    k(2, 2) = -a(0, 0) + a(1, 1) - a(2, 2);
+    k(3, 3) = -a(0, 0) - a(1, 1) + a(2, 2);
+    k(0, 1) = k(1, 0) = a(2, 1) - a(1, 2);
+    k(0, 2) = k(2, 0) = a(0, 2) - a(2, 0);
+    k(0, 3) = k(3, 0) = a(1, 0) - a(0, 1);
+    k(1, 2) = k(2, 1) = a(0, 1) + a(1, 0);
+    k(1, 3) = k(3, 1) = a(0, 2) + a(2, 0);
+    k(2, 3) = k(3, 2) = a(1, 2) + a(2, 1);
+    Eigen::Matrix<double, 4, 4> vectors;
+    Eigen::Matrix<double, 4, 1> values;
+    if (!detail::SymmetricEigen<double>(k.data(), 4, vectors.data(), values.data())) {
+      return Mat3<S>::Constant(std::numeric_limits<S>::quiet_NaN());  // m was not finite
+    }
+    const Eigen::Quaterniond q(vectors(0, 0), vectors(1, 0), vectors(2, 0), vectors(3, 0));
+    return q.normalized().toRotationMatrix();
   }
-  const Mat3<double> a = m.template cast<double>();
-  Eigen::Matrix<double, 4, 4> k;
-  k(0, 0) = a(0, 0) + a(1, 1) + a(2, 2);
-  k(1, 1) = a(0, 0) - a(1, 1) - a(2, 2);
-  k(2, 2) = -a(0, 0) + a(1, 1) - a(2, 2);
-  k(3, 3) = -a(0, 0) - a(1, 1) + a(2, 2);
-  k(0, 1) = k(1, 0) = a(2, 1) - a(1, 2);
-  k(0, 2) = k(2, 0) = a(0, 2) - a(2, 0);
-  k(0, 3) = k(3, 0) = a(1, 0) - a(0, 1);
-  k(1, 2) = k(2, 1) = a(0, 1) + a(1, 0);
-  k(1, 3) = k(3, 1) = a(0, 2) + a(2, 0);
-  k(2, 3) = k(3, 2) = a(1, 2) + a(2, 1);
-  Eigen::Matrix<double, 4, 4> vectors;
-  Eigen::Matrix<double, 4, 1> values;
-  if (!detail::SymmetricEigen<double>(k.data(), 4, vectors.data(), values.data())) {
-    return Mat3<S>::Constant(std::numeric_limits<S>::quiet_NaN());  // m was not finite
-  }
-  const Eigen::Quaterniond q(vectors(0, 0), vectors(1, 0), vectors(2, 0), vectors(3, 0));
-  return q.normalized().toRotationMatrix().template cast<S>();
 }
 
 template <typename S>
