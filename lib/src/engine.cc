@@ -4,7 +4,6 @@
 // (engine_line_directions.cc, engine_refine.cc), which compile in parallel.
 #include "planecal/engine.h"
 
-#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <limits>

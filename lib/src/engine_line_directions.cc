@@ -2,7 +2,6 @@
 // the directions of the captures' lines when there are no translation groups.
 #include "planecal/engine.h"
 
-#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <limits>
