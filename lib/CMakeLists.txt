@@ -1,28 +1,61 @@
 # lib/: the freestanding core. Fixed-size Eigen and the freestanding standard
 # library only; no heap, exceptions, RTTI or iostream.
+#
+# Two targets, one folder per concern:
+#   planecal_math  core/ (status, span, config, geometry, small dense
+#                  routines), fitting/ (the line fit), engine/ (closed form,
+#                  initialiser, refinement). It cannot see the HAL: its include
+#                  path holds no session-layer header, so a HAL include in the
+#                  math is a build error.
+#   planecal       session/ (HAL, session, C API) and storage/ (the power-safe
+#                  record), linking the math.
+# Users include "planecal/..." from either; an installed tree merges them.
+set(planecal_math_includes core/include fitting/include engine/include)
+set(planecal_layer_includes session/include storage/include)
+
+add_library(planecal_math STATIC
+  core/src/status.cc
+  core/src/geometry.cc
+  core/src/small_matrix.cc
+  fitting/src/line_fit.cc
+  engine/src/engine.cc
+  engine/src/engine_line_directions.cc
+  engine/src/engine_refine.cc)
+add_library(planecal::math ALIAS planecal_math)
+foreach(dir IN LISTS planecal_math_includes)
+  target_include_directories(planecal_math PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/${dir}>)
+endforeach()
+target_include_directories(planecal_math
+  PUBLIC $<BUILD_INTERFACE:${PROJECT_BINARY_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
+  PRIVATE core/src)
+target_compile_definitions(planecal_math PUBLIC ${PLANECAL_CONFIG_DEFINITIONS})
+target_link_libraries(planecal_math PUBLIC planecal_eigen PRIVATE $<BUILD_INTERFACE:planecal_strict_warnings>)
+set_target_properties(planecal_math PROPERTIES EXPORT_NAME math)
+
 add_library(planecal STATIC
-  src/status.cc
-  src/geometry.cc
-  src/line_fit.cc
-  src/engine.cc
-  src/engine_line_directions.cc
-  src/engine_refine.cc
-  src/session.cc
-  src/small_matrix.cc
-  src/record.cc
-  src/c_api.cc)
+  session/src/session.cc
+  session/src/c_api.cc
+  storage/src/record.cc)
 add_library(planecal::planecal ALIAS planecal)
+foreach(dir IN LISTS planecal_layer_includes)
+  target_include_directories(planecal PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/${dir}>)
+endforeach()
+target_link_libraries(planecal PUBLIC planecal_math PRIVATE $<BUILD_INTERFACE:planecal_strict_warnings>)
+
 configure_file(version.h.in ${PROJECT_BINARY_DIR}/include/planecal/version.h @ONLY)
-target_include_directories(planecal PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  $<BUILD_INTERFACE:${PROJECT_BINARY_DIR}/include>
-  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_compile_definitions(planecal PUBLIC ${PLANECAL_CONFIG_DEFINITIONS})
-target_link_libraries(planecal PUBLIC planecal_eigen PRIVATE $<BUILD_INTERFACE:planecal_strict_warnings>)
-install(TARGETS planecal planecal_eigen EXPORT planecal-targets)
-install(DIRECTORY include/planecal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(TARGETS planecal planecal_math planecal_eigen EXPORT planecal-targets)
+foreach(dir IN LISTS planecal_math_includes planecal_layer_includes)
+  install(DIRECTORY ${dir}/planecal DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+endforeach()
 install(FILES ${PROJECT_BINARY_DIR}/include/planecal/version.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/planecal)
-target_compile_options(planecal PRIVATE -fno-exceptions -fno-rtti)
+
+foreach(target planecal_math planecal)
+  target_compile_options(${target} PRIVATE -fno-exceptions -fno-rtti)
+  # Per-function stack use and the call graph, for scripts/stack_bound.py (GCC only).
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    target_compile_options(${target} PRIVATE -fstack-usage -fcallgraph-info=su)
+  endif()
+endforeach()
 # The line fit's hot loop (AccumulateFrame) declares its sums a SIMD
 # reduction: -fopenmp-simd honours the pragma (no OpenMP runtime involved),
 # -fno-trapping-math lets the compiler compute both sides of its selects
@@ -31,9 +64,5 @@ target_compile_options(planecal PRIVATE -fno-exceptions -fno-rtti)
 # Clang reports a declared SIMD loop it leaves scalar (as it does under the
 # sanitizers) as a warning: the pragma permits vectorising, it does not
 # require it.
-set_source_files_properties(src/line_fit.cc PROPERTIES COMPILE_OPTIONS
+set_source_files_properties(fitting/src/line_fit.cc PROPERTIES COMPILE_OPTIONS
   "-fopenmp-simd;-fno-trapping-math;$<$<CXX_COMPILER_ID:Clang>:-Wno-pass-failed>")
-# Per-function stack use and the call graph, for scripts/stack (GCC only).
-if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
-  target_compile_options(planecal PRIVATE -fstack-usage -fcallgraph-info=su)
-endif()

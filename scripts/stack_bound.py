@@ -59,7 +59,10 @@ def main():
     ap.add_argument("--all", action="store_true", help="list every global function, not only the API")
     args = ap.parse_args()
 
-    paths = glob.glob(os.path.join(args.build_dir, "lib", "CMakeFiles", "planecal.dir", "src", "*.ci"))
+    paths = []
+    for target in ("planecal_math", "planecal"):
+        paths += glob.glob(os.path.join(args.build_dir, "lib", "CMakeFiles", target + ".dir", "**", "*.ci"),
+                           recursive=True)
     if not paths:
         sys.exit("no .ci files under %s/lib: build the preset first" % args.build_dir)
     frame, label, kind, calls = load(paths)

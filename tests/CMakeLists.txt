@@ -1,5 +1,6 @@
 # Tests: the freestanding sources run on the host (GoogleTest, sanitizers)
 # and, unchanged, in the Cortex-M images under QEMU.
+set(PLANECAL_PRIVATE_INCLUDES ${PROJECT_SOURCE_DIR}/lib/core/src ${PROJECT_SOURCE_DIR}/lib/engine/src)
 set(PLANECAL_FREESTANDING_TESTS
   lib/status_test.cc
   lib/geometry_test.cc
@@ -16,8 +17,9 @@ if(NOT PLANECAL_TARGET_BUILD)
   include(GoogleTest)
 
   add_executable(planecal_tests ${PLANECAL_FREESTANDING_TESTS})
-  # lib/src for the tests of internal routines (small_matrix.h).
-  target_include_directories(planecal_tests PRIVATE support ${PROJECT_SOURCE_DIR}/lib/src)
+  # The library's private folders for the tests of internal routines
+  # (small_matrix.h, engine_terms.h).
+  target_include_directories(planecal_tests PRIVATE support ${PLANECAL_PRIVATE_INCLUDES})
   target_compile_definitions(planecal_tests PRIVATE PTEST_HOST=1)
   target_link_libraries(planecal_tests PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
     planecal_test_warnings)
@@ -35,7 +37,7 @@ else()
 
   function(planecal_target_image name)
     add_executable(${name} ${ARGN})
-    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support ${PROJECT_SOURCE_DIR}/lib/src)
+    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support ${PLANECAL_PRIVATE_INCLUDES})
     target_link_libraries(${name} PRIVATE planecal planecal_sim planecal_port_cortex_m_stdio planecal_test_warnings)
     set_target_properties(${name} PROPERTIES SUFFIX .elf)
   endfunction()
@@ -96,6 +98,10 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   set_tests_properties(consumer_package PROPERTIES TIMEOUT 600)
 endif()
 
+set(PLANECAL_ALL_INCLUDE_FLAGS)
+foreach(dir core fitting engine session storage)
+  list(APPEND PLANECAL_ALL_INCLUDE_FLAGS -I${PROJECT_SOURCE_DIR}/lib/${dir}/include)
+endforeach()
 # An impossible configuration does not compile: each case must stop at the
 # static_assert that names it (and the defaults must compile).
 set(config_cases
@@ -114,12 +120,12 @@ foreach(c IN LISTS config_cases)
   list(GET parts 2 message)
   separate_arguments(defines)
   add_test(NAME config_rejects_${name} COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only
-    -I${PROJECT_SOURCE_DIR}/lib/include -isystem ${EIGEN3_INCLUDE_DIR} ${defines}
+    ${PLANECAL_ALL_INCLUDE_FLAGS} -isystem ${EIGEN3_INCLUDE_DIR} ${defines}
     ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
   set_tests_properties(config_rejects_${name} PROPERTIES PASS_REGULAR_EXPRESSION "${message}")
 endforeach()
 add_test(NAME config_defaults_compile COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only
-  -I${PROJECT_SOURCE_DIR}/lib/include -isystem ${EIGEN3_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
+  ${PLANECAL_ALL_INCLUDE_FLAGS} -isystem ${EIGEN3_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
 
 option(PLANECAL_BUILD_BENCH "Build the Google Benchmark programs" OFF)
 if(PLANECAL_BUILD_BENCH AND NOT PLANECAL_TARGET_BUILD)

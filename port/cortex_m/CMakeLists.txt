@@ -42,7 +42,7 @@ set(PLANECAL_HEAP_WRAP_FLAGS
   CACHE INTERNAL "")
 add_executable(heap_guard heap_guard_main.cc)
 target_link_libraries(heap_guard PRIVATE planecal_port_cortex_m planecal_strict_warnings
-  -Wl,--whole-archive planecal -Wl,--no-whole-archive)
+  -Wl,--whole-archive planecal planecal_math -Wl,--no-whole-archive)
 target_link_options(heap_guard PRIVATE --specs=nano.specs --specs=nosys.specs -Wl,--no-gc-sections
   ${PLANECAL_HEAP_WRAP_FLAGS})
 set_target_properties(heap_guard PROPERTIES SUFFIX .elf)

@@ -1,4 +1,4 @@
-// The small dense routines of lib/src/small_matrix.h: the Jacobi
+// The small dense routines of lib/core/src/small_matrix.h: the Jacobi
 // eigen-decomposition against matrices built from known eigenpairs and
 // against Eigen's JacobiSVD, the Cholesky solve against known solutions.
 #include "small_matrix.h"

@@ -14,7 +14,7 @@
 
 #include "planecal/config.h"
 #include "planecal/geometry.h"
-#include "planecal/line_fit.h"
+#include "planecal/profile_point.h"
 #include "planecal/span.h"
 #include "planecal/status.h"
 

@@ -11,18 +11,11 @@
 
 #include "planecal/config.h"
 #include "planecal/geometry.h"
+#include "planecal/profile_point.h"
 #include "planecal/span.h"
 #include "planecal/status.h"
 
 namespace planecal {
-
-/// One profile point in the sensor frame (mm). A point without a return is
-/// NaN (any non-finite coordinate marks it invalid).
-template <typename S>
-struct ProfilePoint {
-  S x;  ///< along the laser line, mm
-  S z;  ///< range, mm
-};
 
 /// A line normal . (x, z) + offset = 0 with a unit normal. Sign convention:
 /// normal.z > 0 (the range axis), so a line and its fit compare directly.

@@ -22,14 +22,7 @@
 #include "planecal/span.h"
 #include "planecal/status.h"
 
-#ifndef PLANECAL_POSE_HISTORY
-#define PLANECAL_POSE_HISTORY 16  ///< pose samples kept for profiles that arrive late
-#endif
-
 namespace planecal {
-
-inline constexpr std::size_t kPoseHistory = PLANECAL_POSE_HISTORY;  ///< see PLANECAL_POSE_HISTORY
-static_assert(kPoseHistory >= 2 && kPoseHistory <= 1024, "PLANECAL_POSE_HISTORY must be in [2, 1024]");
 
 /// Thresholds of pose association and the settings passed on to the line fit
 /// and the engine.
@@ -57,12 +50,14 @@ enum class ProfileOutcome : std::uint8_t {
   kFitFailed,         ///< too few valid points or inliers for a line
   kInconsistent,      ///< its line disagrees with its capture's line
 };
+/// Number of ProfileOutcome values (the size of SessionCounts::by_outcome).
+inline constexpr std::size_t kProfileOutcomeCount = static_cast<std::size_t>(ProfileOutcome::kInconsistent) + 1;
 
 /// Counts of the profiles so far.
 struct SessionCounts {
   std::size_t used = 0;            ///< profiles in a capture
   std::size_t rejected = 0;        ///< every outcome but kUsed
-  std::size_t by_outcome[8] = {};  ///< indexed by ProfileOutcome
+  std::size_t by_outcome[kProfileOutcomeCount] = {};  ///< indexed by ProfileOutcome
   std::size_t invalid_points = 0;  ///< NaN/Inf points skipped in the used profiles
 };
 

@@ -8,7 +8,7 @@
 #include <cstdint>
 
 #include "planecal/config.h"
-#include "planecal/engine_workspace.h"
+#include "planecal/internal/engine_workspace.h"
 #include "planecal/geometry.h"
 #include "planecal/line_fit.h"
 #include "planecal/status.h"

@@ -21,6 +21,9 @@
 #ifndef PLANECAL_MAX_DH_JOINTS
 #define PLANECAL_MAX_DH_JOINTS 7  ///< joints of a DH pose feed (contract: at most 7)
 #endif
+#ifndef PLANECAL_POSE_HISTORY
+#define PLANECAL_POSE_HISTORY 16  ///< pose samples a session keeps for profiles that arrive late
+#endif
 #ifndef PLANECAL_MAX_PROFILE_POINTS
 #define PLANECAL_MAX_PROFILE_POINTS 4096  ///< points in one profile
 #endif
@@ -30,6 +33,7 @@ namespace planecal {
 inline constexpr std::size_t kMaxCaptures = PLANECAL_MAX_CAPTURES;            ///< see PLANECAL_MAX_CAPTURES
 inline constexpr std::size_t kMaxStations = PLANECAL_MAX_STATIONS;            ///< see PLANECAL_MAX_STATIONS
 inline constexpr std::size_t kMaxDhJoints = PLANECAL_MAX_DH_JOINTS;           ///< see PLANECAL_MAX_DH_JOINTS
+inline constexpr std::size_t kPoseHistory = PLANECAL_POSE_HISTORY;            ///< see PLANECAL_POSE_HISTORY
 inline constexpr std::size_t kMaxProfilePoints = PLANECAL_MAX_PROFILE_POINTS;  ///< see PLANECAL_MAX_PROFILE_POINTS
 
 static_assert(kMaxCaptures >= 6 && kMaxCaptures <= 65535,
@@ -37,6 +41,7 @@ static_assert(kMaxCaptures >= 6 && kMaxCaptures <= 65535,
 static_assert(kMaxStations >= 1 && kMaxStations <= 255, "PLANECAL_MAX_STATIONS must be in [1, 255]");
 static_assert(kMaxStations <= kMaxCaptures, "PLANECAL_MAX_STATIONS cannot exceed PLANECAL_MAX_CAPTURES");
 static_assert(kMaxDhJoints >= 1 && kMaxDhJoints <= 7, "PLANECAL_MAX_DH_JOINTS must be in [1, 7]");
+static_assert(kPoseHistory >= 2 && kPoseHistory <= 1024, "PLANECAL_POSE_HISTORY must be in [2, 1024]");
 static_assert(kMaxProfilePoints >= 8 && kMaxProfilePoints <= 65535,
               "PLANECAL_MAX_PROFILE_POINTS must be in [8, 65535]");
 
