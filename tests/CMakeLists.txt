@@ -9,7 +9,8 @@ set(PLANECAL_FREESTANDING_TESTS
   lib/session_test.cc
   lib/cell_session_test.cc
   lib/record_test.cc
-  lib/small_matrix_test.cc)
+  lib/small_matrix_test.cc
+  lib/engine_jacobian_test.cc)
 list(TRANSFORM PLANECAL_FREESTANDING_TESTS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 
 if(NOT PLANECAL_TARGET_BUILD)
@@ -127,6 +128,31 @@ endforeach()
 add_test(NAME config_defaults_compile COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only
   ${PLANECAL_ALL_INCLUDE_FLAGS} -isystem ${EIGEN3_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
 
+# API misuse does not compile (tests/support/misuse_check.cc), with the math's
+# include path only (so the HAL case shows the math cannot reach the HAL).
+set(math_include_flags)
+foreach(dir core fitting engine)
+  list(APPEND math_include_flags -I${PROJECT_SOURCE_DIR}/lib/${dir}/include)
+endforeach()
+set(misuse_cases
+  "dropped_status|MISUSE_DROPPED_STATUS|ignoring returned value of type.*planecal::Status"
+  "dropped_result|MISUSE_DROPPED_RESULT|ignoring returned value of type.*planecal::Result"
+  "span_to_base|MISUSE_SPAN_TO_BASE|could not convert|conversion from"
+  "span_drops_const|MISUSE_SPAN_DROPS_CONST|could not convert|conversion from"
+  "math_includes_hal|MISUSE_MATH_INCLUDES_HAL|planecal/hal.h: No such file")
+foreach(c IN LISTS misuse_cases)
+  string(REPLACE "|" ";" parts "${c}")
+  list(GET parts 0 name)
+  list(GET parts 1 define)
+  list(SUBLIST parts 2 -1 messages)
+  string(JOIN "|" message ${messages})
+  add_test(NAME api_rejects_${name} COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only -Werror=unused-result
+    ${math_include_flags} -isystem ${EIGEN3_INCLUDE_DIR} -D${define} ${CMAKE_CURRENT_SOURCE_DIR}/support/misuse_check.cc)
+  set_tests_properties(api_rejects_${name} PROPERTIES PASS_REGULAR_EXPRESSION "${message}")
+endforeach()
+add_test(NAME api_allowed_uses_compile COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only -Wall -Werror
+  ${math_include_flags} -isystem ${EIGEN3_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/support/misuse_check.cc)
+
 option(PLANECAL_BUILD_BENCH "Build the Google Benchmark programs" OFF)
 if(PLANECAL_BUILD_BENCH AND NOT PLANECAL_TARGET_BUILD)
   add_subdirectory(bench)
@@ -148,6 +174,10 @@ if(NOT PLANECAL_TARGET_BUILD)
   target_link_libraries(tool_test PRIVATE planecal planecal_sim planecal_port_host nlohmann_json::nlohmann_json GTest::gtest_main planecal_test_warnings)
   add_dependencies(tool_test planecal_tool)
   gtest_discover_tests(tool_test DISCOVERY_TIMEOUT 60)
+
+  add_executable(api_contract_test host/api_contract_test.cc)
+  target_link_libraries(api_contract_test PRIVATE planecal planecal_port_host GTest::gtest_main planecal_test_warnings)
+  gtest_discover_tests(api_contract_test DISCOVERY_TIMEOUT 60)
 
   add_executable(engine_batch_test host/engine_batch_test.cc)
   target_link_libraries(engine_batch_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main

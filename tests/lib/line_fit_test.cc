@@ -3,6 +3,7 @@
 // against double, and every bad input.
 #include "planecal/line_fit.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -62,10 +63,10 @@ PTEST(Moments, PointByPointChunkedAndMergedAgree) {
   Moments<double> whole;
   const std::size_t skipped = whole.AddPoints(pts);
   Moments<double> chunked(Vec2<double>(0.6, 0.8));  // another frame
-  for (std::size_t i = 0; i < pts.size(); i += 77) chunked.AddPoints(pts.subspan(i, 77));
+  for (std::size_t i = 0; i < pts.size(); i += 77) chunked.AddPoints(pts.subspan(i, std::min<std::size_t>(77, pts.size() - i)));
   Moments<double> a, b;
   a.AddPoints(pts.subspan(0, 333));
-  b.AddPoints(pts.subspan(333, 1000));
+  b.AddPoints(pts.subspan(333));
   a.Merge(b);
   PEXPECT_EQ(skipped, 1000 - by_point.count());
   for (const Moments<double>* m : {&whole, &chunked, &a}) {

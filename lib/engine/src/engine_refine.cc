@@ -38,7 +38,7 @@ void detail::NormalEquations<T>::Reduce(T mu, std::size_t station_count, Mat6<T>
 template <typename S>
 Status Engine<S>::Refine(Calibration<S>* cal) const {
   detail::RefineWork<S>& work = *ws_.template Begin<detail::RefineWork<S>>();
-  Transform<S> he = cal->flange_T_sensor;
+  Transform<S> flange_T_sensor = cal->flange_T_sensor;
   Plane<S>* planes = work.planes;
   for (std::size_t s = 0; s < station_count_; ++s) planes[s] = cal->planes[s];
   S* weights = work.weights;
@@ -69,14 +69,14 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // The covariance of capture j's line at the current state.
   auto line_cov = [&](std::size_t j, Mat2<S>* c0, Mat2<S>* a_t, Mat2<S>* a_r, Vec2<S>* e) -> bool {
     const Capture<S>& c = captures_[j];
-    Eigen::Matrix<S, 2, 6> jp;
+    Eigen::Matrix<S, 2, 6> J_b_wrt_pose_left;
     Vec2<S> b;
-    if (!PoseJacobian(c, he, planes[c.station()], &jp, &b)) return false;
+    if (!PoseJacobianLeft(c, flange_T_sensor, planes[c.station()], &J_b_wrt_pose_left, &b)) return false;
     const ObservedLine<S> seen = ObserveLine(c);
     *e = b - seen.b;
     *c0 = point_var * seen.inv_hth;
-    *a_t = jp.template leftCols<3>() * jp.template leftCols<3>().transpose();
-    *a_r = jp.template rightCols<3>() * jp.template rightCols<3>().transpose();
+    *a_t = J_b_wrt_pose_left.template leftCols<3>() * J_b_wrt_pose_left.template leftCols<3>().transpose();
+    *a_r = J_b_wrt_pose_left.template rightCols<3>() * J_b_wrt_pose_left.template rightCols<3>().transpose();
     return true;
   };
   // Sigma_pose by a variance-component (REML-like fixed-point) estimate from
@@ -133,7 +133,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   auto update_weights = [&]() {
     update_line_weights();
     for (std::size_t j = 0; j < count_; ++j) {
-      const CaptureTerms<S> t = EvaluateCapture(captures_[j], he, planes[captures_[j].station()], weight_of(j));
+      const CaptureTerms<S> t = EvaluateCapture(captures_[j], flange_T_sensor, planes[captures_[j].station()], weight_of(j));
       const S per = pose_weighted ? S(1) : static_cast<S>(captures_[j].count());
       scratch[j] = t.ok ? t.r.squaredNorm() / per : S(0);
       weights[j] = scratch[j];
@@ -151,7 +151,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     normal.Clear(station_count_);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station()], weight_of(j));
+      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
       if (!t.ok) return std::numeric_limits<S>::infinity();
       total += weights[j] * t.r.squaredNorm();
       normal.Add(t, c.station(), weights[j]);
@@ -178,19 +178,19 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
         mu *= S(10);
         continue;
       }
-      Transform<S> he_new = he;
-      he_new.rotation = he.rotation * ExpSO3<S>(dc.template head<3>());
-      he_new.translation = he.translation + dc.template tail<3>();
+      Transform<S> flange_T_sensor_new = flange_T_sensor;
+      flange_T_sensor_new.rotation = flange_T_sensor.rotation * ExpSO3<S>(dc.template head<3>());
+      flange_T_sensor_new.translation = flange_T_sensor.translation + dc.template tail<3>();
       Plane<S>* planes_new = steps.planes_new;
       for (std::size_t s = 0; s < station_count_; ++s) {
         const Vec3<S> ds = -hss_inv[s] * (normal.stations[s].g_s + normal.stations[s].h_cs.transpose() * dc);
         planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
         planes_new[s].offset = planes[s].offset + ds(2);
       }
-      const S new_cost = cost_at(he_new, planes_new, weights);
+      const S new_cost = cost_at(flange_T_sensor_new, planes_new, weights);
       if (std::isfinite(new_cost) && new_cost <= cost) {
         const S decrease = cost - new_cost;
-        he = he_new;
+        flange_T_sensor = flange_T_sensor_new;
         for (std::size_t s = 0; s < station_count_; ++s) planes[s] = planes_new[s];
         mu = std::max(mu / S(3), S(1e-12));
         accepted = true;
@@ -215,7 +215,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   normal_d.Clear(station_count_);
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
-    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station()], weight_of(j));
+    const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
     if (t.ok) normal_d.Add(t, c.station(), static_cast<double>(weights[j]));
   }
   Mat6<double> h_red;
@@ -227,16 +227,16 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   double points = 0.0;
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
-    const CaptureTerms<S> t = EvaluateCapture(c, he, planes[c.station()], weight_of(j));
+    const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
     if (!t.ok) continue;
     const Vec3<double> r = t.r.template cast<double>();
     // The residual in millimetres (moment form) for the reported RMS.
     const Vec3<double> r_mm =
-        pose_weighted ? EvaluateCapture(c, he, planes[c.station()]).r.template cast<double>() : r;
+        pose_weighted ? EvaluateCapture(c, flange_T_sensor, planes[c.station()]).r.template cast<double>() : r;
     const Vec6<double> gj =
         static_cast<double>(weights[j]) *
-        (t.j_c.template cast<double>().transpose() * r -
-         normal_d.stations[c.station()].h_cs * (hss_inv[c.station()] * (t.j_s.template cast<double>().transpose() * r)));
+        (t.J_r_wrt_hand_eye_right.template cast<double>().transpose() * r -
+         normal_d.stations[c.station()].h_cs * (hss_inv[c.station()] * (t.J_r_wrt_plane_tangent.template cast<double>().transpose() * r)));
     meat += gj * gj.transpose();
     point_cost += r_mm.squaredNorm();
     points += static_cast<double>(c.count());
@@ -251,15 +251,15 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   const double small_sample = clusters > params ? clusters / (clusters - params) : 1.0;
   const Mat6<double> cov = small_sample * (h_inv * meat * h_inv);
   // Rotation perturbation is about the sensor axes; report about the flange axes.
-  const Mat3<double> he_rot = he.rotation.template cast<double>();
-  const Mat3<double> cov_rot = he_rot * cov.template block<3, 3>(0, 0) * he_rot.transpose();
+  const Mat3<double> flange_R_sensor = flange_T_sensor.rotation.template cast<double>();
+  const Mat3<double> cov_rot = flange_R_sensor * cov.template block<3, 3>(0, 0) * flange_R_sensor.transpose();
   // The reduced matrix's weakest direction (Eigen's iterative
   // SelfAdjointEigenSolver is not heap-free at every optimisation level).
   covariance.reduced = h_red;
   const bool eigen_ok = SymmetricEigen(covariance.reduced.data(), 6, static_cast<double*>(nullptr),
                                        covariance.reduced_values.data());
 
-  cal->flange_T_sensor = he;
+  cal->flange_T_sensor = flange_T_sensor;
   for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];
   cal->rotation_sigma = cov_rot.diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
   cal->translation_sigma = cov.template block<3, 3>(3, 3).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
@@ -270,7 +270,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   cal->pose_sigma_rotation = pose_weighted ? std::sqrt(var_r) : S(0);
   // Positive semi-definite: a negative eigenvalue is rounding.
   cal->weakest_direction_eigenvalue = static_cast<S>(std::max(covariance.reduced_values(5), 0.0));
-  if (!eigen_ok || !FiniteTransform(he) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
+  if (!eigen_ok || !FiniteTransform(flange_T_sensor) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
     return Status::kNotConverged;
   }
   return Status::kOk;

@@ -123,47 +123,47 @@ ObservedLine<S> ObserveLine(const Capture<S>& c) {
 // there its 784-byte frame (double, M4F) added to the initialiser's own on
 // the deepest chain of Solve.
 template <typename S>
-[[gnu::noinline]] CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane,
-                                const LineWeight<S>* weight = nullptr) {
+[[gnu::noinline]] CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& flange_T_sensor,
+                                                  const Plane<S>& plane, const LineWeight<S>* weight = nullptr) {
   CaptureTerms<S> out;
-  const Mat3<S> rj = c.rotation();
-  const Vec3<S>& n = plane.normal;
-  const Vec3<S> e1 = rj * he.rotation.col(0);
-  const Vec3<S> e3 = rj * he.rotation.col(2);
-  const Vec3<S> origin = rj * he.translation + c.translation();
-  const S a0 = n.dot(e1);
-  const S a1 = n.dot(e3);
-  const S a2 = n.dot(origin) + plane.offset;
+  const Mat3<S> base_R_flange = c.rotation();
+  const Vec3<S>& n_base = plane.normal;
+  const Vec3<S> x_base = base_R_flange * flange_T_sensor.rotation.col(0);
+  const Vec3<S> z_base = base_R_flange * flange_T_sensor.rotation.col(2);
+  const Vec3<S> sensor_origin_base = base_R_flange * flange_T_sensor.translation + c.translation();
+  const S a0 = n_base.dot(x_base);
+  const S a1 = n_base.dot(z_base);
+  const S a2 = n_base.dot(sensor_origin_base) + plane.offset;
   out.ok = std::abs(a1) > S(1e-3);
   if (!out.ok) return out;
   const S b0 = a0 / a1;
   const S b2 = a2 / a1;
   // d (b0, b2) / d (a0, a1, a2)
-  Eigen::Matrix<S, 2, 3> db_da;
-  db_da << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
-  // d a / d params
-  const Vec3<S> q = he.rotation.transpose() * (rj.transpose() * n);  // n in the sensor frame
-  Eigen::Matrix<S, 3, 6> da_dc = Eigen::Matrix<S, 3, 6>::Zero();
-  da_dc.template block<1, 3>(0, 0) = Vec3<S>::UnitX().cross(q).transpose();
-  da_dc.template block<1, 3>(1, 0) = Vec3<S>::UnitZ().cross(q).transpose();
-  da_dc.template block<1, 3>(2, 3) = (rj.transpose() * n).transpose();
-  const Eigen::Matrix<S, 3, 2> tb = TangentBasis(n);
-  Eigen::Matrix<S, 3, 3> da_ds;
-  da_ds.template block<1, 2>(0, 0) = e1.transpose() * tb;
-  da_ds.template block<1, 2>(1, 0) = e3.transpose() * tb;
-  da_ds.template block<1, 2>(2, 0) = origin.transpose() * tb;
-  da_ds(0, 2) = S(0);
-  da_ds(1, 2) = S(0);
-  da_ds(2, 2) = S(1);
+  Eigen::Matrix<S, 2, 3> J_b_wrt_a;
+  J_b_wrt_a << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
+  // d a / d params; the plate normal in the sensor frame
+  const Vec3<S> n_sensor = flange_T_sensor.rotation.transpose() * (base_R_flange.transpose() * n_base);
+  Eigen::Matrix<S, 3, 6> J_a_wrt_hand_eye_right = Eigen::Matrix<S, 3, 6>::Zero();
+  J_a_wrt_hand_eye_right.template block<1, 3>(0, 0) = Vec3<S>::UnitX().cross(n_sensor).transpose();
+  J_a_wrt_hand_eye_right.template block<1, 3>(1, 0) = Vec3<S>::UnitZ().cross(n_sensor).transpose();
+  J_a_wrt_hand_eye_right.template block<1, 3>(2, 3) = (base_R_flange.transpose() * n_base).transpose();
+  const Eigen::Matrix<S, 3, 2> tb = TangentBasis(n_base);
+  Eigen::Matrix<S, 3, 3> J_a_wrt_plane_tangent;
+  J_a_wrt_plane_tangent.template block<1, 2>(0, 0) = x_base.transpose() * tb;
+  J_a_wrt_plane_tangent.template block<1, 2>(1, 0) = z_base.transpose() * tb;
+  J_a_wrt_plane_tangent.template block<1, 2>(2, 0) = sensor_origin_base.transpose() * tb;
+  J_a_wrt_plane_tangent(0, 2) = S(0);
+  J_a_wrt_plane_tangent(1, 2) = S(0);
+  J_a_wrt_plane_tangent(2, 2) = S(1);
   if (weight != nullptr) {
     // Pose-weighted form: r = L^T (b - b_hat), one zero row to keep the shape.
     const ObservedLine<S> seen = ObserveLine(c);
     Eigen::Matrix<S, 3, 2> lt = Eigen::Matrix<S, 3, 2>::Zero();
     lt << weight->l00, weight->l10, S(0), weight->l11, S(0), S(0);
     out.r = lt * (Vec2<S>(b0, b2) - seen.b);
-    const Eigen::Matrix<S, 3, 3> dr_da = lt * db_da;
-    out.j_c = dr_da * da_dc;
-    out.j_s = dr_da * da_ds;
+    const Eigen::Matrix<S, 3, 3> J_r_wrt_a = lt * J_b_wrt_a;
+    out.J_r_wrt_hand_eye_right = J_r_wrt_a * J_a_wrt_hand_eye_right;
+    out.J_r_wrt_plane_tangent = J_r_wrt_a * J_a_wrt_plane_tangent;
     return out;
   }
   // Moments in the capture's line frame, where the scatter is diagonal:
@@ -178,37 +178,38 @@ template <typename S>
   const S wv = -ax.y() * b0 + ax.x();
   out.r = Vec3<S>(sqrt_n * (b0 * mean.x() + mean.y() + b2), l00 * wu + l10 * wv, l11 * wv);
   // d r / d (b0, b2)
-  Eigen::Matrix<S, 3, 2> dr_db;
-  dr_db << sqrt_n * mean.x(), sqrt_n, l00 * ax.x() - l10 * ax.y(), S(0), -l11 * ax.y(), S(0);
-  const Eigen::Matrix<S, 3, 3> dr_da = dr_db * db_da;
-  out.j_c = dr_da * da_dc;
-  out.j_s = dr_da * da_ds;
+  Eigen::Matrix<S, 3, 2> J_r_wrt_b;
+  J_r_wrt_b << sqrt_n * mean.x(), sqrt_n, l00 * ax.x() - l10 * ax.y(), S(0), -l11 * ax.y(), S(0);
+  const Eigen::Matrix<S, 3, 3> J_r_wrt_a = J_r_wrt_b * J_b_wrt_a;
+  out.J_r_wrt_hand_eye_right = J_r_wrt_a * J_a_wrt_hand_eye_right;
+  out.J_r_wrt_plane_tangent = J_r_wrt_a * J_a_wrt_plane_tangent;
   return out;
 }
 
-// d b / d (robot pose error: base-frame translation (3), base-frame rotation
-// (3)) of a capture: how the robot's pose error moves the line the sensor
-// sees; and b itself. False when the line is edge-on.
+// d b / d (robot pose error) of a capture, the pose perturbed on the left
+// (the base side): base_R_flange -> Exp(w) base_R_flange, base_t_flange ->
+// base_t_flange + v, columns [v (3), w (3)]: how the robot's pose error moves
+// the line the sensor sees; and b itself. False when the line is edge-on.
 template <typename S>
-bool PoseJacobian(const Capture<S>& c, const Transform<S>& he, const Plane<S>& plane, Eigen::Matrix<S, 2, 6>* jp,
-                  Vec2<S>* b) {
-  const Mat3<S> rj = c.rotation();
-  const Vec3<S>& n = plane.normal;
-  const Vec3<S> e1 = rj * he.rotation.col(0);
-  const Vec3<S> e3 = rj * he.rotation.col(2);
-  const Vec3<S> lever = rj * he.translation;
-  const S a0 = n.dot(e1);
-  const S a1 = n.dot(e3);
-  const S a2 = n.dot(lever + c.translation()) + plane.offset;
+bool PoseJacobianLeft(const Capture<S>& c, const Transform<S>& flange_T_sensor, const Plane<S>& plane,
+                      Eigen::Matrix<S, 2, 6>* J_b_wrt_pose_left, Vec2<S>* b) {
+  const Mat3<S> base_R_flange = c.rotation();
+  const Vec3<S>& n_base = plane.normal;
+  const Vec3<S> x_base = base_R_flange * flange_T_sensor.rotation.col(0);
+  const Vec3<S> z_base = base_R_flange * flange_T_sensor.rotation.col(2);
+  const Vec3<S> lever_base = base_R_flange * flange_T_sensor.translation;
+  const S a0 = n_base.dot(x_base);
+  const S a1 = n_base.dot(z_base);
+  const S a2 = n_base.dot(lever_base + c.translation()) + plane.offset;
   if (!(std::abs(a1) > S(1e-3))) return false;
-  Eigen::Matrix<S, 2, 3> db_da;
-  db_da << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
-  Eigen::Matrix<S, 3, 6> da_dp = Eigen::Matrix<S, 3, 6>::Zero();
-  da_dp.template block<1, 3>(0, 3) = e1.cross(n).transpose();
-  da_dp.template block<1, 3>(1, 3) = e3.cross(n).transpose();
-  da_dp.template block<1, 3>(2, 0) = n.transpose();
-  da_dp.template block<1, 3>(2, 3) = lever.cross(n).transpose();
-  *jp = db_da * da_dp;
+  Eigen::Matrix<S, 2, 3> J_b_wrt_a;
+  J_b_wrt_a << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
+  Eigen::Matrix<S, 3, 6> J_a_wrt_pose_left = Eigen::Matrix<S, 3, 6>::Zero();
+  J_a_wrt_pose_left.template block<1, 3>(0, 3) = x_base.cross(n_base).transpose();
+  J_a_wrt_pose_left.template block<1, 3>(1, 3) = z_base.cross(n_base).transpose();
+  J_a_wrt_pose_left.template block<1, 3>(2, 0) = n_base.transpose();
+  J_a_wrt_pose_left.template block<1, 3>(2, 3) = lever_base.cross(n_base).transpose();
+  *J_b_wrt_pose_left = J_b_wrt_a * J_a_wrt_pose_left;
   *b = Vec2<S>(a0 / a1, a2 / a1);
   return true;
 }

@@ -12,3 +12,21 @@ extern "C" [[noreturn]] void planecal_assert_failed(const char* file, int line, 
 /// Calls planecal_assert_failed when cond is false (in every build type).
 #define PLANECAL_ASSERT(cond) \
   ((cond) ? static_cast<void>(0) : planecal_assert_failed(__FILE__, __LINE__, #cond))
+
+/// PLANECAL_DEBUG_ASSERT(cond): PLANECAL_ASSERT in builds without NDEBUG
+/// (the host's debug and sanitizer builds), nothing otherwise, so the
+/// preconditions of the small value types (Span's bounds, Result's value)
+/// cost no flash in a release firmware. Define PLANECAL_DEBUG_ASSERTS=1 to
+/// keep them in an NDEBUG build, 0 to drop them from a debug one.
+#ifndef PLANECAL_DEBUG_ASSERTS
+#ifdef NDEBUG
+#define PLANECAL_DEBUG_ASSERTS 0
+#else
+#define PLANECAL_DEBUG_ASSERTS 1
+#endif
+#endif
+#if PLANECAL_DEBUG_ASSERTS
+#define PLANECAL_DEBUG_ASSERT(cond) PLANECAL_ASSERT(cond)
+#else
+#define PLANECAL_DEBUG_ASSERT(cond) static_cast<void>(0)
+#endif

@@ -4,11 +4,15 @@
 
 #include <cstdint>
 
+#include "planecal/assert.h"
+
 namespace planecal {
 
 /// Every fallible call returns one of these. The names of the calibration
-/// outcomes match the error codes of the session-format contract.
-enum class Status : std::uint8_t {
+/// outcomes match the error codes of the session-format contract. The type
+/// is [[nodiscard]]: no call site drops a status by accident; a deliberate
+/// drop says so with static_cast<void>(...).
+enum class [[nodiscard]] Status : std::uint8_t {
   kOk = 0,
   kBadInput,                ///< malformed or non-finite input
   kTooFewPoints,            ///< a profile has too few valid points for a line
@@ -18,7 +22,7 @@ enum class Status : std::uint8_t {
   kDegenerateOrientations,  ///< plate normals in the flange frame span < 3 directions
   kDegenerateRotations,     ///< the wrist never rotated enough to fix the translation
   kCapacityExceeded,        ///< a compile-time capacity ran out
-  kNotConverged,            ///< an iterative solve hit its iteration cap
+  kNotConverged,            ///< the refinement stopped at its iteration cap or diverged
   kDeviceError,             ///< a HAL backend failed
   kUnavailable,             ///< no data right now (try again later)
   kNotFound,                ///< nothing stored
@@ -29,27 +33,39 @@ enum class Status : std::uint8_t {
 const char* StatusName(Status status);
 
 /// A value or the status that explains why there is none. T must be default
-/// constructible; value() of a failed result is the default value.
+/// constructible (a failed result holds a default T that is never handed
+/// out). Misuse is a programmer error, asserted in debug builds: building a
+/// failed result from Status::kOk, and reading the value of a failed one.
 template <typename T>
 class [[nodiscard]] Result {
  public:
   /// A successful result holding value.
   Result(const T& value) : status_(Status::kOk), value_(value) {}  // NOLINT: implicit by design
-  /// A failed result; status should not be Status::kOk.
-  Result(Status status) : status_(status), value_() {}            // NOLINT: implicit by design
+  /// A failed result; status is not Status::kOk (asserted in debug builds).
+  Result(Status status) : status_(status), value_() {  // NOLINT: implicit by design
+    PLANECAL_DEBUG_ASSERT(status != Status::kOk);
+  }
 
   /// True when the result holds a value.
   bool ok() const { return status_ == Status::kOk; }
   /// Status::kOk, or why there is no value.
   Status status() const { return status_; }
-  /// The value (the default value of T when !ok()).
-  const T& value() const { return value_; }
-  /// The value, writable.
-  T& value() { return value_; }
+  /// The value; ok() (asserted in debug builds).
+  const T& value() const {
+    PLANECAL_DEBUG_ASSERT(ok());
+    return value_;
+  }
+  /// The value, writable; ok() (asserted in debug builds).
+  T& value() {
+    PLANECAL_DEBUG_ASSERT(ok());
+    return value_;
+  }
+  /// The value when ok(), otherwise fallback.
+  T value_or(const T& fallback) const { return ok() ? value_ : fallback; }
   /// The value, as value().
-  const T& operator*() const { return value_; }
-  /// Member access to the value.
-  const T* operator->() const { return &value_; }
+  const T& operator*() const { return value(); }
+  /// Member access to the value, as value().
+  const T* operator->() const { return &value(); }
 
  private:
   Status status_;

@@ -25,14 +25,17 @@ using Mat6 = Eigen::Matrix<S, 6, 6>;
 template <typename S>
 using Mat63 = Eigen::Matrix<S, 6, 3>;
 
-// Per-capture residual r (3) of method.md's moment form and its Jacobian
-// with respect to [hand-eye rotation (3), translation (3)] and the capture's
-// station [tangent (2), offset (1)].
+// Per-capture residual r (3) of method.md's moment form and its Jacobians.
+// Hand eye, perturbed on the right (the sensor side): flange_R_sensor Exp(w),
+// flange_t_sensor + v, columns [w (3), v (3)]. The capture's plate, perturbed
+// in its tangent plane: normal + TangentBasis(normal) u renormalised,
+// offset + e, columns [u (2), e (1)]. Tested against finite perturbations
+// (tests/lib/engine_jacobian_test.cc).
 template <typename S>
 struct CaptureTerms {
   Vec3<S> r;
-  Eigen::Matrix<S, 3, 6> j_c;
-  Eigen::Matrix<S, 3, 3> j_s;
+  Eigen::Matrix<S, 3, 6> J_r_wrt_hand_eye_right;
+  Eigen::Matrix<S, 3, 3> J_r_wrt_plane_tangent;
   bool ok;
 };
 
@@ -71,8 +74,8 @@ struct NormalEquations {
 
   template <typename S>
   void Add(const CaptureTerms<S>& t, std::size_t station, T w) {
-    const Eigen::Matrix<T, 3, 6> jc = t.j_c.template cast<T>();
-    const Eigen::Matrix<T, 3, 3> js = t.j_s.template cast<T>();
+    const Eigen::Matrix<T, 3, 6> jc = t.J_r_wrt_hand_eye_right.template cast<T>();
+    const Eigen::Matrix<T, 3, 3> js = t.J_r_wrt_plane_tangent.template cast<T>();
     const Vec3<T> r = t.r.template cast<T>();
     Station& b = stations[station];
     h_cc += w * jc.transpose() * jc;

@@ -1,0 +1,234 @@
+// Every analytic Jacobian of the engine (engine_terms.h) against a central
+// finite difference of the perturbation it is defined for: the capture
+// residual's hand-eye block (right perturbation, sensor side) and plate block
+// (tangent plane), in the point-weighted and the pose-weighted form, and the
+// line's Jacobian with respect to the robot pose (left perturbation, base
+// side). Float and double, with the tolerances each resolves.
+#include <cmath>
+
+#include "engine_terms.h"
+#include "ptest.h"
+
+namespace planecal {
+namespace {
+
+using detail::CaptureTerms;
+using detail::LineWeight;
+
+// A capture that sees the plate z = -5 (normal +z) from a tilted sensor, its
+// moments from 41 points on the line the truth gives, with a +-0.02 mm
+// alternating offset (so the residual scatter, and its row, are not zero).
+template <typename S>
+struct JacobianScene {
+  Transform<S> flange_T_sensor;
+  Transform<S> base_T_flange;
+  Plane<S> plane;
+  Capture<S> capture;
+  bool ok = false;
+
+  JacobianScene() {
+    flange_T_sensor.rotation = ExpSO3<S>(Vec3<S>(S(0.2), S(-0.1), S(0.3)));
+    flange_T_sensor.translation = Vec3<S>(S(10), S(-20), S(80));
+    base_T_flange.rotation = ExpSO3<S>(Vec3<S>(S(3.0), S(0.25), S(-0.15)));
+    base_T_flange.translation = Vec3<S>(S(400), S(50), S(300));
+    plane.normal = Vec3<S>(S(0.1), S(-0.05), S(1)).normalized();
+    plane.offset = S(-5);
+    // The truth's line in the sensor frame, a0 x + a1 z + a2 = 0, moved off
+    // by a small amount so the residual is not zero at the evaluation point.
+    const Vec3<S> x_base = base_T_flange.rotation * flange_T_sensor.rotation.col(0);
+    const Vec3<S> z_base = base_T_flange.rotation * flange_T_sensor.rotation.col(2);
+    const Vec3<S> o = base_T_flange.rotation * flange_T_sensor.translation + base_T_flange.translation;
+    const S a0 = plane.normal.dot(x_base), a1 = plane.normal.dot(z_base);
+    const S a2 = plane.normal.dot(o) + plane.offset + S(0.3);
+    Moments<S> m;
+    for (int i = 0; i <= 40; ++i) {
+      const S x = S(-20) + S(i);
+      m.Add(x, -(a0 * x + a2) / a1 + (i % 2 == 0 ? S(0.02) : S(-0.02)));
+    }
+    const Result<Capture<S>> made = Capture<S>::Make(base_T_flange, m, 0);
+    ok = made.ok();
+    if (ok) capture = *made;
+  }
+};
+
+// Largest |finite difference - analytic| over a column, relative to
+// max(1, |analytic column|).
+template <int R>
+double ColumnError(const Eigen::Matrix<double, R, 1>& fd, const Eigen::Matrix<double, R, 1>& analytic) {
+  const double scale = std::max(1.0, analytic.norm());
+  return (fd - analytic).norm() / scale;
+}
+
+// The finite differences are taken in double (step 1e-6, which resolves
+// about 1e-8 here) on the same scene; the float instance's analytic
+// Jacobian is held to them within what float's 24 bits give through the
+// chain of products and its own rounding of the scene (measured worst
+// 2.5e-4 relative, the pose-weighted hand-eye block).
+template <typename S>
+constexpr double Tolerance() {
+  return sizeof(S) == 8 ? 1e-6 : 1e-3;
+}
+template <typename S>
+Eigen::Matrix<double, 3, 1> Cast(const Vec3<S>& v) {
+  return v.template cast<double>();
+}
+template <typename S>
+Eigen::Matrix<double, 2, 1> Cast(const Vec2<S>& v) {
+  return v.template cast<double>();
+}
+
+template <typename S>
+LineWeight<double> ToDouble(const LineWeight<S>& w) {
+  LineWeight<double> d;
+  d.l00 = static_cast<double>(w.l00);
+  d.l10 = static_cast<double>(w.l10);
+  d.l11 = static_cast<double>(w.l11);
+  return d;
+}
+
+template <typename S>
+double HandEyeRightError(const LineWeight<S>* weight) {
+  JacobianScene<S> s;
+  JacobianScene<double> sd;
+  if (!s.ok || !sd.ok) return 1e9;
+  const CaptureTerms<S> at = detail::EvaluateCapture(s.capture, s.flange_T_sensor, s.plane, weight);
+  if (!at.ok) return 1e9;
+  const LineWeight<double> wd = weight != nullptr ? ToDouble(*weight) : LineWeight<double>();
+  const LineWeight<double>* weight_d = weight != nullptr ? &wd : nullptr;
+  double worst = 0.0;
+  for (int k = 0; k < 6; ++k) {
+    Transform<double> plus = sd.flange_T_sensor, minus = sd.flange_T_sensor;
+    Vec3<double> d = Vec3<double>::Zero();
+    d(k % 3) = 1e-6;
+    if (k < 3) {
+      plus.rotation = sd.flange_T_sensor.rotation * ExpSO3<double>(d);
+      minus.rotation = sd.flange_T_sensor.rotation * ExpSO3<double>(Vec3<double>(-d));
+    } else {
+      plus.translation += d;
+      minus.translation -= d;
+    }
+    const CaptureTerms<double> p = detail::EvaluateCapture(sd.capture, plus, sd.plane, weight_d);
+    const CaptureTerms<double> m = detail::EvaluateCapture(sd.capture, minus, sd.plane, weight_d);
+    const Vec3<double> fd = (p.r - m.r) / 2e-6;
+    worst = std::max(worst, ColumnError<3>(fd, Cast<S>(Vec3<S>(at.J_r_wrt_hand_eye_right.col(k)))));
+  }
+  return worst;
+}
+
+template <typename S>
+double PlaneTangentError(const LineWeight<S>* weight) {
+  JacobianScene<S> s;
+  JacobianScene<double> sd;
+  if (!s.ok || !sd.ok) return 1e9;
+  const CaptureTerms<S> at = detail::EvaluateCapture(s.capture, s.flange_T_sensor, s.plane, weight);
+  if (!at.ok) return 1e9;
+  const LineWeight<double> wd = weight != nullptr ? ToDouble(*weight) : LineWeight<double>();
+  const LineWeight<double>* weight_d = weight != nullptr ? &wd : nullptr;
+  const Eigen::Matrix<double, 3, 2> basis = detail::TangentBasis(sd.plane.normal);
+  double worst = 0.0;
+  for (int k = 0; k < 3; ++k) {
+    Plane<double> plus = sd.plane, minus = sd.plane;
+    if (k < 2) {
+      plus.normal = (sd.plane.normal + 1e-6 * basis.col(k)).normalized();
+      minus.normal = (sd.plane.normal - 1e-6 * basis.col(k)).normalized();
+    } else {
+      plus.offset += 1e-6;
+      minus.offset -= 1e-6;
+    }
+    const CaptureTerms<double> p = detail::EvaluateCapture(sd.capture, sd.flange_T_sensor, plus, weight_d);
+    const CaptureTerms<double> m = detail::EvaluateCapture(sd.capture, sd.flange_T_sensor, minus, weight_d);
+    const Vec3<double> fd = (p.r - m.r) / 2e-6;
+    worst = std::max(worst, ColumnError<3>(fd, Cast<S>(Vec3<S>(at.J_r_wrt_plane_tangent.col(k)))));
+  }
+  return worst;
+}
+
+template <typename S>
+double PoseLeftError() {
+  JacobianScene<S> s;
+  JacobianScene<double> sd;
+  if (!s.ok || !sd.ok) return 1e9;
+  Eigen::Matrix<S, 2, 6> jac;
+  Vec2<S> b;
+  if (!detail::PoseJacobianLeft(s.capture, s.flange_T_sensor, s.plane, &jac, &b)) return 1e9;
+  const Moments<double> moments = sd.capture.moments();
+  double worst = 0.0;
+  for (int k = 0; k < 6; ++k) {
+    Transform<double> plus = sd.base_T_flange, minus = sd.base_T_flange;
+    Vec3<double> d = Vec3<double>::Zero();
+    d(k % 3) = 1e-6;
+    if (k < 3) {
+      plus.translation += d;
+      minus.translation -= d;
+    } else {
+      plus.rotation = ExpSO3<double>(d) * sd.base_T_flange.rotation;
+      minus.rotation = ExpSO3<double>(Vec3<double>(-d)) * sd.base_T_flange.rotation;
+    }
+    const Result<Capture<double>> cp = Capture<double>::Make(plus, moments, 0);
+    const Result<Capture<double>> cm = Capture<double>::Make(minus, moments, 0);
+    if (!cp.ok() || !cm.ok()) return 1e9;
+    Eigen::Matrix<double, 2, 6> unused;
+    Vec2<double> bp, bm;
+    if (!detail::PoseJacobianLeft(*cp, sd.flange_T_sensor, sd.plane, &unused, &bp)) return 1e9;
+    if (!detail::PoseJacobianLeft(*cm, sd.flange_T_sensor, sd.plane, &unused, &bm)) return 1e9;
+    const Vec2<double> fd = (bp - bm) / 2e-6;
+    const Vec2<S> col = jac.col(k);
+    worst = std::max(worst, ColumnError<2>(fd, Cast<S>(col)));
+  }
+  return worst;
+}
+
+template <typename S>
+LineWeight<S> SomeWeight() {
+  LineWeight<S> w;
+  w.l00 = S(3);
+  w.l10 = S(-0.7);
+  w.l11 = S(40);
+  return w;
+}
+
+PTEST(EngineJacobian, CaptureWrtHandEyeRightDouble) {
+  PEXPECT_LT(HandEyeRightError<double>(nullptr), Tolerance<double>());
+  const LineWeight<double> w = SomeWeight<double>();
+  PEXPECT_LT(HandEyeRightError<double>(&w), Tolerance<double>());
+}
+PTEST(EngineJacobian, CaptureWrtHandEyeRightFloat) {
+  PEXPECT_LT(HandEyeRightError<float>(nullptr), Tolerance<float>());
+  const LineWeight<float> w = SomeWeight<float>();
+  PEXPECT_LT(HandEyeRightError<float>(&w), Tolerance<float>());
+}
+PTEST(EngineJacobian, CaptureWrtPlaneTangentDouble) {
+  PEXPECT_LT(PlaneTangentError<double>(nullptr), Tolerance<double>());
+  const LineWeight<double> w = SomeWeight<double>();
+  PEXPECT_LT(PlaneTangentError<double>(&w), Tolerance<double>());
+}
+PTEST(EngineJacobian, CaptureWrtPlaneTangentFloat) {
+  PEXPECT_LT(PlaneTangentError<float>(nullptr), Tolerance<float>());
+  const LineWeight<float> w = SomeWeight<float>();
+  PEXPECT_LT(PlaneTangentError<float>(&w), Tolerance<float>());
+}
+PTEST(EngineJacobian, LineWrtPoseLeftDouble) { PEXPECT_LT(PoseLeftError<double>(), Tolerance<double>()); }
+PTEST(EngineJacobian, LineWrtPoseLeftFloat) { PEXPECT_LT(PoseLeftError<float>(), Tolerance<float>()); }
+
+// The check can fail: a Jacobian of the wrong side (the hand-eye perturbed on
+// the left, flange side) does not pass as the right one.
+PTEST(EngineJacobian, WrongSideIsCaught) {
+  JacobianScene<double> s;
+  PASSERT_TRUE(s.ok);
+  const CaptureTerms<double> at = detail::EvaluateCapture(s.capture, s.flange_T_sensor, s.plane);
+  double worst = 0.0;
+  for (int k = 0; k < 3; ++k) {
+    Transform<double> plus = s.flange_T_sensor, minus = s.flange_T_sensor;
+    Vec3<double> d = Vec3<double>::Zero();
+    d(k) = 1e-6;
+    plus.rotation = ExpSO3<double>(d) * s.flange_T_sensor.rotation;
+    minus.rotation = ExpSO3<double>(Vec3<double>(-d)) * s.flange_T_sensor.rotation;
+    const Vec3<double> fd = (detail::EvaluateCapture(s.capture, plus, s.plane).r -
+                             detail::EvaluateCapture(s.capture, minus, s.plane).r) / 2e-6;
+    worst = std::max(worst, ColumnError<3>(fd, at.J_r_wrt_hand_eye_right.col(k)));
+  }
+  PEXPECT_GT(worst, 1e-2);
+}
+
+}  // namespace
+}  // namespace planecal
