@@ -222,6 +222,9 @@ const Noise kPoseNoise{0.02, 0.005, 0.02, 0.002 / kRadToDeg};
 void ExpectPoseWeightingReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), const char* label) {
   EngineConfig<double> ignore;
   ignore.pose_noise = PoseNoise::kIgnore;
+  ignore.consistency_sigmas = 0.0;  // point noise alone cannot explain the pose noise: no test
+  ignore.max_rotation_sigma = 0.0;  // point weighting is 9x less efficient here: no tolerances
+  ignore.max_translation_sigma = 0.0;
   const Tally points = RunMonteCarlo(make, kPoseNoise, ignore);
   points.Print((std::string(label) + ", pose noise, point weighting").c_str());
   const Tally weighted = RunMonteCarlo(make, kPoseNoise);

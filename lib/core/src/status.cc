@@ -18,6 +18,8 @@ const char* StatusName(Status status) {
     case Status::kDeviceError: return "device_error";
     case Status::kUnavailable: return "unavailable";
     case Status::kNotFound: return "not_found";
+    case Status::kWeakGeometry: return "weak_geometry";
+    case Status::kInconsistentData: return "inconsistent_data";
   }
   return "unknown";
 }

@@ -58,11 +58,13 @@ Status Engine<S>::AddCapture(std::uint32_t station_id, const Transform<S>& base_
   const Result<Capture<S>> made =
       Capture<S>::Make(base_T_flange, fit.moments, static_cast<std::uint8_t>(station < kMaxStations ? station : 0));
   if (!made.ok()) return made.status() == Status::kCapacityExceeded ? made.status() : Status::kBadInput;
+  // Both capacities are checked before anything changes: a refused capture
+  // leaves no station behind.
+  if (count_ == kMaxCaptures) return Status::kCapacityExceeded;
   if (station == station_count_) {
     if (station_count_ == kMaxStations) return Status::kCapacityExceeded;
     station_ids_[station_count_++] = station_id;
   }
-  if (count_ == kMaxCaptures) return Status::kCapacityExceeded;
   captures_[count_++] = *made;
   return Status::kOk;
 }
@@ -76,7 +78,14 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
   std::uint16_t* group_of = work.group_of;
   for (std::size_t i = 0; i < count_; ++i) group_of[i] = 0xFFFF;
   Vec3<S>* station_normal_sum = work.station_normal_sum;
-  for (std::size_t s = 0; s < station_count_; ++s) station_normal_sum[s].setZero();
+  // Per station, the base direction its best group translated least along
+  // (for the advice of kDegenerateTranslations), and that group's spread.
+  S* best_spread = work.best_spread;
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    station_normal_sum[s].setZero();
+    work.weakest_translation[s] = Vec3<S>::UnitZ();
+    best_spread[s] = S(-1);
+  }
   Mat3<S> mtm = Mat3<S>::Zero();
   Vec3<S> mk_x = Vec3<S>::Zero();
   Vec3<S> mk_z = Vec3<S>::Zero();
@@ -97,7 +106,15 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
       normal_sum += static_cast<S>(c.count()) * c.line().normal;
       ++members;
     }
-    if (members < 4) continue;  // three translations need four captures
+    if (members < 4) {  // three translations need four captures
+      if (best_spread[r.station()] < S(0)) {
+        // Too few members to speak of a spread: the viewing direction is the
+        // one a translation must add.
+        work.weakest_translation[r.station()] = (r_rotation * Vec3<S>::UnitZ()).normalized();
+        best_spread[r.station()] = S(0);
+      }
+      continue;
+    }
     const Vec2<S> l = normal_sum.normalized();
     // (t_j - t_ref) . u = o_j - o_ref, with o_j through each capture's mean.
     Mat3<S> a = Mat3<S>::Zero();
@@ -111,8 +128,14 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
       a += dt * dt.transpose();
       b += dt * d_o;
     }
-    S smallest = S(0);
-    const S ratio = ConditionRatio(a, &smallest);
+    Mat3<S> spread_vectors;
+    const Vec3<S> spread = SymmetricEigen3(a, &spread_vectors);
+    const S smallest = spread(0);
+    const S ratio = spread(2) > S(0) ? spread(0) / spread(2) : S(0);
+    if (spread(1) > best_spread[r.station()]) {
+      best_spread[r.station()] = spread(1);
+      work.weakest_translation[r.station()] = spread_vectors.col(0);
+    }
     const S min_spread = static_cast<S>(kMinTranslationSpreadMm);
     if (ratio < kRankRatio<S> || smallest < min_spread * min_spread) continue;
     const Vec3<S> u = SolveSpd(a, b);
@@ -131,9 +154,17 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
     ++useful_groups;
   }
   for (std::size_t s = 0; s < station_count_; ++s) {
-    if (station_normal_sum[s].squaredNorm() == S(0)) return Status::kDegenerateTranslations;
+    if (station_normal_sum[s].squaredNorm() == S(0)) {
+      out->undetermined_axis = work.weakest_translation[s];
+      return Status::kDegenerateTranslations;
+    }
   }
-  if (useful_groups < 3 || ConditionRatio(mtm) < kRankRatio<S>) return Status::kDegenerateOrientations;
+  if (useful_groups < 3 || ConditionRatio(mtm) < kRankRatio<S>) {
+    Mat3<S> vectors;
+    SymmetricEigen3(mtm, &vectors);
+    out->undetermined_axis = vectors.col(0);
+    return Status::kDegenerateOrientations;
+  }
   Eigen::Matrix<S, 3, 2> rhs;
   rhs << mk_x, mk_z;
   const Eigen::Matrix<S, 3, 2> r13 = SolveSpd(mtm, rhs);
@@ -189,7 +220,14 @@ Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, de
     a += gg[s] - g_sum[s] * g_sum[s].transpose() / n_s[s];
     b += g_rhs[s] - g_sum[s] * (rhs_sum[s] / n_s[s]);
   }
-  if (ConditionRatio(a) < kRankRatio<S>) return Status::kDegenerateRotations;
+  {
+    Mat3<S> vectors;
+    const Vec3<S> ev = SymmetricEigen3(a, &vectors);
+    if (!(ev(2) > S(0)) || ev(0) / ev(2) < kRankRatio<S>) {
+      out->undetermined_axis = vectors.col(0);
+      return Status::kDegenerateRotations;
+    }
+  }
   const Vec3<S> t = SolveSpd(a, b);
 
   out->closed_form.rotation = rot;
@@ -214,10 +252,102 @@ Status Engine<S>::Initialise(Calibration<S>* out) const {
 }
 
 template <typename S>
-Status Engine<S>::Solve(Calibration<S>* out) const {
-  const Status init = Initialise(out);
-  if (init != Status::kOk) return init;
-  return Refine(out);
+void Engine<S>::LeaveOutSparseStations(Calibration<S>* out) {
+  all_count_ = count_;
+  all_station_count_ = station_count_;
+  out->unused_station_count = 0;
+  // Captures per station (the workspace is free before the solve starts).
+  std::uint16_t per_station[kMaxStations] = {};
+  for (std::size_t j = 0; j < count_; ++j) ++per_station[captures_[j].station()];
+  std::uint8_t new_index[kMaxStations];
+  std::size_t used = 0;
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    if (per_station[s] >= config_.min_station_captures) new_index[s] = static_cast<std::uint8_t>(used++);
+  }
+  std::size_t unused = used;
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    if (per_station[s] < config_.min_station_captures) {
+      out->unused_station_ids[out->unused_station_count++] = station_ids_[s];
+      new_index[s] = static_cast<std::uint8_t>(unused++);
+    }
+  }
+  for (std::size_t j = 0; j < count_; ++j) order_[j] = static_cast<std::uint16_t>(j);
+  for (std::size_t s = 0; s < station_count_; ++s) station_order_[new_index[s]] = static_cast<std::uint8_t>(s);
+  if (used == station_count_) return;
+  // Renumber the stations, then move the left-out captures to the end
+  // keeping the order of both parts (a stable partition by insertion: a
+  // few captures move, each past the used ones after it).
+  std::uint32_t ids[kMaxStations];
+  for (std::size_t s = 0; s < station_count_; ++s) ids[new_index[s]] = station_ids_[s];
+  for (std::size_t s = 0; s < station_count_; ++s) station_ids_[s] = ids[s];
+  for (std::size_t j = 0; j < count_; ++j) captures_[j].station_ = new_index[captures_[j].station_];
+  std::size_t kept = 0;
+  for (std::size_t j = 0; j < count_; ++j) {
+    if (captures_[j].station_ >= used) continue;
+    const Capture<S> c = captures_[j];
+    const std::uint16_t o = order_[j];
+    for (std::size_t k = j; k > kept; --k) {
+      captures_[k] = captures_[k - 1];
+      order_[k] = order_[k - 1];
+    }
+    captures_[kept] = c;
+    order_[kept] = o;
+    ++kept;
+  }
+  count_ = kept;
+  station_count_ = used;
+}
+
+template <typename S>
+void Engine<S>::RestoreOrder() {
+  count_ = all_count_;
+  station_count_ = all_station_count_;
+  // Captures back to their positions (insertion sort on order_: the
+  // partition left two sorted runs).
+  for (std::size_t j = 1; j < count_; ++j) {
+    const Capture<S> c = captures_[j];
+    const std::uint16_t o = order_[j];
+    std::size_t k = j;
+    for (; k > 0 && order_[k - 1] > o; --k) {
+      captures_[k] = captures_[k - 1];
+      order_[k] = order_[k - 1];
+    }
+    captures_[k] = c;
+    order_[k] = o;
+  }
+  std::uint32_t ids[kMaxStations];
+  std::uint8_t old_index[kMaxStations];
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    old_index[s] = station_order_[s];
+    ids[station_order_[s]] = station_ids_[s];
+  }
+  for (std::size_t s = 0; s < station_count_; ++s) station_ids_[s] = ids[s];
+  for (std::size_t j = 0; j < count_; ++j) captures_[j].station_ = old_index[captures_[j].station_];
+}
+
+template <typename S>
+Status Engine<S>::Solve(Calibration<S>* out) {
+  LeaveOutSparseStations(out);
+  // The refinement's captures are indexed after the partition; name the
+  // worst ones by their index in the engine.
+  Status status = Initialise(out);
+  if (status == Status::kOk) status = Refine(out);
+  if (status == Status::kOk && config_.consistency_sigmas > S(0)) {
+    const S dof = S(2) * static_cast<S>(count_) - S(6) - S(3) * static_cast<S>(station_count_);
+    if (dof > S(0) && out->consistency > S(1) + config_.consistency_sigmas * std::sqrt(S(2) / dof)) {
+      status = Status::kInconsistentData;
+    }
+  }
+  if (status == Status::kOk) {
+    const bool rotation_weak =
+        config_.max_rotation_sigma > S(0) && !(out->weakest_rotation_sigma <= config_.max_rotation_sigma);
+    const bool translation_weak =
+        config_.max_translation_sigma > S(0) && !(out->weakest_translation_sigma <= config_.max_translation_sigma);
+    if (rotation_weak || translation_weak) status = Status::kWeakGeometry;
+  }
+  for (std::size_t k = 0; k < out->worst_capture_count; ++k) out->worst_captures[k] = order_[out->worst_captures[k]];
+  RestoreOrder();
+  return status;
 }
 
 // Instantiates the members defined here; LineDirections and Refine are

@@ -234,7 +234,10 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     Calibration<S> trial;
     const Status st = TranslationStep(rot, normals, &fit.translation, &trial);
     if (st != Status::kOk) {
-      if (status == Status::kDegenerateOrientations) status = st;
+      if (status == Status::kDegenerateOrientations) {
+        status = st;
+        out->undetermined_axis = trial.undetermined_axis;
+      }
       continue;
     }
     S cost = S(0);

@@ -45,28 +45,38 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   S* scratch = work.scratch;
   RefineSteps<S>& steps = *work.template Begin<RefineSteps<S>>();
   NormalEquations<S>& normal = steps.normal;
+  const S observations = S(2) * static_cast<S>(count_);
+  const S params = S(6) + S(3) * static_cast<S>(station_count_);
+  const S dof = observations - params;
 
-  // Pose-noise weighting (method.md): each capture's line b carries the
-  // point noise sigma_pt^2 (H^T H)^-1 plus the robot's pose error projected
-  // onto it, J_pose Sigma_pose J_pose^T, and is weighted by the inverse.
+  // Pose-noise weighting (method.md): each capture's line b carries its own
+  // point noise var_z (H^T H)^-1 plus the robot's pose error projected onto
+  // it, J_pose Sigma_pose J_pose^T, and is weighted by the inverse: the
+  // residuals are then in units of their standard deviation.
   const bool pose_weighted = config_.pose_noise != PoseNoise::kIgnore;
   LineWeight<S>* line_weight = work.line_weight;
   auto weight_of = [&](std::size_t j) -> const LineWeight<S>* { return pose_weighted ? &line_weight[j] : nullptr; };
+  // The pooled point noise (the point-weighted cost's unit, and a floor for
+  // captures whose own estimate rests on few points).
   S point_var = S(0);
-  if (pose_weighted) {
+  {
     S rss = S(0);
-    S dof = S(0);
+    S point_dof = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
       rss += ObserveLine(captures_[j]).rss;
-      dof += static_cast<S>(captures_[j].count()) - S(2);
+      point_dof += static_cast<S>(captures_[j].count()) - S(2);
     }
-    point_var = dof > S(0) ? rss / dof : S(0);
+    point_var = point_dof > S(0) ? rss / point_dof : S(0);
   }
-  S var_t = config_.pose_noise == PoseNoise::kGiven ? config_.pose_sigma_translation * config_.pose_sigma_translation
-                                                    : S(1e-4);   // (0.01 mm)^2 to start the estimate
-  S var_r = config_.pose_noise == PoseNoise::kGiven ? config_.pose_sigma_rotation * config_.pose_sigma_rotation
-                                                    : S(3e-10);  // (0.001 deg)^2
-  // The covariance of capture j's line at the current state.
+  const bool estimate = config_.pose_noise == PoseNoise::kEstimate;
+  const S max_var_t = config_.max_pose_sigma_translation * config_.max_pose_sigma_translation;
+  const S max_var_r = config_.max_pose_sigma_rotation * config_.max_pose_sigma_rotation;
+  S var_t = estimate ? S(1e-4) : config_.pose_sigma_translation * config_.pose_sigma_translation;
+  S var_r = estimate ? S(3e-10) : config_.pose_sigma_rotation * config_.pose_sigma_rotation;
+  // The covariance of capture j's line at the current state: its own point
+  // noise (shrunk towards the pooled level by 20 degrees of freedom, so a
+  // capture of few points does not get an extreme weight) and the pose
+  // terms' shapes.
   auto line_cov = [&](std::size_t j, Mat2<S>* c0, Mat2<S>* a_t, Mat2<S>* a_r, Vec2<S>* e) -> bool {
     const Capture<S>& c = captures_[j];
     Eigen::Matrix<S, 2, 6> J_b_wrt_pose_left;
@@ -74,22 +84,24 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     if (!PoseJacobianLeft(c, flange_T_sensor, planes[c.station()], &J_b_wrt_pose_left, &b)) return false;
     const ObservedLine<S> seen = ObserveLine(c);
     *e = b - seen.b;
-    *c0 = point_var * seen.inv_hth;
+    const S own_dof = static_cast<S>(c.count()) - S(2);
+    const S var_z = (seen.rss + S(20) * point_var * (S(1) + seen.b(0) * seen.b(0))) / (own_dof + S(20));
+    *c0 = var_z * seen.inv_hth;
     *a_t = J_b_wrt_pose_left.template leftCols<3>() * J_b_wrt_pose_left.template leftCols<3>().transpose();
     *a_r = J_b_wrt_pose_left.template rightCols<3>() * J_b_wrt_pose_left.template rightCols<3>().transpose();
     return true;
   };
   // Sigma_pose by a variance-component (REML-like fixed-point) estimate from
-  // the between-capture residuals, then each capture's weight.
-  auto update_line_weights = [&]() {
-    if (!pose_weighted) return;
-    const S observations = S(2) * static_cast<S>(count_);
-    const S params = S(6) + S(3) * static_cast<S>(station_count_);
-    const S dof_factor = observations > params ? observations / (observations - params) : S(1);
+  // the between-capture residuals, held to the configured maxima; then each
+  // capture's weight. Returns the largest relative change of a level.
+  auto update_line_weights = [&]() -> S {
+    if (!pose_weighted) return S(0);
+    const S dof_factor = dof > S(0) ? observations / dof : S(1);
+    const S old_t = var_t, old_r = var_r;
     Mat2<S> c0, a_t, a_r;
     Vec2<S> e;
     // Warm-started from the previous iteration's level, a few rounds suffice.
-    for (int round = 0; round < (config_.pose_noise == PoseNoise::kEstimate ? 3 : 0); ++round) {
+    for (int round = 0; round < (estimate ? 3 : 0); ++round) {
       S num_t = S(0), den_t = S(0), num_r = S(0), den_r = S(0);
       for (std::size_t j = 0; j < count_; ++j) {
         if (!line_cov(j, &c0, &a_t, &a_r, &e)) continue;
@@ -101,8 +113,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
         num_r += cw * we.dot(a_r * we);
         den_r += cw * (w * a_r).trace();
       }
-      if (den_t > S(0)) var_t = std::min(var_t * dof_factor * num_t / den_t, S(100));
-      if (den_r > S(0)) var_r = std::min(var_r * dof_factor * num_r / den_r, S(3e-4));
+      if (den_t > S(0)) var_t = std::min(var_t * dof_factor * num_t / den_t, max_var_t);
+      if (den_r > S(0)) var_r = std::min(var_r * dof_factor * num_r / den_r, max_var_r);
       if (!(var_t >= S(0))) var_t = S(0);
       if (!(var_r >= S(0))) var_r = S(0);
     }
@@ -115,6 +127,11 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       lw.l10 = lw.l00 > S(0) ? w(1, 0) / lw.l00 : S(0);
       lw.l11 = std::sqrt(std::max(w(1, 1) - lw.l10 * lw.l10, S(0)));
     }
+    // Levels below 1e-6 of their cap count as settled at zero.
+    auto change = [](S now, S before, S cap) {
+      return std::abs(now - before) / std::max(std::max(now, before), S(1e-6) * cap);
+    };
+    return std::max(change(var_t, old_t, max_var_t), change(var_r, old_r, max_var_r));
   };
 
   // Weighted cost at a trial state (the weights stay those of the current one).
@@ -127,22 +144,35 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     }
     return total;
   };
-  // Cauchy weights on whole captures from their cost at the current state
+  // Robust weights on whole captures from their cost at the current state
   // (per point, or per capture when pose-weighted), against the median.
+  // Returns the largest change of a weight.
   for (std::size_t j = 0; j < count_; ++j) weights[j] = S(1);
-  auto update_weights = [&]() {
-    update_line_weights();
+  auto update_weights = [&]() -> S {
+    S change = update_line_weights();
     for (std::size_t j = 0; j < count_; ++j) {
-      const CaptureTerms<S> t = EvaluateCapture(captures_[j], flange_T_sensor, planes[captures_[j].station()], weight_of(j));
+      const CaptureTerms<S> t =
+          EvaluateCapture(captures_[j], flange_T_sensor, planes[captures_[j].station()], weight_of(j));
       const S per = pose_weighted ? S(1) : static_cast<S>(captures_[j].count());
       scratch[j] = t.ok ? t.r.squaredNorm() / per : S(0);
-      weights[j] = scratch[j];
       // NaN ranks last for the median (the selection needs ordered values).
       if (!(scratch[j] <= std::numeric_limits<S>::max())) scratch[j] = std::numeric_limits<S>::infinity();
     }
-    const S median = SelectKth<S>(scratch, static_cast<std::uint32_t>(count_), static_cast<std::uint32_t>(count_ / 2));
+    // The median of a copy: scratch keeps each capture's cost in order.
+    S* sorted = steps.sorted;
+    for (std::size_t j = 0; j < count_; ++j) sorted[j] = scratch[j];
+    const S median = SelectKth<S>(sorted, static_cast<std::uint32_t>(count_), static_cast<std::uint32_t>(count_ / 2));
     const S scale = config_.capture_outlier_scale * (median > S(0) ? median : S(1));
-    for (std::size_t j = 0; j < count_; ++j) weights[j] = S(1) / (S(1) + weights[j] / scale);
+    for (std::size_t j = 0; j < count_; ++j) {
+      // Quadratic core, logarithmic (Cauchy) tail: a capture within the
+      // scale keeps its full weight (so the estimate stays efficient and the
+      // model covariance exact for it), one beyond contributes at most the
+      // scale to the cost.
+      const S w = scratch[j] <= scale ? S(1) : scale / scratch[j];
+      change = std::max(change, std::abs(w - weights[j]));
+      weights[j] = w;
+    }
+    return change;
   };
   // Normal equations and the weighted cost at the current state, from one
   // evaluation of each capture; infinite when a capture cannot be evaluated.
@@ -159,11 +189,23 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     return total;
   };
 
+  // Stopping rule: a step shorter than step_tolerance_sigma standard
+  // deviations (its cost decrease, in the units of the cost's noise, is the
+  // square of its Mahalanobis length), taken with weights that the step
+  // before left unchanged to 1e-3. The weights follow the state for at most
+  // kWeightIterations iterations and are then frozen, so the objective
+  // settles whatever the variance-component estimate does.
+  constexpr std::size_t kWeightIterations = 12;
+  const S cost_unit = pose_weighted ? S(1) : std::max(point_var, std::numeric_limits<S>::min());
+  const S step_tolerance = config_.step_tolerance_sigma * config_.step_tolerance_sigma;
   S mu = S(1e-4);
   std::size_t iter = 0;
   bool converged = false;
+  bool frozen = false;
   for (; iter < config_.max_iterations && !converged; ++iter) {
-    update_weights();
+    const S weights_moved = frozen ? S(0) : update_weights();
+    const bool weights_settled = frozen || weights_moved < S(1e-3);
+    if (iter + 1 >= kWeightIterations) frozen = true;
     const S cost = build();
     if (!std::isfinite(cost)) return Status::kNotConverged;
     bool accepted = false;
@@ -194,85 +236,170 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
         for (std::size_t s = 0; s < station_count_; ++s) planes[s] = planes_new[s];
         mu = std::max(mu / S(3), S(1e-12));
         accepted = true;
-        if (decrease <= ScalarTraits<S>::kEpsilon * S(1e-2) * cost || dc.norm() < ScalarTraits<S>::kEpsilon * S(1e-3)) {
-          converged = true;
-        }
+        const bool short_step = decrease <= step_tolerance * cost_unit ||
+                                decrease <= ScalarTraits<S>::kEpsilon * S(1e-2) * cost ||
+                                dc.norm() < ScalarTraits<S>::kEpsilon * S(1e-3);
+        if (short_step && weights_settled) converged = true;
       } else {
         mu *= S(4);
       }
     }
-    if (!accepted) converged = true;  // no step improves: at the minimum to rounding
+    // No step improves: at the minimum to rounding, once the weights rest.
+    if (!accepted && weights_settled) converged = true;
   }
 
-  // Uncertainty: cluster-robust sandwich of the Schur-reduced problem, one
-  // cluster per capture (all points of a capture share one pose error).
-  // Accumulated in double whatever S is: each capture's reduced gradient is
-  // a difference of nearly equal terms, which float does not resolve.
-  update_weights();
+  // Uncertainty from the reduced information at the solution, accumulated
+  // in double whatever S is (each capture's reduced gradient is a
+  // difference of nearly equal terms, which float does not resolve).
   // The iterations' terms are dead from here: `normal` and `steps` must not be used below.
   RefineCovariance& covariance = *work.template Begin<RefineCovariance>();
   NormalEquations<double>& normal_d = covariance.normal;
+  NormalEquations<double>& model_d = covariance.model;
   normal_d.Clear(station_count_);
-  for (std::size_t j = 0; j < count_; ++j) {
-    const Capture<S>& c = captures_[j];
-    const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
-    if (t.ok) normal_d.Add(t, c.station(), static_cast<double>(weights[j]));
-  }
-  Mat6<double> h_red;
-  Vec6<double> g_red;
-  Mat3<double>* hss_inv = covariance.hss_inv;
-  normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv);
-  Mat6<double> meat = Mat6<double>::Zero();
+  model_d.Clear(station_count_);
+  double chi2 = 0.0;
   double point_cost = 0.0;
   double points = 0.0;
+  double own = 0.0;  // the captures' own residual scatter (point-weighted cost)
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
     const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
     if (!t.ok) continue;
-    const Vec3<double> r = t.r.template cast<double>();
-    // The residual in millimetres (moment form) for the reported RMS.
-    const Vec3<double> r_mm =
-        pose_weighted ? EvaluateCapture(c, flange_T_sensor, planes[c.station()]).r.template cast<double>() : r;
-    const Vec6<double> gj =
-        static_cast<double>(weights[j]) *
-        (t.J_r_wrt_hand_eye_right.template cast<double>().transpose() * r -
-         normal_d.stations[c.station()].h_cs * (hss_inv[c.station()] * (t.J_r_wrt_plane_tangent.template cast<double>().transpose() * r)));
-    meat += gj * gj.transpose();
-    point_cost += r_mm.squaredNorm();
+    const double w = static_cast<double>(weights[j]);
+    normal_d.Add(t, c.station(), w);
+    model_d.Add(t, c.station(), w * w);
+    const double r2 = static_cast<double>(t.r.squaredNorm());
+    // Each capture's misfit in units of its noise, for the consistency test.
+    double misfit = 0.0;
+    if (pose_weighted) {
+      misfit = r2;
+      point_cost += static_cast<double>(EvaluateCapture(c, flange_T_sensor, planes[c.station()]).r.squaredNorm());
+    } else {
+      const double rss = static_cast<double>(ObserveLine(c).rss);
+      misfit = (r2 - rss) / static_cast<double>(cost_unit);
+      point_cost += r2;
+      own += rss;
+    }
+    scratch[j] = static_cast<S>(misfit);
+    chi2 += w * misfit;
     points += static_cast<double>(c.count());
+  }
+  static_cast<void>(own);
+  Mat6<double> h_red;
+  Vec6<double> g_red;
+  Mat3<double>* hss_inv = covariance.hss_inv;
+  normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv);
+  // The weighted-squares sandwich with the model's meat, H_w^-1 M H_w^-1,
+  // M = sum w^2 J^T J (reduced with the same plate blocks): the covariance
+  // the noise model predicts for these weights (H^-1 when every weight is 1).
+  Mat6<double> m_red = model_d.h_cc;
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    const Mat63<double> k = normal_d.stations[s].h_cs * hss_inv[s];
+    m_red += -k * model_d.stations[s].h_cs.transpose() - model_d.stations[s].h_cs * k.transpose() +
+             k * model_d.stations[s].h_ss * k.transpose();
   }
   // Not positive definite (an undetermined direction): NaN, caught below.
   const Mat6<double> h_inv = SolveSpd(h_red, Mat6<double>::Identity().eval());
-  // CR1 small-sample correction: the captures' residuals have given up
-  // 6 + 3 per station degrees of freedom to the fit, which the plain
-  // sandwich ignores (it then understates sigma by 20-30 % at 77 captures).
+  // Scaled by the goodness of fit where it exceeds 1 (the noise levels hit
+  // their caps or the point noise is not what the lines showed), never
+  // below the model.
+  const double consistency = dof > S(0) ? chi2 / static_cast<double>(dof) : 1.0;
+  const double unit = static_cast<double>(pose_weighted ? S(1) : cost_unit) * std::max(consistency, 1.0);
+  Mat6<double> cov = unit * (h_inv * m_red * h_inv);
+  // Point weighting ignores the pose error that all points of a capture
+  // share, so its model understates the scatter between captures: there the
+  // cluster-robust sandwich (one cluster a capture, CR1 small-sample factor)
+  // is the estimate, where it has the captures to stand on (more than twice
+  // as many as parameters); the model, scaled by the misfit, below that.
   const double clusters = static_cast<double>(count_);
-  const double params = 6.0 + 3.0 * static_cast<double>(station_count_);
-  const double small_sample = clusters > params ? clusters / (clusters - params) : 1.0;
-  const Mat6<double> cov = small_sample * (h_inv * meat * h_inv);
+  const double parameters = static_cast<double>(params);
+  if (!pose_weighted && clusters > 2.0 * parameters) {
+    Mat6<double> meat = Mat6<double>::Zero();
+    for (std::size_t j = 0; j < count_; ++j) {
+      const Capture<S>& c = captures_[j];
+      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()]);
+      if (!t.ok) continue;
+      const Vec3<double> r = t.r.template cast<double>();
+      const Vec6<double> gj =
+          static_cast<double>(weights[j]) *
+          (t.J_r_wrt_hand_eye_right.template cast<double>().transpose() * r -
+           normal_d.stations[c.station()].h_cs *
+               (hss_inv[c.station()] * (t.J_r_wrt_plane_tangent.template cast<double>().transpose() * r)));
+      meat += gj * gj.transpose();
+    }
+    cov = (clusters / (clusters - parameters)) * (h_inv * meat * h_inv);
+  }
+  cov = 0.5 * (cov + cov.transpose()).eval();
   // Rotation perturbation is about the sensor axes; report about the flange axes.
   const Mat3<double> flange_R_sensor = flange_T_sensor.rotation.template cast<double>();
-  const Mat3<double> cov_rot = flange_R_sensor * cov.template block<3, 3>(0, 0) * flange_R_sensor.transpose();
-  // The reduced matrix's weakest direction (Eigen's iterative
-  // SelfAdjointEigenSolver is not heap-free at every optimisation level).
+  Mat6<double> rot6 = Mat6<double>::Identity();
+  rot6.template block<3, 3>(0, 0) = flange_R_sensor;
+  const Mat6<double> cov_flange = rot6 * cov * rot6.transpose();
+  // The weakest direction of each block: the eigenvector of its largest
+  // variance (the 3x3 eigenproblems of engine_terms.h, in double).
+  Mat3<double> rot_vectors, trans_vectors;
+  const Vec3<double> rot_values = SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(0, 0)), &rot_vectors);
+  const Vec3<double> trans_values =
+      SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(3, 3)), &trans_vectors);
   covariance.reduced = h_red;
   const bool eigen_ok = SymmetricEigen(covariance.reduced.data(), 6, static_cast<double*>(nullptr),
                                        covariance.reduced_values.data());
 
+  // The worst station and captures by misfit, for kInconsistentData.
+  {
+    double worst = -1.0;
+    std::size_t worst_s = 0;
+    for (std::size_t s = 0; s < station_count_; ++s) {
+      double sum = 0.0;
+      double n = 0.0;
+      for (std::size_t j = 0; j < count_; ++j) {
+        if (captures_[j].station() != s) continue;
+        sum += static_cast<double>(scratch[j]);
+        n += 1.0;
+      }
+      if (n > 0.0 && sum / n > worst) {
+        worst = sum / n;
+        worst_s = s;
+      }
+    }
+    cal->worst_station_id = station_ids_[worst_s];
+    cal->worst_capture_count = 0;
+    for (std::size_t k = 0; k < 3; ++k) {
+      std::size_t pick = count_;
+      for (std::size_t j = 0; j < count_; ++j) {
+        if (captures_[j].station() != worst_s) continue;
+        bool taken = false;
+        for (std::size_t q = 0; q < cal->worst_capture_count; ++q) taken = taken || cal->worst_captures[q] == j;
+        if (taken) continue;
+        if (pick == count_ || scratch[j] > scratch[pick]) pick = j;
+      }
+      if (pick == count_) break;
+      cal->worst_captures[cal->worst_capture_count++] = pick;
+    }
+  }
+
   cal->flange_T_sensor = flange_T_sensor;
   for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];
-  cal->rotation_sigma = cov_rot.diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
-  cal->translation_sigma = cov.template block<3, 3>(3, 3).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
+  cal->covariance = cov_flange.template cast<S>();
+  cal->rotation_sigma = cov_flange.template block<3, 3>(0, 0).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
+  cal->translation_sigma =
+      cov_flange.template block<3, 3>(3, 3).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
+  cal->weakest_rotation_axis = rot_vectors.col(2).template cast<S>();
+  cal->weakest_rotation_sigma = static_cast<S>(std::sqrt(std::max(rot_values(2), 0.0)));
+  cal->weakest_translation_axis = trans_vectors.col(2).template cast<S>();
+  cal->weakest_translation_sigma = static_cast<S>(std::sqrt(std::max(trans_values(2), 0.0)));
+  cal->consistency = static_cast<S>(consistency);
   cal->residual_rms = static_cast<S>(points > 0.0 ? std::sqrt(point_cost / points) : 0.0);
   cal->iterations = iter;
+  cal->converged = converged;
   cal->point_sigma = std::sqrt(point_var);
   cal->pose_sigma_translation = pose_weighted ? std::sqrt(var_t) : S(0);
   cal->pose_sigma_rotation = pose_weighted ? std::sqrt(var_r) : S(0);
   // Positive semi-definite: a negative eigenvalue is rounding.
   cal->weakest_direction_eigenvalue = static_cast<S>(std::max(covariance.reduced_values(5), 0.0));
-  if (!eigen_ok || !FiniteTransform(flange_T_sensor) || !AllFinite(cal->rotation_sigma) || !AllFinite(cal->translation_sigma)) {
-    return Status::kNotConverged;
-  }
+  const bool sigma_ok = AllFinite(cal->rotation_sigma) && AllFinite(cal->translation_sigma) &&
+                        rot_values(0) > 0.0 && trans_values(0) > 0.0;
+  if (!eigen_ok || !FiniteTransform(flange_T_sensor) || !sigma_ok || !converged) return Status::kNotConverged;
   return Status::kOk;
 }
 

@@ -89,13 +89,18 @@ inline constexpr double kMinTranslationSpreadMm = 0.5;
 inline constexpr double kLiftedRankRatio = 1e-10;
 inline constexpr double kLiftedGap = 0.25;  // RMS of a group's translation spread, smallest axis
 
-// The least-squares z-line of a capture's points, b_hat = (b0, b2) with
-// b0 x + z + b2 = 0, and (H^T H)^-1 of its regressors (x, 1).
+// A capture's line in the form b0 x + z + b2 = 0, b_hat = (b0, b2), from its
+// total-least-squares fit (unbiased when x is noisy too, where a regression
+// of z on x is not), the covariance factor (H^T H)^-1 of the regressors
+// (x, 1), and the noise along z its own residuals show: the variance
+// across the line scaled to z, (1 + b0^2) across / (n - 2), which carries
+// the x noise of a steep line as well as the z noise.
 template <typename S>
 struct ObservedLine {
   Vec2<S> b;
   Mat2<S> inv_hth;
-  S rss;  // residual sum of squares along z
+  S rss;    // residual sum of squares along z
+  S var_z;  // the capture's own noise variance along z, mm^2
 };
 
 template <typename S>
@@ -104,18 +109,18 @@ ObservedLine<S> ObserveLine(const Capture<S>& c) {
   const Vec2<S> a = c.axis();
   const S along = c.scatter_along();
   const S across = c.scatter_across();
-  Mat2<S> sc;
-  sc(0, 0) = a.x() * a.x() * along + a.y() * a.y() * across;
-  sc(0, 1) = sc(1, 0) = a.x() * a.y() * (along - across);
-  sc(1, 1) = a.y() * a.y() * along + a.x() * a.x() * across;
+  const S sxx = a.x() * a.x() * along + a.y() * a.y() * across;
   const S n = static_cast<S>(c.count());
   const Vec2<S> mean = c.mean();
   const S mx = mean.x();
   ObservedLine<S> o;
-  const S b0 = -sc(0, 1) / sc(0, 0);
+  // The TLS line's direction is the axis: slope a.y / a.x, through the mean.
+  const S b0 = -a.y() / a.x();
   o.b = Vec2<S>(b0, -(mean.y() + b0 * mx));
-  o.inv_hth << S(1) / sc(0, 0), -mx / sc(0, 0), -mx / sc(0, 0), S(1) / n + mx * mx / sc(0, 0);
-  o.rss = std::max(sc(1, 1) - sc(0, 1) * sc(0, 1) / sc(0, 0), S(0));
+  o.inv_hth << S(1) / sxx, -mx / sxx, -mx / sxx, S(1) / n + mx * mx / sxx;
+  const S stretch = S(1) + b0 * b0;
+  o.rss = std::max(across * stretch, S(0));
+  o.var_z = n > S(2) ? o.rss / (n - S(2)) : S(0);
   return o;
 }
 

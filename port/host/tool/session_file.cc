@@ -242,12 +242,12 @@ bool ReadSessionFile(const std::string& path, SessionData* out, ReadError* error
   return ParseSession(buffer.str(), out, error);
 }
 
-void RunSession(const SessionData& data, SessionRun* run) {
+void RunSession(const SessionData& data, SessionRun* run, const SessionConfig<double>& config) {
   run->pending.assign(data.profiles + 1, PendingProfile<double>());
   run->uses.assign(data.profiles, ProfileUse());
   run->profile_records.clear();
   run->session = std::make_unique<Session<double>>(
-      Span<PendingProfile<double>>(run->pending.data(), run->pending.size()));
+      Span<PendingProfile<double>>(run->pending.data(), run->pending.size()), config);
   UseRecorder recorder(&run->uses);
   Session<double>& s = *run->session;
   s.set_observer(&recorder);

@@ -66,8 +66,9 @@ struct SessionRun {
   std::size_t failed_line = 0;  // the record that returned status, 0 when none
 };
 
-// Feeds every record to a Session<double> and finishes it.
-void RunSession(const SessionData& data, SessionRun* run);
+// Feeds every record to a Session<double> (with config) and finishes it.
+void RunSession(const SessionData& data, SessionRun* run,
+                const SessionConfig<double>& config = SessionConfig<double>());
 
 // The points the calibration uses (the inliers of each used profile's line
 // fit), in the robot base frame under flange_T_sensor, grouped by the

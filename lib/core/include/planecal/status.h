@@ -26,6 +26,8 @@ enum class [[nodiscard]] Status : std::uint8_t {
   kDeviceError,             ///< a HAL backend failed
   kUnavailable,             ///< no data right now (try again later)
   kNotFound,                ///< nothing stored
+  kWeakGeometry,            ///< the motion determines the result, but a one-sigma exceeds its tolerance
+  kInconsistentData,        ///< the captures disagree far beyond the noise their own line fits show
 };
 
 /// The contract's snake_case name of a status ("ok", "bad_input", ...).

@@ -63,6 +63,9 @@ class Capture {
   std::uint8_t station() const { return station_; }  ///< index into the engine's station table
 
  private:
+  template <typename>
+  friend class Engine;  // renumbers stations while it leaves some out of a solve
+
   // No initialisers: the engine's array of captures needs no start-up code
   // (it is written before it is read; Make sets every member).
   S q_[4];  // w, x, y, z
@@ -86,9 +89,33 @@ struct EngineConfig {
   /// Captures at one station whose flange rotations differ by less than this
   /// form one orientation group (rad; 0.05 degrees).
   S group_rotation_tolerance = S(8.7266e-4);
-  std::size_t max_iterations = 50;  ///< cap on refinement (LM) iterations
+  std::size_t max_iterations = 50;  ///< cap on refinement (LM) iterations; reaching it is kNotConverged
+  /// The refinement has converged when its last step moved the estimate by
+  /// less than this many of its own standard deviations (the step's
+  /// Mahalanobis length under the reduced information matrix) with the
+  /// noise levels and capture weights settled.
+  S step_tolerance_sigma = S(1e-3);
+  /// Tolerances on the reported one-sigma: a solve whose largest rotation or
+  /// translation sigma (its weakest direction) exceeds them is
+  /// kWeakGeometry. 0 turns a test off. Defaults: 0.1 degrees, 0.5 mm.
+  S max_rotation_sigma = S(1.7453293e-3);
+  S max_translation_sigma = S(0.5);  ///< mm; see max_rotation_sigma
+  /// Goodness of fit: a solve whose captures' residuals exceed the noise
+  /// their line fits measured (with the estimated pose noise, itself held to
+  /// max_pose_sigma_*) by more than a chi-square upper tail of probability
+  /// about 1e-6 is kInconsistentData. This many standard deviations of the
+  /// chi-square above its degrees of freedom; 0 turns the test off.
+  S consistency_sigmas = S(5);
+  /// The largest robot pose noise the estimate may explain residuals with
+  /// (per axis): beyond it the data are inconsistent, not noisy.
+  S max_pose_sigma_translation = S(1);      ///< mm
+  S max_pose_sigma_rotation = S(1.7453293e-3);  ///< rad (0.1 degrees)
+  /// A station with fewer captures than this cannot fix its plate: it is
+  /// left out of the solve and reported (Calibration::unused_station_ids).
+  std::size_t min_station_captures = 3;
   /// Robust loss on whole captures: a capture whose cost exceeds this many
-  /// times the median capture cost is down-weighted (Cauchy).
+  /// times the median capture cost is down-weighted (quadratic core, Cauchy
+  /// tail: its weight is the scale over its cost).
   S capture_outlier_scale = S(9);
   PoseNoise pose_noise = PoseNoise::kEstimate;  ///< how pose error is weighted
   /// kGiven: one-sigma pose error per axis, translation (mm).
@@ -116,6 +143,39 @@ struct Calibration {
   std::size_t station_count = 0;                 ///< valid entries of planes and station_ids
   std::size_t captures = 0;                      ///< captures used
   std::size_t iterations = 0;                    ///< refinement iterations taken
+  bool converged = false;                        ///< the refinement met its stopping rule
+  /// The least determined direction of the rotation (a unit small-rotation
+  /// axis in the flange frame) and its one-sigma (rad); likewise of the
+  /// translation (mm). Filled by Refine, also when Solve refuses the result
+  /// as kWeakGeometry.
+  Vec3<S> weakest_rotation_axis = Vec3<S>::UnitX();
+  S weakest_rotation_sigma = S(0);
+  Vec3<S> weakest_translation_axis = Vec3<S>::UnitX();  ///< flange frame
+  S weakest_translation_sigma = S(0);                   ///< mm
+  /// The 6x6 covariance of [rotation (rad, about the flange axes),
+  /// translation (mm)], whose diagonal gives rotation_sigma and
+  /// translation_sigma.
+  Eigen::Matrix<S, 6, 6> covariance = Eigen::Matrix<S, 6, 6>::Zero();
+  /// For the degenerate statuses, the direction the data leave
+  /// undetermined: kDegenerateTranslations, the base-frame direction no
+  /// translation of an orientation group moved along; kDegenerateOrientations,
+  /// the flange-frame direction no plate normal (seen from the flange) has a
+  /// component along; kDegenerateRotations, the flange-frame direction of the
+  /// hand-eye translation that no wrist rotation reveals.
+  Vec3<S> undetermined_axis = Vec3<S>::Zero();
+  /// Stations left out because they had fewer than
+  /// EngineConfig::min_station_captures captures (caller's ids).
+  std::uint32_t unused_station_ids[kMaxStations] = {};
+  std::size_t unused_station_count = 0;  ///< valid entries of unused_station_ids
+  /// Goodness of fit: the captures' squared residuals over what their noise
+  /// explains, per degree of freedom (about 1 when the model holds).
+  S consistency = S(0);
+  /// For kInconsistentData: the station (caller's id) whose captures misfit
+  /// most, and its worst captures (engine indices, up to three; count in
+  /// worst_capture_count).
+  std::uint32_t worst_station_id = 0;
+  std::size_t worst_captures[3] = {};
+  std::size_t worst_capture_count = 0;  ///< valid entries of worst_captures
   S residual_rms = S(0);                ///< RMS point-to-plane distance along the sensor z, mm
   S weakest_direction_eigenvalue = S(0);  ///< of the reduced 6x6 normal matrix
   S point_sigma = S(0);                   ///< pooled line-fit noise along z, mm (pose-weighted modes)
@@ -164,13 +224,32 @@ class Engine {
   /// LineDirections. Returns ClosedForm's status when both fail.
   Status Initialise(Calibration<S>* out) const;
 
-  /// Initialise, then refinement and uncertainty. The statuses of
-  /// Initialise, and kNotConverged when the refinement diverged.
-  Status Solve(Calibration<S>* out) const;
+  /// Leaves out the stations with fewer than min_station_captures captures
+  /// (reported in out->unused_station_ids), then Initialise, the refinement
+  /// and the checks that make kOk a promise.
+  /// @returns
+  /// - kOk: converged, consistent, and every sigma within its tolerance.
+  /// - kTooFewProfiles, kDegenerateTranslations, kDegenerateOrientations,
+  ///   kDegenerateRotations: as Initialise (out->undetermined_axis says
+  ///   which direction is missing).
+  /// - kNotConverged: the refinement reached max_iterations or diverged
+  ///   (out holds its last state).
+  /// - kInconsistentData: the residuals exceed the noise (out names the
+  ///   worst station and captures).
+  /// - kWeakGeometry: a one-sigma exceeds max_rotation_sigma or
+  ///   max_translation_sigma (out holds the result and its weakest
+  ///   directions).
+  /// The engine's captures are unchanged (their order and station indices
+  /// are restored after the solve).
+  Status Solve(Calibration<S>* out);
 
   /// Refines *cal in place from its flange_T_sensor and planes (as left by
-  /// ClosedForm) and fills in the uncertainty. Returns kNotConverged when the
-  /// result is not finite.
+  /// ClosedForm) and fills in the uncertainty, the weakest directions and
+  /// the goodness of fit.
+  /// @returns
+  /// - kOk: converged.
+  /// - kNotConverged: the iteration cap was reached or the result is not
+  ///   finite.
   Status Refine(Calibration<S>* cal) const;
 
   std::size_t capture_count() const { return count_; }          ///< captures held
@@ -184,6 +263,10 @@ class Engine {
     count_ = 0;
     station_count_ = 0;
   }
+  /// The configuration (Session and the C API adjust tolerances through it).
+  const EngineConfig<S>& config() const { return config_; }
+  /// Replaces the configuration; the captures stay.
+  void set_config(const EngineConfig<S>& config) { config_ = config; }
 
  private:
   /// Step 3 of the closed form: t and the plate offsets from the rotation
@@ -192,8 +275,20 @@ class Engine {
   Status TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, detail::TranslationWork<S>* work,
                          Calibration<S>* out) const;
 
+  /// Moves the captures of stations with too few captures behind the others
+  /// and renumbers the stations so the used ones come first; count_ and
+  /// station_count_ then cover the used ones. Undone by RestoreOrder.
+  void LeaveOutSparseStations(Calibration<S>* out);
+  void RestoreOrder();
+
   EngineConfig<S> config_;
   Capture<S> captures_[kMaxCaptures];
+  // Solve's bookkeeping while stations are left out: each capture's
+  // position before, each station's index before, and the full counts.
+  std::uint16_t order_[kMaxCaptures];
+  std::uint8_t station_order_[kMaxStations];
+  std::size_t all_count_ = 0;
+  std::size_t all_station_count_ = 0;
   // Scratch of ClosedForm, LineDirections and Refine (not on the stack).
   mutable detail::EngineWorkspace<S> ws_;
   std::uint32_t station_ids_[kMaxStations] = {};

@@ -107,6 +107,8 @@ struct ClosedFormWork {
   std::uint16_t group_of[kMaxCaptures];
   Vec3<S> station_normal_sum[kMaxStations];
   Vec3<S> normals[kMaxStations];
+  Vec3<S> weakest_translation[kMaxStations];
+  S best_spread[kMaxStations];
   TranslationWork<S> translation;
 };
 
@@ -152,11 +154,13 @@ struct RefineSteps {
   NormalEquations<S> normal;
   Mat3<S> hss_inv[kMaxStations];
   Plane<S> planes_new[kMaxStations];
+  S sorted[kMaxCaptures];  // the capture costs, reordered by the median's selection
 };
 
 // The covariance after them, always in double.
 struct RefineCovariance {
   NormalEquations<double> normal;
+  NormalEquations<double> model;  // the same terms weighted by w^2: the sandwich's model meat
   Mat3<double> hss_inv[kMaxStations];
   Mat6<double> reduced;  // the reduced system, diagonalised in place
   Vec6<double> reduced_values;

@@ -1,0 +1,411 @@
+// The host tool's commands that read sessions (calibrate, verify): the
+// result as one JSON object (or text), written to the caller's streams so
+// the fuzz target runs exactly what the tool prints.
+#include "commands.h"
+
+#include <Eigen/Eigenvalues>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace planecal::tool {
+namespace {
+
+using json = nlohmann::ordered_json;  // fields in the contract's order
+
+constexpr double kRadToDeg = 57.29577951308232;
+
+// Text for the user: invalid UTF-8 (a hostile file's bytes quoted in a
+// message) is replaced, so the writer never throws.
+std::string Dump(const json& j, int indent) { return j.dump(indent, ' ', false, json::error_handler_t::replace); }
+
+std::string Format(const char* fmt, double a, double b = 0.0, double c = 0.0) {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, fmt, a, b, c);
+  return buf;
+}
+
+// A flange-frame direction, with the nearest flange axis when it is close.
+std::string Direction(const Vec3<double>& v, const char* frame) {
+  std::string s = std::string(frame) + " direction (" + Format("%.2f, %.2f, %.2f", v.x(), v.y(), v.z()) + ")";
+  int i = 0;
+  const double m = v.cwiseAbs().maxCoeff(&i);
+  if (m > 0.9) s += std::string(" (about ") + (v(i) < 0 ? "-" : "+") + "xyz"[i] + ")";
+  return s;
+}
+
+// What each refusal means to the person holding the robot pendant, with
+// the advice derived from the direction the data leave undetermined.
+std::string Explain(Status s, const Calibration<double>* cal = nullptr) {
+  const bool axis = cal != nullptr && cal->undetermined_axis.norm() > 0.5;
+  switch (s) {
+    case Status::kTooFewProfiles:
+      return "too few captures were formed from the accepted profiles; a calibration needs at least six";
+    case Status::kDegenerateTranslations:
+      return "no wrist orientation has three non-coplanar translations, and the orientations alone do not "
+             "determine the plate" +
+             (axis ? ": the translations at an orientation never moved along " +
+                         Direction(cal->undetermined_axis, "base") +
+                         "; translate along three non-coplanar directions at one orientation (include a move off "
+                         "the plate's plane), or add wrist orientations or a second plate placement"
+                   : std::string(": translate the sensor along three directions at each orientation"));
+    case Status::kDegenerateOrientations:
+      return "the plate normals seen from the flange span fewer than three directions" +
+             (axis ? ": none leans along " + Direction(cal->undetermined_axis, "flange") +
+                         "; tilt the wrist or the plate by 10-30 degrees about an axis perpendicular to it"
+                   : std::string(": tilt the wrist or the plate about two different axes"));
+    case Status::kDegenerateRotations:
+      return "the captures do not determine the translation" +
+             (axis ? " along " + Direction(cal->undetermined_axis, "flange") +
+                         ": rotate the wrist by 10-30 degrees about an axis perpendicular to it (rotations about "
+                         "it and pure translations do not help)"
+                   : std::string(": rotate the wrist about at least two axes"));
+    case Status::kCapacityExceeded:
+      return "the session holds more captures, plate placements or points per profile than planecal's "
+             "compile-time capacities";
+    case Status::kNotConverged:
+      return cal != nullptr && cal->iterations > 0
+                 ? "the refinement did not converge within " + std::to_string(cal->iterations) +
+                       " iterations; check that the poses are the flange in the robot base frame and the plate "
+                       "did not move within a station"
+                 : "the refinement did not converge to a finite result";
+    case Status::kInconsistentData: {
+      std::string m = "the captures disagree far beyond the noise their own lines show";
+      if (cal != nullptr) {
+        m += Format(" (misfit %.1f times the noise)", cal->consistency);
+        m += "; station " + std::to_string(cal->worst_station_id) + " fits worst";
+        if (cal->worst_capture_count > 0) {
+          m += " (captures";
+          for (std::size_t k = 0; k < cal->worst_capture_count; ++k) m += " " + std::to_string(cal->worst_captures[k]);
+          m += ")";
+        }
+      }
+      return m + ": check that the plate did not move within a station, that no capture saw another surface, "
+                 "and that the poses are the flange in the robot base frame";
+    }
+    case Status::kWeakGeometry: {
+      if (cal == nullptr) return "a one-sigma of the result exceeds its tolerance";
+      const bool rot = cal->weakest_rotation_sigma * kRadToDeg > 0.0;
+      std::string m = "the motion determines the hand-eye transform only weakly:";
+      if (rot) {
+        m += " the rotation about " + Direction(cal->weakest_rotation_axis, "flange") +
+             Format(" has a one-sigma of %.3g degrees", kRadToDeg * cal->weakest_rotation_sigma) +
+             ", the translation along " + Direction(cal->weakest_translation_axis, "flange") +
+             Format(" one of %.3g mm", cal->weakest_translation_sigma);
+      }
+      return m + "; add wrist orientations tilted by 10-30 degrees about axes perpendicular to these directions "
+                 "(rotations about them and pure translations do not help), or a plate placement at another tilt";
+    }
+    default:
+      return "the data cannot determine the hand-eye transform";
+  }
+}
+
+}  // namespace
+
+int Fail(std::ostream& out, bool as_json, int exit_code, const std::string& code, const std::string& message) {
+  if (as_json) {
+    out << Dump(json{{"status", "error"}, {"code", code}, {"message", message}}, -1) << "\n";
+  } else {
+    std::cerr << "planecal: " << code << ": " << message << "\n";
+  }
+  return exit_code;
+}
+
+namespace {
+
+int FailRead(std::ostream& out, bool as_json, const ReadError& e) {
+  const std::string where = e.line > 0 ? "line " + std::to_string(e.line) + ": " : "";
+  return Fail(out, as_json, kExitBadInput, "bad_input", where + e.message);
+}
+
+// A session run that stopped early: bad input (with its line) or capacity.
+int FailRun(std::ostream& out, bool as_json, const SessionRun& run) {
+  if (run.status == Status::kBadInput) {
+    return Fail(out, as_json, kExitBadInput, "bad_input",
+                "line " + std::to_string(run.failed_line) + ": the record was refused (" + StatusName(run.status) + ")");
+  }
+  std::string message = Explain(run.status);
+  if (run.failed_line > 0) message = "line " + std::to_string(run.failed_line) + ": " + message;
+  return Fail(out, as_json, kExitUndetermined, StatusName(run.status), message);
+}
+
+json Matrix(const Mat3<double>& m) {
+  json rows = json::array();
+  for (int i = 0; i < 3; ++i) rows.push_back({m(i, 0), m(i, 1), m(i, 2)});
+  return rows;
+}
+json Vector(const Vec3<double>& v) { return {v.x(), v.y(), v.z()}; }
+
+// RMS and largest distance of points to their own best-fit plane.
+struct Flatness {
+  double rms = 0.0;
+  double max = 0.0;
+};
+Flatness FitPlane(const std::vector<Vec3<double>>& points) {
+  Vec3<double> mean = Vec3<double>::Zero();
+  for (const Vec3<double>& p : points) mean += p;
+  mean /= static_cast<double>(points.size());
+  Mat3<double> scatter = Mat3<double>::Zero();
+  for (const Vec3<double>& p : points) scatter += (p - mean) * (p - mean).transpose();
+  Eigen::SelfAdjointEigenSolver<Mat3<double>> es;
+  es.computeDirect(scatter);
+  const Vec3<double> n = es.eigenvectors().col(0).normalized();
+  Flatness f;
+  double sum = 0.0;
+  for (const Vec3<double>& p : points) {
+    const double d = std::abs(n.dot(p - mean));
+    sum += d * d;
+    f.max = std::max(f.max, d);
+  }
+  f.rms = std::sqrt(sum / static_cast<double>(points.size()));
+  return f;
+}
+
+json Weakest(const Calibration<double>& cal) {
+  return {{"rotation", {{"axis_flange", Vector(cal.weakest_rotation_axis)},
+                        {"std_deg", kRadToDeg * cal.weakest_rotation_sigma}}},
+          {"translation", {{"axis_flange", Vector(cal.weakest_translation_axis)},
+                           {"std_mm", cal.weakest_translation_sigma}}}};
+}
+
+// The contract's reasons for rejected profiles (they add up to "rejected").
+json RejectedBy(const SessionCounts& counts) {
+  auto n = [&](ProfileOutcome o) { return counts.by_outcome[static_cast<std::size_t>(o)]; };
+  return {{"moving", n(ProfileOutcome::kRobotMoving)},
+          {"outside_pose_feed", n(ProfileOutcome::kBeforeFirstPose) + n(ProfileOutcome::kAfterLastPose)},
+          {"pose_gap", n(ProfileOutcome::kPoseGap)},
+          {"pose_history_lost", n(ProfileOutcome::kPoseHistoryLost)},
+          {"fit_failed", n(ProfileOutcome::kFitFailed)},
+          {"ambiguous", 0},
+          {"inconsistent", n(ProfileOutcome::kInconsistent)}};
+}
+
+json StationsUnused(const Calibration<double>& cal) {
+  json ids = json::array();
+  for (std::size_t k = 0; k < cal.unused_station_count; ++k) ids.push_back(cal.unused_station_ids[k]);
+  return ids;
+}
+
+}  // namespace
+
+int Calibrate(const std::string& path, const CalibrateOptions& options, std::ostream& out) {
+  SessionData data;
+  ReadError error;
+  if (!ReadSessionFile(path, &data, &error)) return FailRead(out, options.as_json, error);
+  return CalibrateData(data, options, out);
+}
+
+int CalibrateData(const SessionData& data, const CalibrateOptions& options, std::ostream& out) {
+  const bool as_json = options.as_json;
+  if (!(options.max_std_deg >= 0.0) || !(options.max_std_mm >= 0.0)) {
+    return Fail(out, as_json, kExitBadInput, "bad_input", "--max-std-deg and --max-std-mm must be 0 or more");
+  }
+  SessionRun run;
+  SessionConfig<double> config;
+  config.engine.max_rotation_sigma = options.max_std_deg / kRadToDeg;
+  config.engine.max_translation_sigma = options.max_std_mm;
+  RunSession(data, &run, config);
+  if (run.status != Status::kOk) return FailRun(out, as_json, run);
+  Session<double>& session = *run.session;
+  std::cerr << "planecal: " << data.profiles << " profiles, " << session.counts().used << " used, "
+            << session.counts().rejected << " rejected, " << session.engine().capture_count() << " captures at "
+            << session.engine().station_count() << " stations\n";
+  Calibration<double> cal;
+  const Status st = session.Solve(&cal);
+  if (st == Status::kWeakGeometry) {
+    {
+      if (as_json) {
+        out << Dump(json{{"status", "error"},
+                         {"code", "weak_geometry"},
+                         {"message", Explain(Status::kWeakGeometry, &cal)},
+                         {"weakest", Weakest(cal)}},
+                    -1)
+            << "\n";
+      } else {
+        std::cerr << "planecal: weak_geometry: " << Explain(Status::kWeakGeometry, &cal) << "\n";
+      }
+      return kExitUndetermined;
+    }
+  } else if (st != Status::kOk) {
+    std::string message = Explain(st, &cal);
+    if (st == Status::kTooFewProfiles) {
+      message += " (" + std::to_string(session.engine().capture_count()) + " captures from " +
+                 std::to_string(session.counts().used) + " used profiles)";
+    }
+    return Fail(out, as_json, kExitUndetermined, StatusName(st), message);
+  }
+  // Point-to-plane RMS of the used points under the final estimate.
+  const std::vector<std::vector<Vec3<double>>> points = UsedPointsInBase(data, run, cal.flange_T_sensor);
+  double sum = 0.0;
+  std::size_t count = 0;
+  for (std::size_t s = 0; s < points.size(); ++s) {
+    // The calibration's planes are its used stations', in its own order.
+    const std::uint32_t id = session.engine().station_id(s);
+    std::size_t k = 0;
+    while (k < cal.station_count && cal.station_ids[k] != id) ++k;
+    if (k == cal.station_count) continue;
+    for (const Vec3<double>& p : points[s]) {
+      const double d = cal.planes[k].normal.dot(p) + cal.planes[k].offset;
+      sum += d * d;
+      ++count;
+    }
+  }
+  const double residual_rms = count > 0 ? std::sqrt(sum / static_cast<double>(count)) : 0.0;
+  const Quat<double> q(cal.flange_T_sensor.rotation);
+  json stations = json::array();
+  for (std::size_t s = 0; s < cal.station_count; ++s) {
+    stations.push_back({{"id", cal.station_ids[s]},
+                        {"normal", Vector(cal.planes[s].normal)},
+                        {"offset_mm", cal.planes[s].offset}});
+  }
+  const SessionCounts& counts = session.counts();
+  json result = {
+      {"status", "ok"},
+      {"hand_eye",
+       {{"rotation", Matrix(cal.flange_T_sensor.rotation)},
+        {"quaternion_wxyz", {q.w(), q.x(), q.y(), q.z()}},
+        {"translation_mm", Vector(cal.flange_T_sensor.translation)}}},
+      {"std", {{"rotation_deg", Vector(kRadToDeg * cal.rotation_sigma)}, {"translation_mm", Vector(cal.translation_sigma)}}},
+      {"closed_form",
+       {{"rotation", Matrix(cal.closed_form.rotation)},
+        {"translation_mm", Vector(cal.closed_form.translation)},
+        {"method", cal.method == InitMethod::kSeedClosedForm ? "seed_closed_form" : "line_directions"}}},
+      {"residual_rms_mm", residual_rms},
+      {"profiles", {{"used", counts.used}, {"rejected", counts.rejected}, {"rejected_by", RejectedBy(counts)}}},
+      {"captures", cal.captures},
+      {"stations", stations},
+      {"converged", cal.converged},
+      {"iterations", cal.iterations},
+      {"weakest", Weakest(cal)},
+      {"consistency", cal.consistency},
+      {"noise",
+       {{"point_sigma_mm", cal.point_sigma},
+        {"pose_sigma_mm", cal.pose_sigma_translation},
+        {"pose_sigma_deg", kRadToDeg * cal.pose_sigma_rotation}}}};
+  if (cal.unused_station_count > 0) result["stations_unused"] = StationsUnused(cal);
+  // Never print a NaN with status ok (the engine checks; this is the last gate).
+  const std::string text = Dump(result, 2);
+  if (text.find("null") != std::string::npos || !std::isfinite(residual_rms)) {
+    return Fail(out, as_json, kExitUndetermined, "not_converged", Explain(Status::kNotConverged));
+  }
+  if (as_json) {
+    out << text << "\n";
+  } else {
+    const Mat3<double>& r = cal.flange_T_sensor.rotation;
+    const Vec3<double>& t = cal.flange_T_sensor.translation;
+    char line[200];
+    std::snprintf(line, sizeof line, "hand-eye (p_flange = R p_sensor + t), from %zu captures at %zu stations:\n",
+                  cal.captures, cal.station_count);
+    out << line;
+    for (int i = 0; i < 3; ++i) {
+      std::snprintf(line, sizeof line, "  R[%d] = % .6f % .6f % .6f    t[%d] = % .4f mm\n", i, r(i, 0), r(i, 1),
+                    r(i, 2), i, t(i));
+      out << line;
+    }
+    std::snprintf(line, sizeof line, "  1-sigma: rotation %.4f %.4f %.4f deg, translation %.4f %.4f %.4f mm\n",
+                  kRadToDeg * cal.rotation_sigma.x(), kRadToDeg * cal.rotation_sigma.y(),
+                  kRadToDeg * cal.rotation_sigma.z(), cal.translation_sigma.x(), cal.translation_sigma.y(),
+                  cal.translation_sigma.z());
+    out << line;
+    std::snprintf(line, sizeof line, "  residual RMS %.4f mm; profiles used %zu, rejected %zu; %zu iterations\n",
+                  residual_rms, counts.used, counts.rejected, cal.iterations);
+    out << line;
+    if (data.has_truth) {
+      const Transform<double>& truth = data.truth_flange_T_sensor;
+      std::snprintf(line, sizeof line,
+                    "  error against the file's truth: %.5f deg / %.5f mm (closed form %.5f deg / %.5f mm)\n",
+                    kRadToDeg * RotationAngle<double>(cal.flange_T_sensor.rotation, truth.rotation),
+                    (cal.flange_T_sensor.translation - truth.translation).norm(),
+                    kRadToDeg * RotationAngle<double>(cal.closed_form.rotation, truth.rotation),
+                    (cal.closed_form.translation - truth.translation).norm());
+      out << line;
+    }
+  }
+  return kExitOk;
+}
+
+namespace {
+
+bool ReadCalibration(const std::string& path, Transform<double>* out, std::string* message) {
+  std::ifstream in(path);
+  if (!in) {
+    *message = "cannot open calibration file '" + path + "'";
+    return false;
+  }
+  const json j = json::parse(in, nullptr, false);
+  if (j.is_discarded()) {
+    *message = "calibration file '" + path + "' is not JSON";
+    return false;
+  }
+  try {
+    if (j.contains("status") && j.at("status") != "ok") {
+      *message = "calibration file '" + path + "' holds no calibration (status is not ok)";
+      return false;
+    }
+    const json& he = j.at("hand_eye");
+    Mat3<double> r;
+    if (he.contains("rotation")) {
+      const json& rows = he.at("rotation");
+      if (!rows.is_array() || rows.size() != 3) throw std::runtime_error("rotation is not 3x3");
+      for (int i = 0; i < 3; ++i) {
+        if (!rows[i].is_array() || rows[i].size() != 3) throw std::runtime_error("rotation is not 3x3");
+        for (int k = 0; k < 3; ++k) r(i, k) = rows[i][k].get<double>();
+      }
+    } else {
+      const json& qj = he.at("quaternion_wxyz");
+      if (!qj.is_array() || qj.size() != 4) throw std::runtime_error("quaternion_wxyz is not 4 numbers");
+      const Result<Quat<double>> q =
+          QuaternionFromWxyz<double>(qj[0].get<double>(), qj[1].get<double>(), qj[2].get<double>(), qj[3].get<double>());
+      if (!q.ok()) throw std::runtime_error("quaternion_wxyz is not of unit norm");
+      r = q->toRotationMatrix();
+    }
+    const json& tj = he.at("translation_mm");
+    if (!tj.is_array() || tj.size() != 3) throw std::runtime_error("translation_mm is not 3 numbers");
+    const Vec3<double> t(tj[0].get<double>(), tj[1].get<double>(), tj[2].get<double>());
+    if (!AllFinite(r) || !AllFinite(t)) throw std::runtime_error("a value is not finite");
+    if ((r.transpose() * r - Mat3<double>::Identity()).norm() > 1e-3 || r.determinant() < 0.0) {
+      throw std::runtime_error("rotation is not a rotation matrix");
+    }
+    out->rotation = NearestRotation<double>(r);
+    out->translation = t;
+  } catch (const std::exception& e) {
+    *message = "calibration file '" + path + "': " + e.what();
+    return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+int Verify(const std::string& calibration_path, const std::string& session_path, std::ostream& out) {
+  Transform<double> he;
+  std::string message;
+  if (!ReadCalibration(calibration_path, &he, &message)) return Fail(out, true, kExitBadInput, "bad_input", message);
+  SessionData data;
+  ReadError error;
+  if (!ReadSessionFile(session_path, &data, &error)) return FailRead(out, true, error);
+  SessionRun run;
+  RunSession(data, &run);
+  if (run.status != Status::kOk) return FailRun(out, true, run);
+  const std::vector<std::vector<Vec3<double>>> points = UsedPointsInBase(data, run, he);
+  json stations = json::array();
+  for (std::size_t s = 0; s < points.size(); ++s) {
+    if (points[s].size() < 3) continue;  // no plane to speak of
+    const Flatness f = FitPlane(points[s]);
+    stations.push_back({{"id", run.session->engine().station_id(s)},
+                        {"points", points[s].size()},
+                        {"plane_rms_mm", f.rms},
+                        {"plane_max_mm", f.max}});
+  }
+  if (stations.empty()) {
+    return Fail(out, true, kExitUndetermined, "too_few_profiles", "no station has used points to verify against");
+  }
+  out << Dump(json{{"status", "ok"}, {"stations", stations}}, 2) << "\n";
+  return kExitOk;
+}
+
+}  // namespace planecal::tool
