@@ -1,10 +1,16 @@
-// libFuzzer target: the host tool's session reader and the run behind it.
-// Any text must parse or be refused with a line; a parsed session must run
-// and, when it calibrates, give finite numbers.
+// libFuzzer target: the host tool's whole `calibrate --json` path on any
+// bytes: the session reader, the run behind it, the solve and the JSON
+// writer. Any input must give exit 0, 2 or 3 and exactly one JSON object
+// that parses back (the writer must not throw on hostile bytes quoted in a
+// message); a refusal to parse names its line, and an ok result is finite.
 #include <cstddef>
 #include <cstdint>
+#include <cstdlib>
+#include <nlohmann/json.hpp>
+#include <sstream>
 #include <string>
 
+#include "commands.h"
 #include "fuzz_support.h"
 #include "session_file.h"
 
@@ -15,12 +21,22 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   tool::ReadError error;
   if (!tool::ParseSession(text, &session, &error)) {
     if (error.line == 0 || error.message.empty()) std::abort();  // every refusal names its line
-    return 0;
   }
-  tool::SessionRun run;
-  tool::RunSession(session, &run);
-  if (run.status != Status::kOk) return 0;
-  Calibration<double> cal;
-  if (run.session->Solve(&cal) == Status::kOk) fuzz::RequireFinite(cal);
+  std::ostringstream out;
+  tool::CalibrateOptions options;
+  options.as_json = true;
+  options.log = false;
+  int code = tool::kExitBadInput;
+  if (error.line == 0) {
+    code = tool::CalibrateData(session, options, out);
+  } else {
+    code = tool::Fail(out, true, tool::kExitBadInput, "bad_input", "line " + std::to_string(error.line) + ": " +
+                                                                       error.message);
+  }
+  if (code != tool::kExitOk && code != tool::kExitBadInput && code != tool::kExitUndetermined) std::abort();
+  const nlohmann::json j = nlohmann::json::parse(out.str(), nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("status")) std::abort();
+  if ((code == tool::kExitOk) != (j.at("status") == "ok")) std::abort();
+  if (code == tool::kExitOk && out.str().find("null") != std::string::npos) std::abort();
   return 0;
 }

@@ -269,6 +269,9 @@ TEST(Tool, HostileSessionsExitWithTheirCodeAndLine) {
       {"eight dh lines", eight_dh, 2, "bad_input", 9},
       {"10 MB token", "planecal-session 1\n" + good_pose + "profile 1 1 " + huge_token + " 150\n", 2, "bad_input", 3},
       {"10 MB comment", "planecal-session 1\n#" + huge_token + "\n" + good_pose, 3, "too_few_profiles", 0},
+      {"invalid UTF-8 in a record", "planecal-session 1\n" + good_pose + "bo\xff\xfegus 1 2\n", 2, "bad_input", 3},
+      {"invalid UTF-8 in a number", "planecal-session 1\npose 0 1 2 \xc3\x28 1 0 0 0\n", 2, "bad_input", 2},
+      {"a lone continuation byte header", "\x80planecal-session 1\n", 2, "bad_input", 1},
       {"more stations than capacity", ManyCaptures(static_cast<int>(planecal::kMaxStations) + 1, 1), 3,
        "capacity_exceeded", 0},
       {"more captures than capacity", ManyCaptures(static_cast<int>(planecal::kMaxCaptures) + 1, 1000), 3,
@@ -294,6 +297,38 @@ TEST(Tool, HostileSessionsExitWithTheirCodeAndLine) {
   EXPECT_EQ(Tool("calibrate").exit_code, 2);
   EXPECT_EQ(Tool("simulate --scenario nonesuch").exit_code, 2);
   EXPECT_EQ(Tool("verify --calibration /nonexistent.json " + session).exit_code, 2);
+}
+
+// The second round's result fields: converged, iterations, weakest,
+// profiles.rejected_by adding up to rejected; --max-std-* turn a good
+// session into weak_geometry with the weakest directions.
+TEST(Tool, ResultCarriesConvergenceWeakestAndRejectionReasons) {
+  const std::string session = TempPath("seed.session");
+  ASSERT_EQ(Tool("simulate --scenario seed --seed 3 --out " + session).exit_code, 0);
+  const ToolRun ok = Tool("calibrate --json " + session);
+  ASSERT_EQ(ok.exit_code, 0) << ok.out;
+  const json j = json::parse(ok.out);
+  EXPECT_TRUE(j.at("converged").get<bool>());
+  EXPECT_GT(j.at("iterations").get<int>(), 0);
+  const json& w = j.at("weakest");
+  double norm = 0.0;
+  for (const auto& v : w.at("rotation").at("axis_flange")) norm += v.get<double>() * v.get<double>();
+  EXPECT_NEAR(norm, 1.0, 1e-9);
+  double largest = 0.0;
+  for (const auto& v : j.at("std").at("rotation_deg")) largest = std::max(largest, v.get<double>());
+  EXPECT_GE(w.at("rotation").at("std_deg").get<double>(), largest * (1.0 - 1e-9));
+  std::size_t by = 0;
+  for (const auto& kv : j.at("profiles").at("rejected_by").items()) by += kv.value().get<std::size_t>();
+  EXPECT_EQ(by, j.at("profiles").at("rejected").get<std::size_t>());
+  EXPECT_GT(j.at("profiles").at("rejected_by").at("moving").get<std::size_t>(), 0u);
+  const ToolRun weak = Tool("calibrate --json --max-std-mm 0.0001 " + session);
+  EXPECT_EQ(weak.exit_code, 3);
+  const json k = json::parse(weak.out);
+  EXPECT_EQ(k.at("code"), "weak_geometry");
+  EXPECT_TRUE(k.contains("weakest"));
+  EXPECT_NE(k.at("message").get<std::string>().find("flange direction"), std::string::npos);
+  EXPECT_EQ(Tool("calibrate --json --max-std-mm 0 --max-std-deg 0 " + session).exit_code, 0);
+  EXPECT_EQ(Tool("calibrate --json --max-std-mm -1 " + session).exit_code, 2);
 }
 
 // The capacity session is itself sound: within capacity it calibrates far

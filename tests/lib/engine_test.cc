@@ -307,3 +307,163 @@ PTEST(Engine, CaptureStorageDouble) { CheckCaptureStorage<double>(1e-14); }
 
 }  // namespace
 }  // namespace planecal
+
+namespace planecal {
+namespace {
+
+// Feeds the seed protocol (200-point profiles) and returns the engine ready
+// to solve.
+Status FeedSeed(std::size_t stations, std::uint64_t seed) {
+  sim::Rng rng(seed);
+  const Status made = sim::MakeSeedProtocolScene(rng, stations, &g_scene);
+  if (made != Status::kOk) return made;
+  SensorNoise noise;
+  noise.points = 200;
+  return Feed<double>(g_scene, noise, 1, seed + 100, &g_engine_d);
+}
+
+PTEST(EngineHonest, IterationCapIsNotConverged) {
+  PASSERT_TRUE(FeedSeed(3, 21) == Status::kOk);
+  EngineConfig<double> config;
+  config.max_iterations = 1;
+  Engine<double>* engine = &g_engine_d;
+  engine->set_config(config);
+  Calibration<double> cal;
+  PEXPECT_EQ(engine->Solve(&cal), Status::kNotConverged);
+  PEXPECT_FALSE(cal.converged);
+  engine->set_config(EngineConfig<double>());
+  PEXPECT_EQ(engine->Solve(&cal), Status::kOk);
+  PEXPECT_TRUE(cal.converged);
+  PEXPECT_LT(cal.iterations, config.max_iterations + 49);
+}
+
+PTEST(EngineHonest, FewUnrelatedPosesNeverOkWithZeroSigma) {
+  // 3 plates x 3 unrelated poses: 9 captures for 15 parameters.
+  for (std::uint64_t seed = 0; seed < 4; ++seed) {
+    sim::Rng rng(300 + seed);
+    PASSERT_TRUE(sim::MakeRichOrientationScene(rng, 3, &g_scene, 3) == Status::kOk);
+    SensorNoise noise;
+    noise.points = 200;
+    if (Feed<double>(g_scene, noise, 1, 400 + seed, &g_engine_d) != Status::kOk) continue;
+    Calibration<double> cal;
+    if (g_engine_d.Solve(&cal) != Status::kOk) continue;
+    for (int i = 0; i < 3; ++i) {
+      PEXPECT_GT(cal.rotation_sigma(i), 0.0);
+      PEXPECT_GT(cal.translation_sigma(i), 0.0);
+    }
+  }
+}
+
+PTEST(EngineHonest, StrayCaptureAtItsOwnStationIsLeftOut) {
+  PASSERT_TRUE(FeedSeed(7, 22) == Status::kOk);
+  // One more capture, a copy of the first, at a station of its own.
+  const Capture<double> first = g_engine_d.capture(0);
+  LineFit<double> fit;
+  fit.moments = first.moments();
+  PASSERT_TRUE(g_engine_d.AddCapture(99, first.base_T_flange(), fit) == Status::kOk);
+  const std::size_t stations = g_engine_d.station_count();
+  Calibration<double> cal;
+  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kOk);
+  PEXPECT_EQ(cal.unused_station_count, 1u);
+  PEXPECT_EQ(cal.unused_station_ids[0], 99u);
+  PEXPECT_EQ(cal.station_count, stations - 1);
+  PEXPECT_LT(TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor), 0.1);
+  // The engine is as it was: the stray capture last, at its station.
+  PEXPECT_EQ(g_engine_d.station_count(), stations);
+  PEXPECT_EQ(g_engine_d.station_id(g_engine_d.capture(g_engine_d.capture_count() - 1).station()), 99u);
+  PEXPECT_EQ(g_engine_d.capture(0).translation().x(), first.translation().x());
+}
+
+PTEST(EngineHonest, CapacityRefusalRegistersNoStation) {
+  PASSERT_TRUE(FeedSeed(1, 23) == Status::kOk);
+  const Capture<double> first = g_engine_d.capture(0);
+  LineFit<double> fit;
+  fit.moments = first.moments();
+  while (g_engine_d.capture_count() < kMaxCaptures) {
+    PASSERT_TRUE(g_engine_d.AddCapture(0, first.base_T_flange(), fit) == Status::kOk);
+  }
+  const std::size_t stations = g_engine_d.station_count();
+  PEXPECT_EQ(g_engine_d.AddCapture(1234, first.base_T_flange(), fit), Status::kCapacityExceeded);
+  PEXPECT_EQ(g_engine_d.station_count(), stations);
+}
+
+PTEST(EngineHonest, DegenerateStatusesNameTheMissingDirection) {
+  // No wrist rotation: the undetermined translation direction is a unit
+  // vector (the advice is derived from it).
+  sim::Rng rng(6);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 3, &g_scene) == Status::kOk);
+  const Mat3<double> common = g_scene.captures[0].base_T_flange.rotation;
+  Filter(&g_scene, [](std::size_t j) { return j % 11 < 6; });
+  for (std::size_t j = 0; j < g_scene.capture_count; ++j) g_scene.captures[j].base_T_flange.rotation = common;
+  SensorNoise noise;
+  noise.points = 200;
+  PASSERT_TRUE(Feed<double>(g_scene, noise, 1, 16, &g_engine_d) == Status::kOk);
+  Calibration<double> cal;
+  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kDegenerateRotations);
+  PEXPECT_NEAR(cal.undetermined_axis.norm(), 1.0, 1e-6);
+}
+
+// Some captures of a one-plate session see a surface 30 mm behind the plate:
+// far beyond the noise, so not ok (and the worst station is named).
+PTEST(EngineHonest, CapturesOfAnotherSurfaceAreInconsistent) {
+  sim::Rng rng(31);
+  PASSERT_TRUE(sim::MakeFixedPlateScene(rng, 6, &g_scene) == Status::kOk);
+  g_scene.planes[1] = g_scene.planes[0];
+  g_scene.planes[1].offset += 30.0;
+  g_scene.station_count = 2;
+  SensorNoise noise;
+  noise.points = 200;
+  sim::Rng feed(32);
+  g_engine_d.Reset();
+  std::size_t added = 0;
+  for (std::size_t j = 0; j < g_scene.capture_count; ++j) {
+    sim::SceneCapture c = g_scene.captures[j];
+    if (j % 3 == 1) c.station = 1;  // simulated on the far surface, recorded as the plate
+    Span<ProfilePoint<double>> buffer(Buffer<double>(), noise.points);
+    if (sim::SimulateProfile<double>(g_scene, c, noise, feed, buffer) != Status::kOk) continue;
+    CaptureLine<double> line;
+    if (line.AddProfile(buffer) != Status::kOk) continue;
+    PASSERT_TRUE(g_engine_d.AddCapture(0, c.base_T_flange, line.fit()) == Status::kOk);
+    ++added;
+  }
+  PASSERT_TRUE(added > 12);
+  Calibration<double> cal;
+  const Status st = g_engine_d.Solve(&cal);
+  PEXPECT_NE(st, Status::kOk);
+  if (st == Status::kInconsistentData) {
+    PEXPECT_EQ(cal.worst_station_id, 0u);
+    PEXPECT_GT(cal.worst_capture_count, 0u);
+  }
+}
+
+// A capture whose pose is 20 mm off does not drag the result: the robust
+// weights set it aside (the estimate stays within its sigma of the truth).
+PTEST(EngineHonest, CaptureTwentyMillimetresOffIsDownWeighted) {
+  sim::Rng rng(41);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 7, &g_scene) == Status::kOk);
+  SensorNoise noise;
+  noise.points = 200;
+  sim::Rng feed(42);
+  g_engine_d.Reset();
+  for (std::size_t j = 0; j < g_scene.capture_count; ++j) {
+    Span<ProfilePoint<double>> buffer(Buffer<double>(), noise.points);
+    PASSERT_TRUE(sim::SimulateProfile<double>(g_scene, g_scene.captures[j], noise, feed, buffer) == Status::kOk);
+    CaptureLine<double> line;
+    PASSERT_TRUE(line.AddProfile(buffer) == Status::kOk);
+    Transform<double> pose = g_scene.captures[j].base_T_flange;
+    if (j == 13) pose.translation += Vec3<double>(0.0, 0.0, 20.0);
+    PASSERT_TRUE(g_engine_d.AddCapture(g_scene.captures[j].station, pose, line.fit()) == Status::kOk);
+  }
+  EngineConfig<double> config;
+  config.consistency_sigmas = 0.0;  // the test is of the weights, not of the verdict
+  g_engine_d.set_config(config);
+  Calibration<double> cal;
+  const Status st = g_engine_d.Solve(&cal);
+  g_engine_d.set_config(EngineConfig<double>());
+  PASSERT_TRUE(st == Status::kOk);
+  const Vec3<double> e_t = cal.flange_T_sensor.translation - g_scene.flange_T_sensor.translation;
+  for (int i = 0; i < 3; ++i) PEXPECT_LT(std::abs(e_t(i)), 5.0 * cal.translation_sigma(i) + 1e-3);
+}
+
+}  // namespace
+}  // namespace planecal

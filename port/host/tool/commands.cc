@@ -211,9 +211,11 @@ int CalibrateData(const SessionData& data, const CalibrateOptions& options, std:
   RunSession(data, &run, config);
   if (run.status != Status::kOk) return FailRun(out, as_json, run);
   Session<double>& session = *run.session;
-  std::cerr << "planecal: " << data.profiles << " profiles, " << session.counts().used << " used, "
-            << session.counts().rejected << " rejected, " << session.engine().capture_count() << " captures at "
-            << session.engine().station_count() << " stations\n";
+  if (options.log) {
+    std::cerr << "planecal: " << data.profiles << " profiles, " << session.counts().used << " used, "
+              << session.counts().rejected << " rejected, " << session.engine().capture_count() << " captures at "
+              << session.engine().station_count() << " stations\n";
+  }
   Calibration<double> cal;
   const Status st = session.Solve(&cal);
   if (st == Status::kWeakGeometry) {

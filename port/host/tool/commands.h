@@ -18,6 +18,7 @@ struct CalibrateOptions {
   bool as_json = false;
   double max_std_deg = 0.1;  // weak_geometry tolerances; 0 turns one off
   double max_std_mm = 0.5;
+  bool log = true;  // a summary line on stderr
 };
 
 // Prints {"status": "error", ...} (as_json) or a line on stderr; returns
