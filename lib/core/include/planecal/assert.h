@@ -26,7 +26,9 @@ extern "C" [[noreturn]] void planecal_assert_failed(const char* file, int line, 
 #endif
 #endif
 #if PLANECAL_DEBUG_ASSERTS
+/// PLANECAL_ASSERT(cond) in debug builds, nothing in release builds.
 #define PLANECAL_DEBUG_ASSERT(cond) PLANECAL_ASSERT(cond)
 #else
+/// PLANECAL_ASSERT(cond) in debug builds, nothing in release builds.
 #define PLANECAL_DEBUG_ASSERT(cond) static_cast<void>(0)
 #endif

@@ -22,9 +22,10 @@ class Span {
   template <std::size_t N>
   constexpr Span(T (&array)[N]) : data_(array), size_(N) {}  // NOLINT: implicit by design
 
-  /// A Span<U> converts to a Span<T> only where U[] converts to T[]: adding
-  /// const (or volatile) to the same element type. A span of a derived type
-  /// does not convert to one of its base (the elements' strides differ).
+  /// A span of U converts to a span of T only where an array of U converts to
+  /// an array of T: adding const (or volatile) to the same element type. A
+  /// span of a derived type does not convert to one of its base (the
+  /// elements' strides differ).
   template <typename U, typename = std::enable_if_t<std::is_convertible_v<U (*)[], T (*)[]>>>
   constexpr Span(const Span<U>& other) : data_(other.data()), size_(other.size()) {}  // NOLINT
 

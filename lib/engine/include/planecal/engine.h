@@ -149,7 +149,7 @@ struct Calibration {
   /// translation (mm). Filled by Refine, also when Solve refuses the result
   /// as kWeakGeometry.
   Vec3<S> weakest_rotation_axis = Vec3<S>::UnitX();
-  S weakest_rotation_sigma = S(0);
+  S weakest_rotation_sigma = S(0);  ///< rad, along weakest_rotation_axis
   Vec3<S> weakest_translation_axis = Vec3<S>::UnitX();  ///< flange frame
   S weakest_translation_sigma = S(0);                   ///< mm
   /// The 6x6 covariance of [rotation (rad, about the flange axes),
@@ -174,7 +174,7 @@ struct Calibration {
   /// most, and its worst captures (engine indices, up to three; count in
   /// worst_capture_count).
   std::uint32_t worst_station_id = 0;
-  std::size_t worst_captures[3] = {};
+  std::size_t worst_captures[3] = {};  ///< engine indices of the worst-fitting captures, worst first
   std::size_t worst_capture_count = 0;  ///< valid entries of worst_captures
   S residual_rms = S(0);                ///< RMS point-to-plane distance along the sensor z, mm
   S weakest_direction_eigenvalue = S(0);  ///< of the reduced 6x6 normal matrix
