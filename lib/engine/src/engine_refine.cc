@@ -285,27 +285,31 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     points += static_cast<double>(c.count());
   }
   static_cast<void>(own);
-  Mat6<double> h_red;
+  Mat6<double>& h_red = covariance.h_red;
   Vec6<double> g_red;
   Mat3<double>* hss_inv = covariance.hss_inv;
   normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv);
   // The weighted-squares sandwich with the model's meat, H_w^-1 M H_w^-1,
   // M = sum w^2 J^T J (reduced with the same plate blocks): the covariance
   // the noise model predicts for these weights (H^-1 when every weight is 1).
-  Mat6<double> m_red = model_d.h_cc;
+  Mat6<double>& m_red = covariance.m_red;
+  m_red = model_d.h_cc;
   for (std::size_t s = 0; s < station_count_; ++s) {
     const Mat63<double> k = normal_d.stations[s].h_cs * hss_inv[s];
-    m_red += -k * model_d.stations[s].h_cs.transpose() - model_d.stations[s].h_cs * k.transpose() +
-             k * model_d.stations[s].h_ss * k.transpose();
+    m_red.noalias() -= k * model_d.stations[s].h_cs.transpose();
+    m_red.noalias() -= model_d.stations[s].h_cs * k.transpose();
+    m_red.noalias() += k * (model_d.stations[s].h_ss * k.transpose());
   }
   // Not positive definite (an undetermined direction): NaN, caught below.
-  const Mat6<double> h_inv = SolveSpd(h_red, Mat6<double>::Identity().eval());
+  Mat6<double>& h_inv = covariance.h_inv;
+  h_inv = SolveSpd(h_red, Mat6<double>::Identity().eval());
   // Scaled by the goodness of fit where it exceeds 1 (the noise levels hit
   // their caps or the point noise is not what the lines showed), never
   // below the model.
   const double consistency = dof > S(0) ? chi2 / static_cast<double>(dof) : 1.0;
   const double unit = static_cast<double>(pose_weighted ? S(1) : cost_unit) * std::max(consistency, 1.0);
-  Mat6<double> cov = unit * (h_inv * m_red * h_inv);
+  Mat6<double>& cov = covariance.cov;
+  Mat6<double>& product = covariance.product;
   // Point weighting ignores the pose error that all points of a capture
   // share, so its model understates the scatter between captures: there the
   // cluster-robust sandwich (one cluster a capture, CR1 small-sample factor)
@@ -313,8 +317,9 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // as many as parameters); the model, scaled by the misfit, below that.
   const double clusters = static_cast<double>(count_);
   const double parameters = static_cast<double>(params);
+  double scale = unit;
   if (!pose_weighted && clusters > 2.0 * parameters) {
-    Mat6<double> meat = Mat6<double>::Zero();
+    m_red.setZero();  // now the empirical meat
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()]);
@@ -325,16 +330,22 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
           (t.J_r_wrt_hand_eye_right.template cast<double>().transpose() * r -
            normal_d.stations[c.station()].h_cs *
                (hss_inv[c.station()] * (t.J_r_wrt_plane_tangent.template cast<double>().transpose() * r)));
-      meat += gj * gj.transpose();
+      m_red.noalias() += gj * gj.transpose();
     }
-    cov = (clusters / (clusters - parameters)) * (h_inv * meat * h_inv);
+    scale = clusters / (clusters - parameters);
   }
-  cov = 0.5 * (cov + cov.transpose()).eval();
-  // Rotation perturbation is about the sensor axes; report about the flange axes.
+  product.noalias() = m_red * h_inv;
+  cov.noalias() = h_inv * product;
+  cov *= scale;
+  // Symmetric, and the rotation perturbation (about the sensor axes)
+  // reported about the flange axes.
+  product = 0.5 * (cov + cov.transpose());
   const Mat3<double> flange_R_sensor = flange_T_sensor.rotation.template cast<double>();
-  Mat6<double> rot6 = Mat6<double>::Identity();
-  rot6.template block<3, 3>(0, 0) = flange_R_sensor;
-  const Mat6<double> cov_flange = rot6 * cov * rot6.transpose();
+  cov.template block<3, 3>(0, 0) = flange_R_sensor * product.template block<3, 3>(0, 0) * flange_R_sensor.transpose();
+  cov.template block<3, 3>(0, 3) = flange_R_sensor * product.template block<3, 3>(0, 3);
+  cov.template block<3, 3>(3, 0) = cov.template block<3, 3>(0, 3).transpose();
+  cov.template block<3, 3>(3, 3) = product.template block<3, 3>(3, 3);
+  const Mat6<double>& cov_flange = cov;
   // The weakest direction of each block: the eigenvector of its largest
   // variance (the 3x3 eigenproblems of engine_terms.h, in double).
   Mat3<double> rot_vectors, trans_vectors;
