@@ -81,7 +81,7 @@ Status Session<S>::AddProfile(std::int64_t t_us, Span<const ProfilePoint<S>> poi
   p.station = station_;
   const Result<LineFit<S>> fit = FitLineRobust<S>(points, config_.fit);
   p.fit_status = fit.status();
-  p.fit = fit.value();
+  p.fit = fit.value_or(LineFit<S>());  // a failed fit is counted by its status
   ++pending_count_;
   finished_ = false;
   return ResolvePending(false);
