@@ -128,10 +128,10 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
       a += dt * dt.transpose();
       b += dt * d_o;
     }
+    Vec3<S> spread;
     Mat3<S> spread_vectors;
-    const Vec3<S> spread = SymmetricEigen3(a, &spread_vectors);
+    const S ratio = ConditionRatio(a, &spread, &spread_vectors);
     const S smallest = spread(0);
-    const S ratio = spread(2) > S(0) ? spread(0) / spread(2) : S(0);
     if (spread(1) > best_spread[r.station()]) {
       best_spread[r.station()] = spread(1);
       work.weakest_translation[r.station()] = spread_vectors.col(0);
@@ -159,10 +159,9 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
       return Status::kDegenerateTranslations;
     }
   }
-  if (useful_groups < 3 || ConditionRatio(mtm) < kRankRatio<S>) {
-    Mat3<S> vectors;
-    SymmetricEigen3(mtm, &vectors);
-    out->undetermined_axis = vectors.col(0);
+  Mat3<S> mtm_vectors;
+  if (ConditionRatio<S>(mtm, nullptr, &mtm_vectors) < kRankRatio<S> || useful_groups < 3) {
+    out->undetermined_axis = mtm_vectors.col(0);
     return Status::kDegenerateOrientations;
   }
   Eigen::Matrix<S, 3, 2> rhs;
@@ -220,13 +219,10 @@ Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, de
     a += gg[s] - g_sum[s] * g_sum[s].transpose() / n_s[s];
     b += g_rhs[s] - g_sum[s] * (rhs_sum[s] / n_s[s]);
   }
-  {
-    Mat3<S> vectors;
-    const Vec3<S> ev = SymmetricEigen3(a, &vectors);
-    if (!(ev(2) > S(0)) || ev(0) / ev(2) < kRankRatio<S>) {
-      out->undetermined_axis = vectors.col(0);
-      return Status::kDegenerateRotations;
-    }
+  Mat3<S> a_vectors;
+  if (ConditionRatio<S>(a, nullptr, &a_vectors) < kRankRatio<S>) {
+    out->undetermined_axis = a_vectors.col(0);
+    return Status::kDegenerateRotations;
   }
   const Vec3<S> t = SolveSpd(a, b);
 
@@ -316,24 +312,18 @@ void Engine<S>::RestoreOrder() {
     order_[k] = o;
   }
   std::uint32_t ids[kMaxStations];
-  std::uint8_t old_index[kMaxStations];
-  for (std::size_t s = 0; s < station_count_; ++s) {
-    old_index[s] = station_order_[s];
-    ids[station_order_[s]] = station_ids_[s];
-  }
+  for (std::size_t s = 0; s < station_count_; ++s) ids[station_order_[s]] = station_ids_[s];
   for (std::size_t s = 0; s < station_count_; ++s) station_ids_[s] = ids[s];
-  for (std::size_t j = 0; j < count_; ++j) captures_[j].station_ = old_index[captures_[j].station_];
+  for (std::size_t j = 0; j < count_; ++j) captures_[j].station_ = station_order_[captures_[j].station_];
 }
 
 template <typename S>
 Status Engine<S>::Solve(Calibration<S>* out) {
   LeaveOutSparseStations(out);
-  // The refinement's captures are indexed after the partition; name the
-  // worst ones by their index in the engine.
   Status status = Initialise(out);
   if (status == Status::kOk) status = Refine(out);
   if (status == Status::kOk && config_.consistency_sigmas > S(0)) {
-    const S dof = S(2) * static_cast<S>(count_) - S(6) - S(3) * static_cast<S>(station_count_);
+    const S dof = ResidualDof<S>(count_, station_count_);
     if (dof > S(0) && out->consistency > S(1) + config_.consistency_sigmas * std::sqrt(S(2) / dof)) {
       status = Status::kInconsistentData;
     }
@@ -345,6 +335,8 @@ Status Engine<S>::Solve(Calibration<S>* out) {
         config_.max_translation_sigma > S(0) && !(out->weakest_translation_sigma <= config_.max_translation_sigma);
     if (rotation_weak || translation_weak) status = Status::kWeakGeometry;
   }
+  // The refinement indexed the captures after the partition; name the
+  // worst ones by their index in the engine.
   for (std::size_t k = 0; k < out->worst_capture_count; ++k) out->worst_captures[k] = order_[out->worst_captures[k]];
   RestoreOrder();
   return status;

@@ -46,8 +46,8 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   RefineSteps<S>& steps = *work.template Begin<RefineSteps<S>>();
   NormalEquations<S>& normal = steps.normal;
   const S observations = S(2) * static_cast<S>(count_);
-  const S params = S(6) + S(3) * static_cast<S>(station_count_);
-  const S dof = observations - params;
+  const S dof = ResidualDof<S>(count_, station_count_);
+  const S params = observations - dof;
 
   // Pose-noise weighting (method.md): each capture's line b carries its own
   // point noise var_z (H^T H)^-1 plus the robot's pose error projected onto
@@ -260,7 +260,6 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   double chi2 = 0.0;
   double point_cost = 0.0;
   double points = 0.0;
-  double own = 0.0;  // the captures' own residual scatter (point-weighted cost)
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
     const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
@@ -278,13 +277,11 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       const double rss = static_cast<double>(ObserveLine(c).rss);
       misfit = (r2 - rss) / static_cast<double>(cost_unit);
       point_cost += r2;
-      own += rss;
     }
     scratch[j] = static_cast<S>(misfit);
     chi2 += w * misfit;
     points += static_cast<double>(c.count());
   }
-  static_cast<void>(own);
   Mat6<double>& h_red = covariance.h_red;
   Vec6<double> g_red;
   Mat3<double>* hss_inv = covariance.hss_inv;
@@ -374,18 +371,16 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
       }
     }
     cal->worst_station_id = station_ids_[worst_s];
+    // The three largest misfits at that station, largest first (insertion
+    // into three slots; an earlier capture stays ahead of an equal one).
     cal->worst_capture_count = 0;
-    for (std::size_t k = 0; k < 3; ++k) {
-      std::size_t pick = count_;
-      for (std::size_t j = 0; j < count_; ++j) {
-        if (captures_[j].station() != worst_s) continue;
-        bool taken = false;
-        for (std::size_t q = 0; q < cal->worst_capture_count; ++q) taken = taken || cal->worst_captures[q] == j;
-        if (taken) continue;
-        if (pick == count_ || scratch[j] > scratch[pick]) pick = j;
+    for (std::size_t j = 0; j < count_; ++j) {
+      if (captures_[j].station() != worst_s) continue;
+      std::size_t k = cal->worst_capture_count < 3 ? cal->worst_capture_count++ : 3;
+      for (; k > 0 && scratch[cal->worst_captures[k - 1]] < scratch[j]; --k) {
+        if (k < 3) cal->worst_captures[k] = cal->worst_captures[k - 1];
       }
-      if (pick == count_) break;
-      cal->worst_captures[cal->worst_capture_count++] = pick;
+      if (k < 3) cal->worst_captures[k] = j;
     }
   }
 

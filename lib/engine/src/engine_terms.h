@@ -53,12 +53,22 @@ Mat3<S> CayleySO3(const Vec3<S>& w) {
   return Mat3<S>::Identity() + (S(2) / (S(1) + v.squaredNorm())) * (h + h * h);
 }
 
-// Smallest over largest eigenvalue of a symmetric 3x3 (0 for a zero matrix).
+// Smallest over largest eigenvalue of a symmetric 3x3 (0 for a zero or
+// non-finite matrix); the eigenvalues (ascending) and unit eigenvectors
+// (columns, same order) when asked: the rank tests report the direction
+// they found missing from them.
 template <typename S>
-S ConditionRatio(const Mat3<S>& a, S* smallest = nullptr) {
-  const Vec3<S> ev = SymmetricEigen3(a);
-  if (smallest != nullptr) *smallest = ev(0);
+S ConditionRatio(const Mat3<S>& a, Vec3<S>* values = nullptr, Mat3<S>* vectors = nullptr) {
+  const Vec3<S> ev = SymmetricEigen3(a, vectors);
+  if (values != nullptr) *values = ev;
   return ev(2) > S(0) ? ev(0) / ev(2) : S(0);
+}
+
+// Degrees of freedom the captures' line residuals keep after the fit: two
+// a capture, less the hand eye (6) and three a station.
+template <typename S>
+S ResidualDof(std::size_t captures, std::size_t stations) {
+  return S(2) * static_cast<S>(captures) - S(6) - S(3) * static_cast<S>(stations);
 }
 
 template <typename S>
