@@ -320,6 +320,7 @@ void Engine<S>::RestoreOrder() {
 template <typename S>
 Status Engine<S>::Solve(Calibration<S>* out) {
   LeaveOutSparseStations(out);
+  out->worst_capture_count = 0;
   Status status = Initialise(out);
   if (status == Status::kOk) status = Refine(out);
   if (status == Status::kOk && config_.consistency_sigmas > S(0)) {
