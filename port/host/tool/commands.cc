@@ -88,15 +88,11 @@ std::string Explain(Status s, const Calibration<double>* cal = nullptr) {
     }
     case Status::kWeakGeometry: {
       if (cal == nullptr) return "a one-sigma of the result exceeds its tolerance";
-      const bool rot = cal->weakest_rotation_sigma * kRadToDeg > 0.0;
-      std::string m = "the motion determines the hand-eye transform only weakly:";
-      if (rot) {
-        m += " the rotation about " + Direction(cal->weakest_rotation_axis, "flange") +
+      return "the motion determines the hand-eye transform only weakly: the rotation about " +
+             Direction(cal->weakest_rotation_axis, "flange") +
              Format(" has a one-sigma of %.3g degrees", kRadToDeg * cal->weakest_rotation_sigma) +
              ", the translation along " + Direction(cal->weakest_translation_axis, "flange") +
-             Format(" one of %.3g mm", cal->weakest_translation_sigma);
-      }
-      return m + "; add wrist orientations tilted by 10-30 degrees about axes perpendicular to these directions "
+             Format(" one of %.3g mm", cal->weakest_translation_sigma) + "; add wrist orientations tilted by 10-30 degrees about axes perpendicular to these directions "
                  "(rotations about them and pure translations do not help), or a plate placement at another tilt";
     }
     default:
@@ -106,13 +102,25 @@ std::string Explain(Status s, const Calibration<double>* cal = nullptr) {
 
 }  // namespace
 
-int Fail(std::ostream& out, bool as_json, int exit_code, const std::string& code, const std::string& message) {
+namespace {
+
+// Fail, with extra fields in the JSON object (weak_geometry's "weakest").
+int FailWith(std::ostream& out, bool as_json, int exit_code, const std::string& code, const std::string& message,
+             const json& extra) {
   if (as_json) {
-    out << Dump(json{{"status", "error"}, {"code", code}, {"message", message}}, -1) << "\n";
+    json j{{"status", "error"}, {"code", code}, {"message", message}};
+    for (const auto& field : extra.items()) j[field.key()] = field.value();
+    out << Dump(j, -1) << "\n";
   } else {
     std::cerr << "planecal: " << code << ": " << message << "\n";
   }
   return exit_code;
+}
+
+}  // namespace
+
+int Fail(std::ostream& out, bool as_json, int exit_code, const std::string& code, const std::string& message) {
+  return FailWith(out, as_json, exit_code, code, message, json::object());
 }
 
 namespace {
@@ -219,19 +227,7 @@ int CalibrateData(const SessionData& data, const CalibrateOptions& options, std:
   Calibration<double> cal;
   const Status st = session.Solve(&cal);
   if (st == Status::kWeakGeometry) {
-    {
-      if (as_json) {
-        out << Dump(json{{"status", "error"},
-                         {"code", "weak_geometry"},
-                         {"message", Explain(Status::kWeakGeometry, &cal)},
-                         {"weakest", Weakest(cal)}},
-                    -1)
-            << "\n";
-      } else {
-        std::cerr << "planecal: weak_geometry: " << Explain(Status::kWeakGeometry, &cal) << "\n";
-      }
-      return kExitUndetermined;
-    }
+    return FailWith(out, as_json, kExitUndetermined, StatusName(st), Explain(st, &cal), {{"weakest", Weakest(cal)}});
   } else if (st != Status::kOk) {
     std::string message = Explain(st, &cal);
     if (st == Status::kTooFewProfiles) {
