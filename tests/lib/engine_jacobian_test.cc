@@ -86,8 +86,12 @@ LineWeight<double> ToDouble(const LineWeight<S>& w) {
   return d;
 }
 
-template <typename S>
-double HandEyeRightError(const LineWeight<S>* weight) {
+// The largest column error of one analytic block of the capture residual
+// (block(terms), Cols columns) against central differences in double, where
+// perturb(k, h, &flange_T_sensor, &plane) moves a copy of the scene's state
+// by h along column k of the perturbation the block is defined for.
+template <typename S, int Cols, typename Block, typename Perturb>
+double CaptureBlockError(const LineWeight<S>* weight, Block block, Perturb perturb) {
   JacobianScene<S> s;
   JacobianScene<double> sd;
   if (!s.ok || !sd.ok) return 1e9;
@@ -96,51 +100,47 @@ double HandEyeRightError(const LineWeight<S>* weight) {
   const LineWeight<double> wd = weight != nullptr ? ToDouble(*weight) : LineWeight<double>();
   const LineWeight<double>* weight_d = weight != nullptr ? &wd : nullptr;
   double worst = 0.0;
-  for (int k = 0; k < 6; ++k) {
-    Transform<double> plus = sd.flange_T_sensor, minus = sd.flange_T_sensor;
-    Vec3<double> d = Vec3<double>::Zero();
-    d(k % 3) = 1e-6;
-    if (k < 3) {
-      plus.rotation = sd.flange_T_sensor.rotation * ExpSO3<double>(d);
-      minus.rotation = sd.flange_T_sensor.rotation * ExpSO3<double>(Vec3<double>(-d));
-    } else {
-      plus.translation += d;
-      minus.translation -= d;
-    }
-    const CaptureTerms<double> p = detail::EvaluateCapture(sd.capture, plus, sd.plane, weight_d);
-    const CaptureTerms<double> m = detail::EvaluateCapture(sd.capture, minus, sd.plane, weight_d);
+  for (int k = 0; k < Cols; ++k) {
+    Transform<double> x_plus = sd.flange_T_sensor, x_minus = sd.flange_T_sensor;
+    Plane<double> p_plus = sd.plane, p_minus = sd.plane;
+    perturb(k, 1e-6, &x_plus, &p_plus);
+    perturb(k, -1e-6, &x_minus, &p_minus);
+    const CaptureTerms<double> p = detail::EvaluateCapture(sd.capture, x_plus, p_plus, weight_d);
+    const CaptureTerms<double> m = detail::EvaluateCapture(sd.capture, x_minus, p_minus, weight_d);
     const Vec3<double> fd = (p.r - m.r) / 2e-6;
-    worst = std::max(worst, ColumnError<3>(fd, Cast<S>(Vec3<S>(at.J_r_wrt_hand_eye_right.col(k)))));
+    worst = std::max(worst, ColumnError<3>(fd, Cast<S>(Vec3<S>(block(at).col(k)))));
   }
   return worst;
 }
 
+// The hand eye perturbed on the right (sensor side), as the engine steps it.
+void HandEyeRight(int k, double h, Transform<double>* x, Plane<double>*) {
+  Vec3<double> d = Vec3<double>::Zero();
+  d(k % 3) = h;
+  if (k < 3) {
+    x->rotation = x->rotation * ExpSO3<double>(d);
+  } else {
+    x->translation += d;
+  }
+}
+
+template <typename S>
+double HandEyeRightError(const LineWeight<S>* weight) {
+  return CaptureBlockError<S, 6>(
+      weight, [](const CaptureTerms<S>& t) { return t.J_r_wrt_hand_eye_right; }, HandEyeRight);
+}
+
 template <typename S>
 double PlaneTangentError(const LineWeight<S>* weight) {
-  JacobianScene<S> s;
-  JacobianScene<double> sd;
-  if (!s.ok || !sd.ok) return 1e9;
-  const CaptureTerms<S> at = detail::EvaluateCapture(s.capture, s.flange_T_sensor, s.plane, weight);
-  if (!at.ok) return 1e9;
-  const LineWeight<double> wd = weight != nullptr ? ToDouble(*weight) : LineWeight<double>();
-  const LineWeight<double>* weight_d = weight != nullptr ? &wd : nullptr;
-  const Eigen::Matrix<double, 3, 2> basis = detail::TangentBasis(sd.plane.normal);
-  double worst = 0.0;
-  for (int k = 0; k < 3; ++k) {
-    Plane<double> plus = sd.plane, minus = sd.plane;
-    if (k < 2) {
-      plus.normal = (sd.plane.normal + 1e-6 * basis.col(k)).normalized();
-      minus.normal = (sd.plane.normal - 1e-6 * basis.col(k)).normalized();
-    } else {
-      plus.offset += 1e-6;
-      minus.offset -= 1e-6;
-    }
-    const CaptureTerms<double> p = detail::EvaluateCapture(sd.capture, sd.flange_T_sensor, plus, weight_d);
-    const CaptureTerms<double> m = detail::EvaluateCapture(sd.capture, sd.flange_T_sensor, minus, weight_d);
-    const Vec3<double> fd = (p.r - m.r) / 2e-6;
-    worst = std::max(worst, ColumnError<3>(fd, Cast<S>(Vec3<S>(at.J_r_wrt_plane_tangent.col(k)))));
-  }
-  return worst;
+  return CaptureBlockError<S, 3>(
+      weight, [](const CaptureTerms<S>& t) { return t.J_r_wrt_plane_tangent; },
+      [](int k, double h, Transform<double>*, Plane<double>* p) {
+        if (k < 2) {
+          p->normal = (p->normal + h * detail::TangentBasis(p->normal).col(k)).normalized();
+        } else {
+          p->offset += h;
+        }
+      });
 }
 
 template <typename S>
@@ -213,20 +213,14 @@ PTEST(EngineJacobian, LineWrtPoseLeftFloat) { PEXPECT_LT(PoseLeftError<float>(),
 // The check can fail: a Jacobian of the wrong side (the hand-eye perturbed on
 // the left, flange side) does not pass as the right one.
 PTEST(EngineJacobian, WrongSideIsCaught) {
-  JacobianScene<double> s;
-  PASSERT_TRUE(s.ok);
-  const CaptureTerms<double> at = detail::EvaluateCapture(s.capture, s.flange_T_sensor, s.plane);
-  double worst = 0.0;
-  for (int k = 0; k < 3; ++k) {
-    Transform<double> plus = s.flange_T_sensor, minus = s.flange_T_sensor;
-    Vec3<double> d = Vec3<double>::Zero();
-    d(k) = 1e-6;
-    plus.rotation = ExpSO3<double>(d) * s.flange_T_sensor.rotation;
-    minus.rotation = ExpSO3<double>(Vec3<double>(-d)) * s.flange_T_sensor.rotation;
-    const Vec3<double> fd = (detail::EvaluateCapture(s.capture, plus, s.plane).r -
-                             detail::EvaluateCapture(s.capture, minus, s.plane).r) / 2e-6;
-    worst = std::max(worst, ColumnError<3>(fd, at.J_r_wrt_hand_eye_right.col(k)));
-  }
+  const double worst = CaptureBlockError<double, 6>(
+      nullptr, [](const CaptureTerms<double>& t) { return t.J_r_wrt_hand_eye_right; },
+      [](int k, double h, Transform<double>* x, Plane<double>* p) {
+        if (k >= 3) return HandEyeRight(k, h, x, p);
+        Vec3<double> d = Vec3<double>::Zero();
+        d(k) = h;
+        x->rotation = ExpSO3<double>(d) * x->rotation;  // the left (flange) side
+      });
   PEXPECT_GT(worst, 1e-2);
 }
 

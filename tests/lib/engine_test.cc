@@ -36,15 +36,15 @@ Status Feed(const Scene& scene, const SensorNoise& noise, std::size_t profiles, 
   return sim::FeedScene<S>(scene, noise, profiles, rng, Span<ProfilePoint<S>>(Buffer<S>(), noise.points), engine);
 }
 
-// Feeds one 200-point profile a capture and solves; the feed must succeed,
-// so the status is the engine's verdict on the motion.
-Status FeedAndSolve(const Scene& scene, std::uint64_t seed) {
+// Feeds one 200-point profile a capture and solves (into *out when given);
+// the feed must succeed, so the status is the engine's verdict on the motion.
+Status FeedAndSolve(const Scene& scene, std::uint64_t seed, Calibration<double>* out = nullptr) {
   SensorNoise noise;
   noise.points = 200;
   const Status fed = Feed<double>(scene, noise, 1, seed, &g_engine_d);
   if (fed != Status::kOk) return fed;
   Calibration<double> cal;
-  return g_engine_d.Solve(&cal);
+  return g_engine_d.Solve(out != nullptr ? out : &cal);
 }
 
 template <typename S>
@@ -232,7 +232,11 @@ PTEST(Engine, NoWristRotationIsDegenerateRotations) {
   const Mat3<double> common = g_scene.captures[0].base_T_flange.rotation;
   Filter(&g_scene, [](std::size_t j) { return j % 11 < 6; });
   for (std::size_t j = 0; j < g_scene.capture_count; ++j) g_scene.captures[j].base_T_flange.rotation = common;
-  PEXPECT_EQ(FeedAndSolve(g_scene, 16), Status::kDegenerateRotations);
+  Calibration<double> cal;
+  PEXPECT_EQ(FeedAndSolve(g_scene, 16, &cal), Status::kDegenerateRotations);
+  // The undetermined translation direction is a unit vector (the tool's
+  // advice is derived from it).
+  PEXPECT_NEAR(cal.undetermined_axis.norm(), 1.0, 1e-6);
 }
 
 PTEST(Engine, TooFewAndCapacity) {
@@ -385,22 +389,6 @@ PTEST(EngineHonest, CapacityRefusalRegistersNoStation) {
   const std::size_t stations = g_engine_d.station_count();
   PEXPECT_EQ(g_engine_d.AddCapture(1234, first.base_T_flange(), fit), Status::kCapacityExceeded);
   PEXPECT_EQ(g_engine_d.station_count(), stations);
-}
-
-PTEST(EngineHonest, DegenerateStatusesNameTheMissingDirection) {
-  // No wrist rotation: the undetermined translation direction is a unit
-  // vector (the advice is derived from it).
-  sim::Rng rng(6);
-  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 3, &g_scene) == Status::kOk);
-  const Mat3<double> common = g_scene.captures[0].base_T_flange.rotation;
-  Filter(&g_scene, [](std::size_t j) { return j % 11 < 6; });
-  for (std::size_t j = 0; j < g_scene.capture_count; ++j) g_scene.captures[j].base_T_flange.rotation = common;
-  SensorNoise noise;
-  noise.points = 200;
-  PASSERT_TRUE(Feed<double>(g_scene, noise, 1, 16, &g_engine_d) == Status::kOk);
-  Calibration<double> cal;
-  PEXPECT_EQ(g_engine_d.Solve(&cal), Status::kDegenerateRotations);
-  PEXPECT_NEAR(cal.undetermined_axis.norm(), 1.0, 1e-6);
 }
 
 // Some captures of a one-plate session see a surface 30 mm behind the plate:
