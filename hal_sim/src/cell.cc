@@ -58,6 +58,21 @@ bool SolveIk(const Transform<double>& target, double q[6]) {
 
 }  // namespace
 
+Status SimArmInverse(const Transform<double>& base_T_flange, double q[6]) {
+  if (SolveIk(base_T_flange, q)) return Status::kOk;
+  const double base_turn = std::atan2(base_T_flange.translation.y(), base_T_flange.translation.x());
+  for (int start = 0; start < 48; ++start) {
+    const double shoulder[3] = {-0.6, -1.2, -1.9};
+    const double elbow[2] = {1.4, -1.4};
+    const double wrist[4] = {-1.6, 0.0, 1.6, 3.1};
+    const double q0[6] = {base_turn + 3.14159265358979323846, shoulder[start % 3], elbow[(start / 3) % 2],
+                          wrist[(start / 6) % 4], (start / 24) % 2 == 0 ? -1.5708 : 1.5708, 0.0};
+    for (int k = 0; k < 6; ++k) q[k] = q0[k];
+    if (SolveIk(base_T_flange, q)) return Status::kOk;
+  }
+  return Status::kBadInput;
+}
+
 Span<const DhJoint<double>> SimArmDh() { return Span<const DhJoint<double>>(kArm); }
 
 SimCell::SimCell(const Scene& scene, const CellConfig& config, std::uint64_t seed)
@@ -161,18 +176,7 @@ Status SimCell::JointsOf(std::size_t j, double q[6]) {
   const Transform<double> target = ReportedPose(j);
   double solved[6];
   for (int k = 0; k < 6; ++k) solved[k] = ik_q_[k];
-  bool found = SolveIk(target, solved);
-  const double base_turn = std::atan2(target.translation.y(), target.translation.x());
-  for (int start = 0; start < 48 && !found; ++start) {
-    const double shoulder[3] = {-0.6, -1.2, -1.9};
-    const double elbow[2] = {1.4, -1.4};
-    const double wrist[4] = {-1.6, 0.0, 1.6, 3.1};
-    const double q0[6] = {base_turn + 3.14159265358979323846, shoulder[start % 3], elbow[(start / 3) % 2],
-                          wrist[(start / 6) % 4], (start / 24) % 2 == 0 ? -1.5708 : 1.5708, 0.0};
-    for (int k = 0; k < 6; ++k) solved[k] = q0[k];
-    found = SolveIk(target, solved);
-  }
-  if (!found) return Status::kBadInput;
+  if (SimArmInverse(target, solved) != Status::kOk) return Status::kBadInput;
   for (int k = 0; k < 6; ++k) {
     ik_prev_q_[k] = ik_q_[k];
     ik_q_[k] = solved[k];

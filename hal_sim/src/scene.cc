@@ -1,6 +1,8 @@
 // Capture protocols with known truth for the engine tests and the demo.
 #include "planecal_sim/scene.h"
 
+#include "planecal_sim/cell.h"
+
 #include <cmath>
 
 namespace planecal::sim {
@@ -195,6 +197,15 @@ Status FeedScene(const Scene& scene, const SensorNoise& noise, std::size_t profi
       if (fit != Status::kOk) return fit;
     }
     Transform<double> reported = scene.captures[j].base_T_flange;
+    if (noise.joint_sigma_rad > 0.0) {
+      double q[6] = {};
+      const Status reached = SimArmInverse(reported, q);
+      if (reached != Status::kOk) return reached;
+      for (int i = 0; i < 6; ++i) q[i] += noise.joint_sigma_rad * rng.Gaussian();
+      const Result<Transform<double>> moved = ForwardKinematics<double>(SimArmDh(), Span<const double>(q, 6));
+      if (!moved.ok()) return moved.status();
+      reported = moved.value();
+    }
     if (noise.pose_sigma_mm > 0.0 || noise.pose_sigma_rad > 0.0) {
       Vec3<double> dt, dr;
       for (int i = 0; i < 3; ++i) dt(i) = noise.pose_sigma_mm * rng.Gaussian();

@@ -34,6 +34,7 @@ Eigen::Vector2d LineB(const Transform<double>& pose, const Transform<double>& he
 
 struct Noise {
   double sigma_z, sigma_x, pose_mm, pose_rad;
+  double joint_rad = 0.0;  // robot error in joint space (not in the bound: see JointSpace below)
 };
 
 // The bound on [hand-eye rotation about the flange axes (rad), translation
@@ -152,6 +153,7 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
     sn.sigma_x = noise.sigma_x;
     sn.pose_sigma_mm = noise.pose_mm;
     sn.pose_sigma_rad = noise.pose_rad;
+    sn.joint_sigma_rad = noise.joint_rad;
     sim::Rng rng(7000 + static_cast<std::uint64_t>(seed));
     EXPECT_EQ(sim::FeedScene<double>(g_scene, sn, kProfiles, rng, Span<ProfilePoint<double>>(g_buf, kPoints), &g_engine),
               Status::kOk);
@@ -182,10 +184,16 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
 Status SeedProtocol(sim::Rng& rng, sim::Scene* scene) { return sim::MakeSeedProtocolScene(rng, 7, scene); }
 Status FixedPlate(sim::Rng& rng, sim::Scene* scene) { return sim::MakeFixedPlateScene(rng, 8, scene); }
 
-void ExpectHonestSigma(const Tally& t) {
+// error/sigma RMS per axis within [1 - band, 1 + band]. 0.15 catches a
+// sigma 15 % off wherever the measured ratios sit within about 0.1 of 1
+// (the seeds are fixed, so the figures are repeatable); 0.5 where the
+// engine is known to be further off (docs/method.md lists those rows).
+constexpr double kTightBand = 0.15;
+constexpr double kWideBand = 0.5;
+void ExpectHonestSigma(const Tally& t, double band = kTightBand) {
   for (int i = 0; i < 6; ++i) {
-    EXPECT_GT(t.Z(i), 0.7) << "axis " << i;
-    EXPECT_LT(t.Z(i), 1.5) << "axis " << i;
+    EXPECT_GT(t.Z(i), 1.0 - band) << "axis " << i;
+    EXPECT_LT(t.Z(i), 1.0 + band) << "axis " << i;
   }
 }
 
@@ -219,7 +227,8 @@ namespace {
 // Robot pose noise 0.02 mm / 0.002 degrees per axis and capture.
 const Noise kPoseNoise{0.02, 0.005, 0.02, 0.002 / kRadToDeg};
 
-void ExpectPoseWeightingReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), const char* label) {
+void ExpectPoseWeightingReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), const char* label,
+                                        double weighted_band) {
   EngineConfig<double> ignore;
   ignore.pose_noise = PoseNoise::kIgnore;
   ignore.consistency_sigmas = 0.0;  // point noise alone cannot explain the pose noise: no test
@@ -235,19 +244,45 @@ void ExpectPoseWeightingReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), 
   EXPECT_NEAR(weighted.RatioT(), 1.0, 0.25);
   EXPECT_LT(weighted.err_rot, points.err_rot);
   EXPECT_LT(weighted.err_t, points.err_t);
-  ExpectHonestSigma(weighted);
-  ExpectHonestSigma(points);  // the sandwich keeps point weighting honest too, if not efficient
+  ExpectHonestSigma(weighted, weighted_band);
+  // The sandwich keeps point weighting honest too, if not efficient (within
+  // the wide band: measured 0.83-1.08).
+  ExpectHonestSigma(points, kWideBand);
   EXPECT_NEAR(weighted.pose_t / weighted.seeds, 0.02, 0.006);
   EXPECT_NEAR(kRadToDeg * weighted.pose_r / weighted.seeds, 0.002, 0.0006);
 }
 
 TEST(EngineCrlb, SeedProtocolPoseNoiseWeightedReachesTheBound) {
   PLANECAL_SKIP_IN_DEBUG();
-  ExpectPoseWeightingReachesTheBound(SeedProtocol, "seed protocol");
+  ExpectPoseWeightingReachesTheBound(SeedProtocol, "seed protocol", kTightBand);
 }
 TEST(EngineCrlb, FixedPlatePoseNoiseWeightedReachesTheBound) {
   PLANECAL_SKIP_IN_DEBUG();
-  ExpectPoseWeightingReachesTheBound(FixedPlate, "fixed plate");
+  // Measured 0.97-1.16 (translation z): outside the tight band.
+  ExpectPoseWeightingReachesTheBound(FixedPlate, "fixed plate", kWideBand);
+}
+
+}  // namespace
+}  // namespace planecal
+
+namespace planecal {
+namespace {
+
+// Robot error drawn in joint space (0.0015 degrees per joint of the 6-axis
+// arm, about 0.02 mm at the flange): pose errors correlated across axes and
+// varying with the arm's configuration, which the engine's model (isotropic
+// translation and rotation noise, two levels) does not describe. The
+// reported sigma must stay honest anyway. The bound printed is the point
+// noise's alone (the joint noise is not in it), so only honesty is tested.
+TEST(EngineCrlb, SeedProtocolJointSpaceNoiseSigmaIsHonest) {
+  PLANECAL_SKIP_IN_DEBUG();
+  Noise joint{0.02, 0.005, 0.0, 0.0};
+  joint.joint_rad = 0.0015 / kRadToDeg;
+  const Tally t = RunMonteCarlo(SeedProtocol, joint);
+  t.Print("seed protocol, joint-space noise 0.0015 deg, estimated pose weighting");
+  std::printf("seed protocol, joint-space noise: estimated pose noise %.4f mm / %.5f deg\n", t.pose_t / t.seeds,
+              kRadToDeg * t.pose_r / t.seeds);
+  ExpectHonestSigma(t);
 }
 
 }  // namespace

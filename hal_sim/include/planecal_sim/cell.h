@@ -37,6 +37,11 @@ struct CellConfig {
 // The simulated arm for joint feeds (a UR10-like table, standard DH).
 Span<const DhJoint<double>> SimArmDh();
 
+// Joint angles q of SimArmDh() that reach base_T_flange: from q as given,
+// then from a fixed set of arm configurations. Returns kBadInput when none
+// converges (the pose is out of reach).
+Status SimArmInverse(const Transform<double>& base_T_flange, double q[6]);
+
 struct ProfileInfo {
   std::int64_t t_us = 0;
   std::size_t capture = 0;  // index into the scene

@@ -37,6 +37,11 @@ struct SensorNoise {
   // is the truth perturbed in the base frame); 0: poses are exact.
   double pose_sigma_mm = 0.0;
   double pose_sigma_rad = 0.0;
+  // The robot's error in joint space instead (not the engine's noise model:
+  // correlated, pose-dependent Cartesian errors): the reported pose is the
+  // forward kinematics of SimArmDh() at the truth's joint angles, each
+  // perturbed by this one-sigma (rad) once a capture. 0: none.
+  double joint_sigma_rad = 0.0;
 };
 
 // The seed paper's hand-eye result (section 4, r22 sign corrected, made
