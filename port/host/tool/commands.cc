@@ -16,8 +16,6 @@ namespace {
 
 using json = nlohmann::ordered_json;  // fields in the contract's order
 
-constexpr double kRadToDeg = 57.29577951308232;
-
 // Text for the user: invalid UTF-8 (a hostile file's bytes quoted in a
 // message) is replaced, so the writer never throws.
 std::string Dump(const json& j, int indent) { return j.dump(indent, ' ', false, json::error_handler_t::replace); }

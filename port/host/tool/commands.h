@@ -10,6 +10,8 @@
 
 namespace planecal::tool {
 
+inline constexpr double kRadToDeg = 57.29577951308232;
+
 inline constexpr int kExitOk = 0;
 inline constexpr int kExitBadInput = 2;
 inline constexpr int kExitUndetermined = 3;

@@ -20,8 +20,6 @@
 namespace planecal::tool {
 namespace {
 
-constexpr double kRadToDeg = 57.29577951308232;
-
 int Simulate(const std::string& scenario, std::uint64_t seed, const std::string& out_path) {
   auto scene = std::make_unique<sim::Scene>();
   sim::CellConfig config;
