@@ -254,9 +254,7 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // The iterations' terms are dead from here: `normal` and `steps` must not be used below.
   RefineCovariance& covariance = *work.template Begin<RefineCovariance>();
   NormalEquations<double>& normal_d = covariance.normal;
-  NormalEquations<double>& model_d = covariance.model;
   normal_d.Clear(station_count_);
-  model_d.Clear(station_count_);
   double chi2 = 0.0;
   double point_cost = 0.0;
   double points = 0.0;
@@ -266,7 +264,6 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
     if (!t.ok) continue;
     const double w = static_cast<double>(weights[j]);
     normal_d.Add(t, c.station(), w);
-    model_d.Add(t, c.station(), w * w);
     const double r2 = static_cast<double>(t.r.squaredNorm());
     // Each capture's misfit in units of its noise, for the consistency test.
     double misfit = 0.0;
@@ -286,17 +283,6 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   Vec6<double> g_red;
   Mat3<double>* hss_inv = covariance.hss_inv;
   normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv);
-  // The weighted-squares sandwich with the model's meat, H_w^-1 M H_w^-1,
-  // M = sum w^2 J^T J (reduced with the same plate blocks): the covariance
-  // the noise model predicts for these weights (H^-1 when every weight is 1).
-  Mat6<double>& m_red = covariance.m_red;
-  m_red = model_d.h_cc;
-  for (std::size_t s = 0; s < station_count_; ++s) {
-    const Mat63<double> k = normal_d.stations[s].h_cs * hss_inv[s];
-    m_red.noalias() -= k * model_d.stations[s].h_cs.transpose();
-    m_red.noalias() -= model_d.stations[s].h_cs * k.transpose();
-    m_red.noalias() += k * (model_d.stations[s].h_ss * k.transpose());
-  }
   // Not positive definite (an undetermined direction): NaN, caught below.
   Mat6<double>& h_inv = covariance.h_inv;
   h_inv = SolveSpd(h_red, Mat6<double>::Identity().eval());
@@ -305,32 +291,40 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   // below the model.
   const double consistency = dof > S(0) ? chi2 / static_cast<double>(dof) : 1.0;
   const double unit = static_cast<double>(pose_weighted ? S(1) : cost_unit) * std::max(consistency, 1.0);
-  Mat6<double>& cov = covariance.cov;
-  Mat6<double>& product = covariance.product;
-  // Point weighting ignores the pose error that all points of a capture
-  // share, so its model understates the scatter between captures: there the
-  // cluster-robust sandwich (one cluster a capture, CR1 small-sample factor)
-  // is the estimate, where it has the captures to stand on (more than twice
-  // as many as parameters); the model, scaled by the misfit, below that.
+  // The weighted-squares sandwich H_w^-1 M H_w^-1 with the model's meat
+  // M = sum w^2 J~^T J~, J~ = J_c - J_s (H_cs H_ss^-1)^T each capture's
+  // Jacobian with its plate eliminated: the covariance the noise model
+  // predicts for these weights (H^-1 when every weight is 1). Point
+  // weighting ignores the pose error that all points of a capture share,
+  // so its model understates the scatter between captures: there the
+  // cluster-robust sandwich (meat sum g g^T, g = w J~^T r, CR1 small-sample
+  // factor) is the estimate, where it has the captures to stand on (more
+  // than twice as many as parameters); the model, scaled by the misfit,
+  // below that.
   const double clusters = static_cast<double>(count_);
   const double parameters = static_cast<double>(params);
-  double scale = unit;
-  if (!pose_weighted && clusters > 2.0 * parameters) {
-    m_red.setZero();  // now the empirical meat
-    for (std::size_t j = 0; j < count_; ++j) {
-      const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()]);
-      if (!t.ok) continue;
-      const Vec3<double> r = t.r.template cast<double>();
-      const Vec6<double> gj =
-          static_cast<double>(weights[j]) *
-          (t.J_r_wrt_hand_eye_right.template cast<double>().transpose() * r -
-           normal_d.stations[c.station()].h_cs *
-               (hss_inv[c.station()] * (t.J_r_wrt_plane_tangent.template cast<double>().transpose() * r)));
-      m_red.noalias() += gj * gj.transpose();
+  const bool empirical = !pose_weighted && clusters > 2.0 * parameters;
+  Mat6<double>& m_red = covariance.m_red;
+  m_red.setZero();
+  for (std::size_t j = 0; j < count_; ++j) {
+    const Capture<S>& c = captures_[j];
+    const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
+    if (!t.ok) continue;
+    const Eigen::Matrix<double, 3, 6> reduced =
+        t.J_r_wrt_hand_eye_right.template cast<double>() -
+        t.J_r_wrt_plane_tangent.template cast<double>() *
+            (normal_d.stations[c.station()].h_cs * hss_inv[c.station()]).transpose();
+    const double w = static_cast<double>(weights[j]);
+    if (empirical) {
+      const Vec6<double> g = w * (reduced.transpose() * t.r.template cast<double>());
+      m_red.noalias() += g * g.transpose();
+    } else {
+      m_red.noalias() += (w * w) * (reduced.transpose() * reduced);
     }
-    scale = clusters / (clusters - parameters);
   }
+  const double scale = empirical ? clusters / (clusters - parameters) : unit;
+  Mat6<double>& cov = covariance.cov;
+  Mat6<double>& product = covariance.product;
   product.noalias() = m_red * h_inv;
   cov.noalias() = h_inv * product;
   cov *= scale;
@@ -349,9 +343,9 @@ Status Engine<S>::Refine(Calibration<S>* cal) const {
   const Vec3<double> rot_values = SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(0, 0)), &rot_vectors);
   const Vec3<double> trans_values =
       SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(3, 3)), &trans_vectors);
-  covariance.reduced = h_red;
-  const bool eigen_ok = SymmetricEigen(covariance.reduced.data(), 6, static_cast<double*>(nullptr),
-                                       covariance.reduced_values.data());
+  // h_red is not needed after h_inv: diagonalised in place.
+  const bool eigen_ok =
+      SymmetricEigen(h_red.data(), 6, static_cast<double*>(nullptr), covariance.reduced_values.data());
 
   // The worst station and captures by misfit, for kInconsistentData.
   {

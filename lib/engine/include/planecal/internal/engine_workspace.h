@@ -160,16 +160,14 @@ struct RefineSteps {
 // The covariance after them, always in double.
 struct RefineCovariance {
   NormalEquations<double> normal;
-  NormalEquations<double> model;  // the same terms weighted by w^2: the sandwich's model meat
   // The 6x6 products of the covariance, here rather than on the stack (the
   // M4F's budget for Solve in double is 4 KiB).
-  Mat6<double> h_red;
+  Mat6<double> h_red;  // the reduced system, diagonalised in place at the end
   Mat6<double> h_inv;
   Mat6<double> m_red;
   Mat6<double> cov;
   Mat6<double> product;
   Mat3<double> hss_inv[kMaxStations];
-  Mat6<double> reduced;  // the reduced system, diagonalised in place
   Vec6<double> reduced_values;
 };
 
