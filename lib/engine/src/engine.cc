@@ -201,11 +201,11 @@ Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, de
   for (std::size_t j = 0; j < count_; ++j) {
     const Capture<S>& c = captures_[j];
     const Vec3<S>& n = normals[c.station()];
-    const Mat3<S> rj = c.rotation();
+    const Mat3<S> base_R_flange = c.rotation();
     const Line<S> line = c.line();
-    const Vec2<S> a01(n.dot(rj * rot.col(0)), n.dot(rj * rot.col(2)));
+    const Vec2<S> a01(n.dot(base_R_flange * rot.col(0)), n.dot(base_R_flange * rot.col(2)));
     const S lambda_j = a01.dot(line.normal);
-    const Vec3<S> g = rj.transpose() * n;
+    const Vec3<S> g = base_R_flange.transpose() * n;
     const S rhs = lambda_j * line.offset - n.dot(c.translation());
     gg[c.station()] += g * g.transpose();
     g_sum[c.station()] += g;

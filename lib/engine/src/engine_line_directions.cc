@@ -40,12 +40,12 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
       const Capture<S>& c = captures_[j];
       if (c.station() != s) continue;
       const Vec2<double> u = -c.axis().template cast<double>();  // the line normal turned clockwise
-      const Mat3<double> rj = c.rotation().template cast<double>();
+      const Mat3<double> base_R_flange = c.rotation().template cast<double>();
       VecL& phi = lifted.phi;
       for (int i = 0; i < 3; ++i) {
         for (int k = 0; k < 3; ++k) {
-          phi(i * 6 + k * 2) = rj(i, k) * u.x();
-          phi(i * 6 + k * 2 + 1) = rj(i, k) * u.y();
+          phi(i * 6 + k * 2) = base_R_flange(i, k) * u.x();
+          phi(i * 6 + k * 2 + 1) = base_R_flange(i, k) * u.y();
         }
       }
       a.noalias() += phi * phi.transpose();  // no 18x18 temporary on the stack
@@ -147,8 +147,8 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const Vec3<double> u(-static_cast<double>(c.axis().x()), 0.0, -static_cast<double>(c.axis().y()));
-      const Mat3<double> rj = c.rotation().template cast<double>();
-      auto residual = [&](int e) { return normals[e][c.station()].dot(rj * (rots[e] * u)); };
+      const Mat3<double> base_R_flange = c.rotation().template cast<double>();
+      auto residual = [&](int e) { return normals[e][c.station()].dot(base_R_flange * (rots[e] * u)); };
       const double r = residual(0);
       cost += r * r;
       if (jtj == nullptr) continue;

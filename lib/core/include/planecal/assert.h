@@ -5,6 +5,8 @@
 /// defines planecal_assert_failed. It must not return.
 #pragma once
 
+#include "planecal/config.h"
+
 /// The port's assertion handler: reports file, line and the failed
 /// expression and never returns (host: abort; Cortex-M: semihosting exit).
 extern "C" [[noreturn]] void planecal_assert_failed(const char* file, int line, const char* expr);
@@ -13,18 +15,8 @@ extern "C" [[noreturn]] void planecal_assert_failed(const char* file, int line, 
 #define PLANECAL_ASSERT(cond) \
   ((cond) ? static_cast<void>(0) : planecal_assert_failed(__FILE__, __LINE__, #cond))
 
-/// PLANECAL_DEBUG_ASSERT(cond): PLANECAL_ASSERT in builds without NDEBUG
-/// (the host's debug and sanitizer builds), nothing otherwise, so the
-/// preconditions of the small value types (Span's bounds, Result's value)
-/// cost no flash in a release firmware. Define PLANECAL_DEBUG_ASSERTS=1 to
-/// keep them in an NDEBUG build, 0 to drop them from a debug one.
-#ifndef PLANECAL_DEBUG_ASSERTS
-#ifdef NDEBUG
-#define PLANECAL_DEBUG_ASSERTS 0
-#else
-#define PLANECAL_DEBUG_ASSERTS 1
-#endif
-#endif
+// PLANECAL_DEBUG_ASSERT(cond): PLANECAL_ASSERT when PLANECAL_DEBUG_ASSERTS
+// (config.h) is 1, nothing otherwise.
 #if PLANECAL_DEBUG_ASSERTS
 /// PLANECAL_ASSERT(cond) in debug builds, nothing in release builds.
 #define PLANECAL_DEBUG_ASSERT(cond) PLANECAL_ASSERT(cond)

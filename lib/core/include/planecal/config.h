@@ -62,3 +62,16 @@ inline constexpr std::size_t kRobustHypotheses = PLANECAL_ROBUST_HYPOTHESES;  //
 static_assert(kRobustSubsample >= 16 && kRobustSubsample <= 1024, "PLANECAL_ROBUST_SUBSAMPLE must be in [16, 1024]");
 static_assert(kRobustHypotheses >= 4 && kRobustHypotheses <= 1024, "PLANECAL_ROBUST_HYPOTHESES must be in [4, 1024]");
 }  // namespace planecal
+
+// Debug assertions: the preconditions of the small value types (Span's
+// bounds, Result's value) checked by PLANECAL_DEBUG_ASSERT. On in builds
+// without NDEBUG (the host's debug and sanitizer builds), off otherwise, so
+// they cost no flash in a release firmware. Define PLANECAL_DEBUG_ASSERTS=1
+// to keep them in an NDEBUG build, 0 to drop them from a debug one.
+#ifndef PLANECAL_DEBUG_ASSERTS
+#ifdef NDEBUG
+#define PLANECAL_DEBUG_ASSERTS 0  ///< 1: PLANECAL_DEBUG_ASSERT checks (default without NDEBUG)
+#else
+#define PLANECAL_DEBUG_ASSERTS 1  ///< 1: PLANECAL_DEBUG_ASSERT checks (default without NDEBUG)
+#endif
+#endif

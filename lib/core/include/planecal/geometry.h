@@ -90,9 +90,11 @@ Mat3<S> RotX(S angle);
 template <typename S>
 Mat3<S> RotZ(S angle);
 
-/// A unit quaternion from w x y z. Returns kBadInput when a component is not
-/// finite or the norm differs from 1 by more than 1e-3 (the contract's rule);
-/// otherwise the normalised quaternion.
+/// A unit quaternion from w x y z.
+/// @returns
+/// - the normalised quaternion.
+/// - kBadInput: a component is not finite or the norm differs from 1 by more
+///   than 1e-3 (the contract's rule).
 template <typename S>
 Result<Quat<S>> QuaternionFromWxyz(S w, S x, S y, S z);
 
@@ -118,8 +120,11 @@ struct DhJoint {
 template <typename S>
 Transform<S> DhLink(const DhJoint<S>& joint, S q);
 
-/// base_T_flange = A_1 ... A_N for joint angles q. Returns kBadInput when the
-/// table is empty, the counts differ, or an angle or parameter is not finite.
+/// base_T_flange = A_1 ... A_N for joint angles q.
+/// @returns
+/// - the flange pose.
+/// - kBadInput: the table is empty, the counts differ, or an angle or
+///   parameter is not finite.
 template <typename S>
 Result<Transform<S>> ForwardKinematics(Span<const DhJoint<S>> joints, Span<const S> q);
 

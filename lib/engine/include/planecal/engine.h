@@ -25,11 +25,14 @@ template <typename S>
 class Capture {
  public:
   Capture() = default;
-  /// From a pose and the inliers' moments. kBadInput for a non-finite pose
-  /// or a matrix that is no rotation (its quaternion does not give it back
-  /// to 1e-3 in every entry: scaled, sheared, a reflection), the statuses of
-  /// FitLine for the moments, kCapacityExceeded for more than 2^32 - 1
-  /// points.
+  /// From a pose and the inliers' moments.
+  /// @returns
+  /// - the capture.
+  /// - kBadInput: a non-finite pose or a matrix that is no rotation (its
+  ///   quaternion does not give it back to 1e-3 in every entry: scaled,
+  ///   sheared, a reflection).
+  /// - kTooFewPoints, kBadInput: as FitLine, for the moments.
+  /// - kCapacityExceeded: more than 2^32 - 1 points.
   static Result<Capture> Make(const Transform<S>& base_T_flange, const Moments<S>& moments, std::uint8_t station);
 
   Mat3<S> rotation() const { return Quat<S>(q_[0], q_[1], q_[2], q_[3]).toRotationMatrix(); }  ///< flange in base
@@ -194,18 +197,25 @@ class Engine {
   explicit Engine(const EngineConfig<S>& config = EngineConfig<S>()) : config_(config) {}
 
   /// Adds a capture: the pose and the moments of the fit's inliers (their
-  /// own line is the capture's line; fit.line is not read). Returns
-  /// kBadInput for a pose that is not a finite rotation and translation or
-  /// moments without a line (FitLine fails), kCapacityExceeded when
-  /// kMaxCaptures captures or kMaxStations stations are already held or the
-  /// fit has more than 2^32 - 1 inliers.
+  /// own line is the capture's line; fit.line is not read). A failed call
+  /// changes nothing.
+  /// @returns
+  /// - kOk: the capture is held.
+  /// - kBadInput: a pose that is not a finite rotation and translation, or
+  ///   moments without a line (FitLine fails).
+  /// - kCapacityExceeded: kMaxCaptures captures or kMaxStations stations
+  ///   are already held, or the fit has more than 2^32 - 1 inliers.
   Status AddCapture(std::uint32_t station_id, const Transform<S>& base_T_flange, const LineFit<S>& fit);
 
-  /// The closed form alone. Returns kTooFewProfiles for fewer than six
-  /// captures; kDegenerateTranslations when a station has no orientation
-  /// group with three non-coplanar translations; kDegenerateOrientations when
-  /// the plate normals seen from the flange span fewer than three directions;
-  /// kDegenerateRotations when the captures do not fix the translation.
+  /// The closed form alone.
+  /// @returns
+  /// - kOk: out holds the closed-form hand-eye and planes.
+  /// - kTooFewProfiles: fewer than six captures.
+  /// - kDegenerateTranslations: a station has no orientation group with
+  ///   three non-coplanar translations.
+  /// - kDegenerateOrientations: the plate normals seen from the flange span
+  ///   fewer than three directions.
+  /// - kDegenerateRotations: the captures do not fix the translation.
   Status ClosedForm(Calibration<S>* out) const;
 
   /// The initialiser for captures without translation groups: every plate
@@ -213,15 +223,21 @@ class Engine {
   /// the lines' directions alone (plates eliminated) from bounded starts:
   /// the lifted linear solution where one station has 17 distinct
   /// orientations, and the 24 axis-aligned mounts; then the translation and
-  /// offsets as in the closed form. Returns kTooFewProfiles for fewer than
-  /// six captures; kDegenerateOrientations when the directions do not fix
-  /// the rotation (or no start fits them); kDegenerateRotations when the
-  /// captures do not fix the translation.
+  /// offsets as in the closed form.
+  /// @returns
+  /// - kOk: out holds the initial hand-eye and planes.
+  /// - kTooFewProfiles: fewer than six captures.
+  /// - kDegenerateOrientations: the directions do not fix the rotation (or
+  ///   no start fits them).
+  /// - kDegenerateRotations: the captures do not fix the translation.
   Status LineDirections(Calibration<S>* out) const;
 
   /// ClosedForm where the data have its structure; when it fails for want of
   /// translation groups (kDegenerateTranslations, kDegenerateOrientations),
-  /// LineDirections. Returns ClosedForm's status when both fail.
+  /// LineDirections.
+  /// @returns
+  /// - kOk: out holds the initial hand-eye and planes.
+  /// - ClosedForm's status when both fail.
   Status Initialise(Calibration<S>* out) const;
 
   /// Leaves out the stations with fewer than min_station_captures captures

@@ -31,10 +31,13 @@ struct ProfileFrame {
 template <typename S>
 class LaserHead {
  public:
-  /// Reads the next profile into points (invalid points as NaN). Returns
-  /// kOk with *frame filled; kUnavailable when no profile is ready;
-  /// kCapacityExceeded when the profile has more points than the span (it is
-  /// dropped, nothing is written past the span); kDeviceError.
+  /// Reads the next profile into points (invalid points as NaN).
+  /// @returns
+  /// - kOk: *frame filled.
+  /// - kUnavailable: no profile is ready.
+  /// - kCapacityExceeded: the profile has more points than the span (it is
+  ///   dropped, nothing is written past the span).
+  /// - kDeviceError: the device failed.
   [[nodiscard]] Status ReadProfile(Span<ProfilePoint<S>> points, ProfileFrame* frame) {
     return DoReadProfile(points, frame);
   }
@@ -68,8 +71,11 @@ struct PoseSample {
 template <typename S>
 class PoseFeed {
  public:
-  /// Reads the next sample. Returns kOk; kUnavailable when none is ready;
-  /// kDeviceError.
+  /// Reads the next sample.
+  /// @returns
+  /// - kOk: *sample filled.
+  /// - kUnavailable: none is ready.
+  /// - kDeviceError: the device failed.
   [[nodiscard]] Status ReadSample(PoseSample<S>* sample) { return DoReadSample(sample); }
 
  protected:
@@ -85,8 +91,10 @@ class PoseFeed {
 /// The time base shared by the laser head and the pose feed.
 class Clock {
  public:
-  /// Microseconds on the clock that stamps profiles and poses. Returns kOk;
-  /// kDeviceError.
+  /// Microseconds on the clock that stamps profiles and poses.
+  /// @returns
+  /// - kOk: *t_us set.
+  /// - kDeviceError: the clock failed.
   [[nodiscard]] Status Now(std::int64_t* t_us) { return DoNow(t_us); }
 
  protected:
@@ -105,14 +113,23 @@ class NvStore {
  public:
   std::size_t size() const { return DoSize(); }                ///< bytes in the region
   std::size_t sector_size() const { return DoSectorSize(); }  ///< bytes an Erase clears
-  /// Reads out.size() bytes at offset. Returns kOk; kBadInput when the range
-  /// leaves the region; kDeviceError.
+  /// Reads out.size() bytes at offset.
+  /// @returns
+  /// - kOk: out filled.
+  /// - kBadInput: the range leaves the region.
+  /// - kDeviceError: the device failed.
   [[nodiscard]] Status Read(std::size_t offset, Span<std::uint8_t> out) { return DoRead(offset, out); }
-  /// Erases the sector that starts at offset. Returns kOk; kBadInput for an
-  /// offset that is not a sector start inside the region; kDeviceError.
+  /// Erases the sector that starts at offset.
+  /// @returns
+  /// - kOk: the sector reads 0xFF.
+  /// - kBadInput: an offset that is not a sector start inside the region.
+  /// - kDeviceError: the device failed.
   [[nodiscard]] Status Erase(std::size_t offset) { return DoErase(offset); }
-  /// Programs data at offset (bits can only go from 1 to 0). Returns kOk;
-  /// kBadInput when the range leaves the region; kDeviceError.
+  /// Programs data at offset (bits can only go from 1 to 0).
+  /// @returns
+  /// - kOk: programmed.
+  /// - kBadInput: the range leaves the region.
+  /// - kDeviceError: the device failed.
   [[nodiscard]] Status Program(std::size_t offset, Span<const std::uint8_t> data) { return DoProgram(offset, data); }
 
  protected:

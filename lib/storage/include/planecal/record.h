@@ -69,17 +69,22 @@ Transform<S> RecordTransform(const CalibrationRecord& record);
 /// CRC-32 of data, continuing from crc (0 to start).
 std::uint32_t Crc32(Span<const std::uint8_t> data, std::uint32_t crc = 0);
 
-/// Writes the record's kRecordBytes into out. Returns kOk; kBadInput when out
-/// is shorter than kRecordBytes, a value is not finite, a sigma or the RMS is
-/// negative, the quaternion is off unit norm by more than 1e-6, the scalar is
-/// neither float nor double, or stations exceed captures.
+/// Writes the record's kRecordBytes into out.
+/// @returns
+/// - kOk: out starts with the encoded record.
+/// - kBadInput: out is shorter than kRecordBytes, a value is not finite, a
+///   sigma or the RMS is negative, the quaternion is off unit norm by more
+///   than 1e-6, the scalar is neither float nor double, or stations exceed
+///   captures.
 Status EncodeRecord(const CalibrationRecord& record, Span<std::uint8_t> out);
 
-/// Reads a record from the first kRecordBytes of in. Returns the record;
-/// kNotFound when those bytes are all 0xFF (an erased slot); kBadInput for
-/// anything else that is not a valid format-1 record (too short, wrong magic,
-/// version or length, CRC mismatch, nonzero reserved bytes, or a value
-/// EncodeRecord would refuse).
+/// Reads a record from the first kRecordBytes of in.
+/// @returns
+/// - the record.
+/// - kNotFound: those bytes are all 0xFF (an erased slot).
+/// - kBadInput: anything else that is not a valid format-1 record (too
+///   short, wrong magic, version or length, CRC mismatch, nonzero reserved
+///   bytes, or a value EncodeRecord would refuse).
 Result<CalibrationRecord> DecodeRecord(Span<const std::uint8_t> in);
 
 /// Two record slots at the start of an NvStore: slot A at offset 0, slot B
@@ -94,16 +99,23 @@ class RecordStore {
   /// Bytes of one slot (whole sectors); 0 when the store cannot hold two.
   std::size_t slot_bytes() const;
 
-  /// The newest valid record. Returns kNotFound when neither slot holds one;
-  /// kBadInput when the store is too small for two slots; kDeviceError.
+  /// The newest valid record.
+  /// @returns
+  /// - the record.
+  /// - kNotFound: neither slot holds one.
+  /// - kBadInput: the store is too small for two slots.
+  /// - kDeviceError: a read failed.
   Result<CalibrationRecord> Load();
 
   /// Writes record with sequence = (newest valid sequence) + 1 (1 when there
   /// is none) into the other slot, reads it back and compares; on success
-  /// record->sequence holds the new number. Returns kOk; kBadInput for a
-  /// record EncodeRecord refuses or a store too small for two slots;
-  /// kDeviceError when an erase or program fails or the read-back differs
-  /// (the previous record is still the one Load returns).
+  /// record->sequence holds the new number.
+  /// @returns
+  /// - kOk: saved and read back.
+  /// - kBadInput: a record EncodeRecord refuses, or a store too small for
+  ///   two slots.
+  /// - kDeviceError: an erase or program failed or the read-back differs
+  ///   (the previous record is still the one Load returns).
   Status Save(CalibrationRecord* record);
 
  private:
