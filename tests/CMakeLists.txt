@@ -5,6 +5,7 @@ set(PLANECAL_FREESTANDING_TESTS
   lib/status_test.cc
   lib/geometry_test.cc
   lib/line_fit_test.cc
+  lib/line_fit_adversarial_test.cc
   lib/engine_test.cc
   lib/session_test.cc
   lib/cell_session_test.cc

@@ -190,12 +190,16 @@ Status FeedScene(const Scene& scene, const SensorNoise& noise, std::size_t profi
   engine->Reset();
   for (std::size_t j = 0; j < scene.capture_count; ++j) {
     CaptureLine<S> line;
+    Status fit = Status::kOk;
     for (std::size_t p = 0; p < profiles; ++p) {
       const Status sim = SimulateProfile<S>(scene, scene.captures[j], noise, rng, buffer);
       if (sim != Status::kOk) return sim;
-      const Status fit = line.AddProfile(buffer);
-      if (fit != Status::kOk) return fit;
+      // A profile the fit refuses (a rare false kAmbiguous on clean data)
+      // is left out, as a session leaves it out.
+      const Status added = line.AddProfile(buffer);
+      if (added != Status::kOk) fit = added;
     }
+    if (!line.has_line()) return fit;
     Transform<double> reported = scene.captures[j].base_T_flange;
     if (noise.joint_sigma_rad > 0.0) {
       double q[6] = {};

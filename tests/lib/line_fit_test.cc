@@ -160,7 +160,22 @@ void CheckRobustAccuracy(double background, double spikes, double dropouts, std:
 PTEST(LineFit, RobustNoOutliers) { CheckRobustAccuracy(0.0, 0.0, 0.0); }
 PTEST(LineFit, RobustBackground20Spikes1) { CheckRobustAccuracy(0.20, 0.01, 0.02); }
 PTEST(LineFit, RobustBackground30Spikes5) { CheckRobustAccuracy(0.30, 0.05, 0.05); }
-PTEST(LineFit, RobustBackground40Spikes5) { CheckRobustAccuracy(0.40, 0.05, 0.0); }
+// A background that holds 40 % of the points against the plate's 55 %: two
+// competing surfaces, and the fit says so instead of choosing one.
+PTEST(LineFit, RobustBackground40IsAmbiguous) {
+  ProfileSpec spec;
+  spec.slope = 0.25;
+  spec.sigma_z = 0.02;
+  spec.background_fraction = 0.40;
+  spec.background_offset = 25.0;
+  spec.spike_fraction = 0.05;
+  for (int seed = 0; seed < kSeeds; ++seed) {
+    Rng rng(1000 + static_cast<std::uint64_t>(seed));
+    Span<ProfilePoint<double>> pts(g_points_d, 800);
+    sim::GenerateProfile(spec, rng, pts);
+    PEXPECT_EQ(FitLineRobust<double>(pts).status(), Status::kAmbiguous);
+  }
+}
 // Fewer points than the subsample has slots (100 of 128): 65 plate points,
 // whose sigma alone spreads by 9 % (one plate point lost is 1.5 %).
 PTEST(LineFit, RobustShortProfile) { CheckRobustAccuracy(0.30, 0.05, 0.0, 100, 0.0, 0.95, 0.35); }

@@ -71,8 +71,10 @@ Status SimulateProfile(const Scene& scene, const SceneCapture& capture, const Se
 
 // Runs every capture of the scene through the line fitter into the engine
 // (after engine->Reset()): `profiles` noisy profiles a capture, each
-// buffer.size() points, poses as the truth. Returns the first failing status
-// of the simulation, the fitter or the engine.
+// buffer.size() points, poses as the truth. A profile the fitter refuses is
+// left out of its capture. Returns the first failing status of the
+// simulation or the engine, or the fitter's last status for a capture where
+// no profile gave a line.
 template <typename S>
 Status FeedScene(const Scene& scene, const SensorNoise& noise, std::size_t profiles, Rng& rng,
                  Span<ProfilePoint<S>> buffer, Engine<S>* engine);

@@ -20,6 +20,7 @@ const char* StatusName(Status status) {
     case Status::kNotFound: return "not_found";
     case Status::kWeakGeometry: return "weak_geometry";
     case Status::kInconsistentData: return "inconsistent_data";
+    case Status::kAmbiguous: return "ambiguous";
   }
   return "unknown";
 }

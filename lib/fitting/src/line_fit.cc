@@ -392,9 +392,12 @@ PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(float* sub_x, float* sub_z, std
 }
 
 // Calls visit(index) for one valid point in each of `slots` even slots of
-// n points, the one nearest the slot's middle, slot by slot. The slot
-// bounds floor(j n / slots) advance by exact integer steps: no division
-// per slot.
+// n points, slot by slot: the first valid one from a start that moves
+// through the slot by the golden-ratio (Weyl) sequence frac(j / phi), so
+// the positions, unlike a fixed stride, cannot alias with a pattern that
+// repeats every p points (a spike on every 25th point of 3,200 would
+// otherwise fill the subsample). The slot bounds floor(j n / slots) advance
+// by exact integer steps: no division per slot.
 template <typename S, typename Visit>
 void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t slots, Visit visit) {
   if (slots == 0) return;
@@ -402,6 +405,7 @@ void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t 
   const std::size_t rem = n % slots;
   std::size_t begin = 0;
   std::size_t frac = 0;  // (j n) mod slots
+  std::uint32_t weyl = 0x80000000u;  // frac(1/2 + j / phi) in 32-bit fixed point
   for (std::size_t j = 0; j < slots; ++j) {
     std::size_t end = begin + step;
     frac += rem;
@@ -410,9 +414,11 @@ void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t 
       frac -= slots;
     }
     const std::size_t width = end - begin;
-    const std::size_t mid = begin + width / 2;
+    const std::size_t start =
+        begin + static_cast<std::size_t>((static_cast<std::uint64_t>(weyl) * width) >> 32);  // < end
+    weyl += 0x9E3779B9u;  // 2^32 / phi
     for (std::size_t k = 0; k < width; ++k) {
-      const std::size_t idx = mid + k < end ? mid + k : mid + k - width;
+      const std::size_t idx = start + k < end ? start + k : start + k - width;
       if (IsFinitePoint(points[idx].x, points[idx].z)) {
         visit(idx);
         break;
@@ -423,6 +429,10 @@ void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t 
 }
 
 constexpr double kMinNormalZ = 0.1;  // |normal.z| below this: line along the range axis
+
+// Fewest subsample points off the first line that can make a competing
+// surface.
+constexpr std::uint32_t kMinCompetitorPoints = 8;
 
 }  // namespace
 
@@ -545,6 +555,52 @@ PointCounts GateIntoMoments(Span<const ProfilePoint<S>> points, const Line<S>& l
   return counts;
 }
 
+namespace {
+
+// True when the lines of a profile's two halves disagree where they meet:
+// in position or in angle by more than max_break_sigmas of the difference's
+// own standard deviation (from the noise sigma and each half's spread), and
+// in position by more than break_floor_sigmas of the noise (or, for the
+// angle, that much across the shorter half). A step beside the plate or a
+// kink shows here, even when it lies inside the band; a straight line
+// passes with probability 1 - 1e-6 at 5 sigmas.
+template <typename S>
+bool HalvesBreak(const Moments<S>& a, const Moments<S>& b, S sigma, const RobustFitConfig<S>& config) {
+  const std::size_t min_points = config.min_inliers > 3 ? config.min_inliers : 3;
+  if (a.count() < min_points || b.count() < min_points || !(sigma > S(0))) return false;
+  const Result<LineEstimate<S>> la = FitLine(a);
+  const Result<LineEstimate<S>> lb = FitLine(b);
+  if (!la.ok() || !lb.ok()) return false;
+  // The meeting point: halfway between the halves' centroids.
+  const Vec2<S> junction = (a.mean() + b.mean()) / S(2);
+  const S da = la->line.Distance(junction.x(), junction.y());
+  const S db = lb->line.Distance(junction.x(), junction.y());
+  // The spread of each half along its own line (the moments' frame axis is
+  // within a fraction of the band of it) and the junction's lever arm.
+  const S suu_a = a.frame_scatter()(0, 0);
+  const S suu_b = b.frame_scatter()(0, 0);
+  if (!(suu_a > S(0)) || !(suu_b > S(0))) return false;
+  const Vec2<S> axis = a.axis();
+  const S lever_a = axis.dot(junction - a.mean());
+  const S lever_b = axis.dot(junction - b.mean());
+  const S var_offset = sigma * sigma *
+                       (S(1) / static_cast<S>(a.count()) + lever_a * lever_a / suu_a +
+                        S(1) / static_cast<S>(b.count()) + lever_b * lever_b / suu_b);
+  const S offset_gap = std::abs(da - db);
+  const Vec2<S>& na = la->line.normal;
+  const Vec2<S>& nb = lb->line.normal;
+  const S angle_gap = std::abs(na.x() * nb.y() - na.y() * nb.x());
+  const S var_angle = sigma * sigma * (S(1) / suu_a + S(1) / suu_b);
+  const S limit = config.max_break_sigmas;
+  const S floor = config.break_floor_sigmas * sigma;
+  const S shorter = std::sqrt(S(12) * std::min(suu_a / static_cast<S>(a.count()), suu_b / static_cast<S>(b.count())));
+  const bool offset_breaks = offset_gap * offset_gap > limit * limit * var_offset && offset_gap > floor;
+  const bool angle_breaks = angle_gap * angle_gap > limit * limit * var_angle && angle_gap * shorter > floor;
+  return offset_breaks || angle_breaks;
+}
+
+}  // namespace
+
 template <typename S>
 Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const RobustFitConfig<S>& config) {
   // 1. A subsample spread evenly over the profile: one valid point per slot,
@@ -613,22 +669,105 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     band1 = std::min(std::max(k * std::sqrt(sub_fit->residual_variance / truncation), config.min_band),
                      config.max_band);
   }  // otherwise keep the hypothesis; the full pass below decides
-  const Vec2<S> anchor = sub_moments.count() > 0 ? sub_moments.mean() : best_anchor;
+  const Vec2<S> anchor0 = sub_moments.count() > 0 ? sub_moments.mean() : best_anchor;
 
-  // 4. One pass over the whole profile: gate, accumulate, refit.
+  // 4. A competing surface: the subsample points off line1's band, searched
+  // again (in place: the subsample is not needed after this). A line among
+  // them that holds competitor_ratio of line1's points is a second surface
+  // (a floor, a fixture), and this profile alone cannot tell which of the
+  // two is the plate. Random outliers form no such line: few of them lie
+  // within a band of any one line. The verdict waits for the passes below:
+  // a profile where no line holds enough points is kTooFewInliers.
+  bool competing = false;
+  if (config.competitor_ratio < S(1)) {
+    std::uint32_t on = 0;
+    std::uint32_t off = 0;
+    for (std::uint32_t i = 0; i < m; ++i) {
+      if (std::abs(line1.Distance(static_cast<S>(sub_x[i]), static_cast<S>(sub_z[i]))) < band1) {
+        ++on;
+      } else {
+        sub_x[off] = sub_x[i];
+        sub_z[off] = sub_z[i];
+        ++off;
+      }
+    }
+    const S needed_support = std::max(config.competitor_ratio * static_cast<S>(on), S(kMinCompetitorPoints));
+    if (static_cast<S>(off) >= needed_support) {
+      const Hypothesis second = ConsensusSearch(sub_x, sub_z, off);
+      if (second.bucket != kBucketOfInf) {
+        // Its support within twice line1's band: a surface about as smooth.
+        const float band2 = 2.0f * static_cast<float>(band1);
+        std::uint32_t support = 0;
+        for (std::uint32_t i = 0; i < off; ++i) {
+          const float d = second.nx * (sub_x[i] - second.xi) + second.nz * (sub_z[i] - second.zi);
+          support += std::abs(d) < band2 ? 1u : 0u;
+        }
+        competing = static_cast<S>(support) >= needed_support;
+      }
+    }
+  }
+
+  // 5. Passes over the whole profile: gate, accumulate, refit, and the band
+  // again from the refit's noise, until the band changes by less than a
+  // tenth and the line moves by less than a tenth of the band across its
+  // inliers (usually one or two passes; at most max_passes).
   LineFit<S> fit;
-  fit.moments = Moments<S>(Direction(line1));
-  fit.counts = GateIntoMoments(points, line1, anchor, band1, &fit.moments);
-  fit.band = band1;
-  fit.gate = line1;
-  if (fit.counts.valid < 2) return Status::kTooFewPoints;
-  const S needed = std::max(static_cast<S>(config.min_inliers),
-                            config.min_inlier_fraction * static_cast<S>(fit.counts.valid));
-  if (static_cast<S>(fit.counts.inliers) < needed) return Status::kTooFewInliers;
-  const Result<LineEstimate<S>> final_fit = FitLine(fit.moments);
-  if (!final_fit.ok()) return final_fit.status();
-  fit.line = final_fit->line;
-  fit.sigma = std::sqrt(final_fit->residual_variance / truncation);
+  Line<S> gate = line1;
+  S band = band1;
+  Vec2<S> anchor = anchor0;
+  const std::size_t passes = config.max_passes > 0 ? config.max_passes : 1;
+  // The two halves of the profile (in its point order) are gated apart, so
+  // their lines can be compared afterwards.
+  const std::size_t half = n / 2;
+  Moments<S> first_half;
+  Moments<S> second_half;
+  for (std::size_t pass = 0; pass < passes; ++pass) {
+    first_half = Moments<S>(Direction(gate));
+    second_half = first_half;
+    fit.counts = GateIntoMoments(points.first(half), gate, anchor, band, &first_half);
+    fit.counts += GateIntoMoments(points.subspan(half), gate, anchor, band, &second_half);
+    fit.moments = first_half;
+    fit.moments.Merge(second_half);
+    fit.band = band;
+    fit.gate = gate;
+    if (fit.counts.valid < 2) return Status::kTooFewPoints;
+    const S needed = std::max(static_cast<S>(config.min_inliers),
+                              config.min_inlier_fraction * static_cast<S>(fit.counts.valid));
+    if (static_cast<S>(fit.counts.inliers) < needed) return Status::kTooFewInliers;
+    const Result<LineEstimate<S>> estimate = FitLine(fit.moments);
+    if (!estimate.ok()) return estimate.status();
+    fit.line = estimate->line;
+    fit.sigma = std::sqrt(estimate->residual_variance / truncation);
+    const S next_band = std::min(std::max(k * fit.sigma, config.min_band), config.max_band);
+    // How far the refit departs from the gate over the inliers' extent
+    // (their mean plus and minus sqrt(3) standard deviations along the gate,
+    // the moments' frame axis).
+    const Vec2<S> mean = fit.moments.mean();
+    const Vec2<S> along = Direction(fit.line);
+    const S half_extent =
+        std::sqrt(S(3) * fit.moments.frame_scatter()(0, 0) / static_cast<S>(fit.moments.count()));
+    const Vec2<S> end_a = mean + half_extent * along;
+    const Vec2<S> end_b = mean - half_extent * along;
+    const S moved =
+        std::max(std::abs(gate.Distance(end_a.x(), end_a.y())), std::abs(gate.Distance(end_b.x(), end_b.y())));
+    if (std::abs(next_band - band) <= S(0.1) * band && moved <= S(0.1) * band) break;
+    gate = fit.line;
+    band = next_band;
+    anchor = mean;
+  }
+
+  // 6. A competing surface, or a final noise far above the consensus'
+  // robust scale: something besides the plate's noise lies inside the band
+  // (a step of a few sigma).
+  if (competing) return Status::kAmbiguous;
+  const S robust_sigma = std::max(sigma0, config.min_band / k);
+  if (config.max_scale_ratio > S(0) && fit.sigma > config.max_scale_ratio * robust_sigma) return Status::kAmbiguous;
+  // The noise no smaller than the band's floor allows (min_band / k): the
+  // halves of a noise-free line differ by rounding, which is no step.
+  const S break_sigma = std::max(fit.sigma, config.min_band / k);
+  if (config.max_break_sigmas > S(0) && HalvesBreak(first_half, second_half, break_sigma, config)) {
+    return Status::kAmbiguous;
+  }
   return fit;
 }
 

@@ -26,7 +26,8 @@ static_assert(alignof(planecal_session) <= 8, "the documented storage alignment 
 
 static_assert(static_cast<int>(Status::kDegenerateRotations) == PLANECAL_DEGENERATE_ROTATIONS &&
                   static_cast<int>(Status::kCapacityExceeded) == PLANECAL_CAPACITY_EXCEEDED &&
-                  static_cast<int>(Status::kNotFound) == PLANECAL_NOT_FOUND,
+                  static_cast<int>(Status::kNotFound) == PLANECAL_NOT_FOUND &&
+                  static_cast<int>(Status::kAmbiguous) == PLANECAL_AMBIGUOUS,
               "the C status values are planecal::Status's");
 
 int Code(Status s) { return static_cast<int>(s); }
@@ -116,7 +117,7 @@ int planecal_counts(const planecal_session* session, size_t* used, size_t* rejec
 }
 
 const char* planecal_status_name(int status) {
-  if (status < 0 || status > PLANECAL_NOT_FOUND) return "unknown";
+  if (status < 0 || status > PLANECAL_AMBIGUOUS) return "unknown";
   return planecal::StatusName(static_cast<Status>(status));
 }
 

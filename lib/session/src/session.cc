@@ -139,7 +139,9 @@ Status Session<S>::ResolvePending(bool final) {
     ProfileOutcome outcome = ProfileOutcome::kUsed;
     Transform<S> pose;
     if (!Bracket(p.t_us, final, &outcome, &pose)) return Status::kOk;  // FIFO: later ones wait too
-    if (outcome == ProfileOutcome::kUsed && p.fit_status != Status::kOk) outcome = ProfileOutcome::kFitFailed;
+    if (outcome == ProfileOutcome::kUsed && p.fit_status != Status::kOk) {
+      outcome = p.fit_status == Status::kAmbiguous ? ProfileOutcome::kAmbiguous : ProfileOutcome::kFitFailed;
+    }
     const Status st = Accept(p, outcome, pose);
     pending_head_ = (pending_head_ + 1) % pending_.size();
     --pending_count_;

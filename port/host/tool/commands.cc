@@ -186,7 +186,7 @@ json RejectedBy(const SessionCounts& counts) {
           {"pose_gap", n(ProfileOutcome::kPoseGap)},
           {"pose_history_lost", n(ProfileOutcome::kPoseHistoryLost)},
           {"fit_failed", n(ProfileOutcome::kFitFailed)},
-          {"ambiguous", 0},
+          {"ambiguous", n(ProfileOutcome::kAmbiguous)},
           {"inconsistent", n(ProfileOutcome::kInconsistent)}};
 }
 

@@ -28,6 +28,7 @@ enum class [[nodiscard]] Status : std::uint8_t {
   kNotFound,                ///< nothing stored
   kWeakGeometry,            ///< the motion determines the result, but a one-sigma exceeds its tolerance
   kInconsistentData,        ///< the captures disagree far beyond the noise their own line fits show
+  kAmbiguous,               ///< a profile shows two competing lines (or a line plus a step), none dominant
 };
 
 /// The contract's snake_case name of a status ("ok", "bad_input", ...).

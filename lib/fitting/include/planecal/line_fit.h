@@ -72,10 +72,13 @@ struct LineEstimate {
   S residual_variance = S(0);  ///< smallest scatter eigenvalue / count, mm^2
 };
 
-/// Fits the TLS line to moments. Returns kTooFewPoints for fewer than two
-/// points or points that are all the same; kBadInput for a line within about
-/// 6 degrees of the range (z) axis (collinear along z: the plate would be
-/// edge-on to the sensor and the line's z-intercept undefined).
+/// Fits the TLS line to moments.
+/// @returns
+/// - the line and its residual variance.
+/// - kTooFewPoints: fewer than two points, or points that are all the same.
+/// - kBadInput: a line within about 6 degrees of the range (z) axis
+///   (collinear along z: the plate would be edge-on to the sensor and the
+///   line's z-intercept undefined).
 template <typename S>
 Result<LineEstimate<S>> FitLine(const Moments<S>& moments);
 
@@ -87,6 +90,24 @@ struct RobustFitConfig {
   S max_band = S(2);                 ///< largest: no plate line is noisier than this, mm
   std::size_t min_inliers = 10;      ///< fewer inliers than this: kTooFewInliers
   S min_inlier_fraction = S(0.5);    ///< of the valid points; below: kTooFewInliers
+  /// A second line off the first one's band that holds at least this
+  /// fraction of the first one's points makes the profile kAmbiguous (two
+  /// surfaces, neither dominant); 1 or more: never.
+  S competitor_ratio = S(0.5);
+  /// A final noise estimate more than this many times the consensus' robust
+  /// one makes the profile kAmbiguous (a second surface inside the band: a
+  /// small step, a chamfer); 0: never.
+  S max_scale_ratio = S(1.5);
+  /// The lines of the profile's two halves (in point order) that disagree
+  /// where they meet, in position or angle, by more than this many standard
+  /// deviations of the difference make the profile kAmbiguous (a step or a
+  /// kink beside the plate); 0: never.
+  S max_break_sigmas = S(5);
+  /// ... and by more than this many noise sigmas in position (for the angle:
+  /// across the shorter half), so a sensor's linearity error below the
+  /// noise does not reject every profile of a long, quiet line.
+  S break_floor_sigmas = S(0.5);
+  std::size_t max_passes = 4;        ///< gate and refit passes over the profile, at most (at least 1)
 };
 
 /// Counts of one pass over a profile or chunk.
@@ -124,12 +145,23 @@ PointCounts GateIntoMoments(Span<const ProfilePoint<S>> points, const Line<S>& l
 
 /// Robust fit of a whole profile: a bounded consensus search (least median of
 /// squares over kRobustHypotheses point pairs from a kRobustSubsample-point
-/// subsample), then one pass over all points that keeps those within
-/// band_sigmas robust sigmas and refits them. Deterministic; no copy of the
-/// profile. Returns kTooFewPoints when fewer than two valid points or all the
-/// same; kBadInput for a line along the range axis; kTooFewInliers when the
-/// inliers are fewer than min_inliers or min_inlier_fraction of the valid
-/// points; kCapacityExceeded for a span of 2^32 points or more.
+/// subsample placed by a low-discrepancy sequence, so no period in the
+/// profile aliases with it), a second search among the subsample points off
+/// the first line for a competing surface, then passes over all points that
+/// keep those within band_sigmas sigmas of the line and refit them, until the
+/// line and band settle (at most max_passes). Deterministic; no copy of the
+/// profile.
+/// @returns
+/// - the fit.
+/// - kTooFewPoints: fewer than two valid points, or all the same.
+/// - kBadInput: a line along the range axis.
+/// - kTooFewInliers: the inliers are fewer than min_inliers or
+///   min_inlier_fraction of the valid points.
+/// - kAmbiguous: a second line holds competitor_ratio of the first one's
+///   points, the final sigma exceeds max_scale_ratio times the robust one
+///   (a surface inside the band), or the two halves' lines break apart
+///   (max_break_sigmas: a step or a kink).
+/// - kCapacityExceeded: a span of 2^32 points or more.
 template <typename S>
 Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points,
                                  const RobustFitConfig<S>& config = RobustFitConfig<S>());
@@ -147,15 +179,22 @@ class CaptureLine {
   explicit CaptureLine(const RobustFitConfig<S>& config = RobustFitConfig<S>()) : config_(config) {}
 
   /// Adds a whole profile: AddChunk then EndProfile.
+  /// @returns as AddChunk, then as EndProfile.
   Status AddProfile(Span<const ProfilePoint<S>> points);
   /// Adds a chunk of the current profile. Before the capture has a line it
-  /// returns FitLineRobust's statuses (and keeps nothing on failure);
-  /// afterwards it returns kOk.
+  /// is fitted robustly (and nothing is kept on failure); afterwards it is
+  /// gated against the capture's line, so the capture decides between
+  /// competing surfaces.
+  /// @returns
+  /// - kOk: the chunk is taken.
+  /// - FitLineRobust's statuses for the capture's first chunk.
   Status AddChunk(Span<const ProfilePoint<S>> points);
-  /// Ends the current profile. Returns kTooFewInliers when fewer than
-  /// min_inliers or min_inlier_fraction of its valid points are on the line:
-  /// the profile is then dropped (the first profile: the capture starts
-  /// over). kOk otherwise, also for a profile with no valid point.
+  /// Ends the current profile. The profile is dropped when fewer than
+  /// min_inliers or min_inlier_fraction of its valid points are on the line
+  /// (the first profile: the capture starts over).
+  /// @returns
+  /// - kOk: merged, or a profile with no valid point.
+  /// - kTooFewInliers: dropped.
   Status EndProfile();
 
   bool has_line() const { return has_fit_; }  ///< a first profile has been accepted

@@ -25,10 +25,13 @@ enum {
   PLANECAL_DEGENERATE_ORIENTATIONS = 6, /**< plate normals span fewer than three directions */
   PLANECAL_DEGENERATE_ROTATIONS = 7, /**< the captures do not fix the translation */
   PLANECAL_CAPACITY_EXCEEDED = 8, /**< a compile-time capacity ran out */
-  PLANECAL_NOT_CONVERGED = 9, /**< the refinement diverged */
+  PLANECAL_NOT_CONVERGED = 9, /**< the refinement reached its iteration cap or diverged */
   PLANECAL_DEVICE_ERROR = 10, /**< a HAL backend failed */
   PLANECAL_UNAVAILABLE = 11, /**< no data right now */
-  PLANECAL_NOT_FOUND = 12 /**< nothing stored */
+  PLANECAL_NOT_FOUND = 12, /**< nothing stored */
+  PLANECAL_WEAK_GEOMETRY = 13, /**< a one-sigma of the result exceeds its tolerance */
+  PLANECAL_INCONSISTENT_DATA = 14, /**< the captures disagree far beyond their noise */
+  PLANECAL_AMBIGUOUS = 15 /**< a profile shows two competing lines */
 };
 
 /** A session, opaque to C; built by planecal_session_init in caller storage. */

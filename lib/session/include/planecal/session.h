@@ -49,9 +49,10 @@ enum class ProfileOutcome : std::uint8_t {
   kPoseHistoryLost,   ///< its earlier sample has left the history
   kFitFailed,         ///< too few valid points or inliers for a line
   kInconsistent,      ///< its line disagrees with its capture's line
+  kAmbiguous,         ///< two competing lines, or a second surface inside the band (the fit's kAmbiguous)
 };
 /// Number of ProfileOutcome values (the size of SessionCounts::by_outcome).
-inline constexpr std::size_t kProfileOutcomeCount = static_cast<std::size_t>(ProfileOutcome::kInconsistent) + 1;
+inline constexpr std::size_t kProfileOutcomeCount = static_cast<std::size_t>(ProfileOutcome::kAmbiguous) + 1;
 
 /// Counts of the profiles so far.
 struct SessionCounts {
@@ -167,7 +168,7 @@ class Session {
   };
 
   Status ResolvePending(bool final);
-  /// 1 when resolved (outcome set), 0 when it must wait.
+  /// True when resolved (*outcome set), false when it must wait for a later sample.
   bool Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose) const;
   Status Accept(const PendingProfile<S>& p, ProfileOutcome outcome, const Transform<S>& pose);
   Status CloseCapture();
