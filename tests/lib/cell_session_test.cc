@@ -66,6 +66,28 @@ void RunSeedCell(bool joints, std::int64_t latency_us, double max_rot_deg, doubl
   session->~Session<S>();
 }
 
+#if defined(PTEST_HOST)
+ProfilePoint<double> g_big_buf[3200];
+
+// A 1 kHz pose feed, a 3,200-point profiler at 500 Hz and a 50 ms pump
+// period: no profile lost to the 16-sample pose history.
+PTEST(CellSession, FastFeedSlowPumpLosesNoProfile) {
+  sim::Rng rng(41);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 7, &g_cell_scene) == Status::kOk);
+  sim::CellConfig config;
+  config.points = 3200;
+  config.pose_period_us = 1000;
+  config.profile_period_us = 2000;
+  sim::SimCell cell(g_cell_scene, config, 42);
+  Session<double>* session = Buffers<double>::session();
+  PASSERT_TRUE(sim::RunCell<double>(cell, session, Span<ProfilePoint<double>>(g_big_buf), 50000) == Status::kOk);
+  PEXPECT_EQ(session->counts().by_outcome[static_cast<int>(ProfileOutcome::kPoseHistoryLost)], 0u);
+  PEXPECT_EQ(session->counts().used, 77u * config.profiles_per_capture + 1u);
+  PEXPECT_EQ(session->engine().capture_count(), 77u);
+  session->~Session<double>();
+}
+#endif
+
 PTEST(CellSession, SeedProtocolCartesianFeedDouble) { RunSeedCell<double>(false, 0, 0.02, 0.05); }
 PTEST(CellSession, SeedProtocolLaggingFeedFloat) { RunSeedCell<float>(false, 9000, 0.03, 0.08); }
 PTEST(CellSession, SeedProtocolJointFeedDouble) { RunSeedCell<double>(true, 4000, 0.02, 0.05); }

@@ -150,7 +150,8 @@ PTEST(Session, GapTooLongAndHistoryLost) {
   for (std::int64_t k = 1; k <= static_cast<std::int64_t>(kPoseHistory); ++k) {
     PEXPECT_EQ(s.AddPose(20000 + 1000 * k, PoseAt(0)), Status::kOk);
   }
-  PEXPECT_EQ(s.AddProfile(20500, g_line_a), Status::kOk);
+  // Counted, and the call says the history was too short.
+  PEXPECT_EQ(s.AddProfile(20500, g_line_a), Status::kCapacityExceeded);
   PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kPoseHistoryLost)], 1u);
 }
 
@@ -158,7 +159,8 @@ PTEST(Session, BadTimesAndFullPendingStorage) {
   MakeProfiles();
   Session<double>& s = *NewSession();
   PEXPECT_EQ(s.AddPose(100, PoseAt(0)), Status::kOk);
-  PEXPECT_EQ(s.AddPose(50, PoseAt(0)), Status::kBadInput);  // time runs backwards
+  PEXPECT_EQ(s.AddPose(50, PoseAt(0)), Status::kOk);  // time runs backwards: skipped and counted
+  PEXPECT_EQ(s.counts().samples_out_of_order, 1u);
   Transform<double> nan_pose = PoseAt(0);
   nan_pose.translation.y() = std::nan("");
   PEXPECT_EQ(s.AddPose(200, nan_pose), Status::kBadInput);
@@ -166,7 +168,106 @@ PTEST(Session, BadTimesAndFullPendingStorage) {
   PEXPECT_EQ(s.AddProfile(1000, g_line_a), Status::kCapacityExceeded);  // nothing dropped silently
   PEXPECT_EQ(s.AddPose(2000, PoseAt(0)), Status::kOk);
   PEXPECT_EQ(s.counts().used, 8u);
-  PEXPECT_EQ(s.AddProfile(999, g_line_a), Status::kBadInput);
+  PEXPECT_EQ(s.AddProfile(999, g_line_a), Status::kOk);  // earlier than the last profile: counted
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kOutOfOrder)], 1u);
+  PEXPECT_EQ(s.counts().rejected, 1u);
+}
+
+PTEST(Session, DuplicateAndConflictingSamplesAreSkippedAndCounted) {
+  MakeProfiles();
+  Session<double>& s = *NewSession();
+  PEXPECT_EQ(s.AddPose(0, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddPose(0, PoseAt(0)), Status::kOk);      // the same sample again
+  PEXPECT_EQ(s.AddPose(0, PoseAt(3.0)), Status::kOk);    // the same time, another pose
+  PEXPECT_EQ(s.AddPose(1000, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.counts().samples, 2u);
+  PEXPECT_EQ(s.counts().samples_duplicate, 1u);
+  PEXPECT_EQ(s.counts().samples_conflicting, 1u);
+  // The conflicting pose was not taken: a profile between the two is at rest.
+  PEXPECT_EQ(s.AddProfile(500, g_line_a), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 1u);
+}
+
+// A clock step backwards (a reboot, a wrapped counter, a PTP step): without
+// Rebase every later sample and profile is out of order; with it the
+// session goes on, and what came before is kept.
+PTEST(Session, RebaseAfterAClockStep) {
+  MakeProfiles();
+  Session<double>& s = *NewSession();
+  PEXPECT_EQ(s.AddPose(5000000, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(5000500, g_line_a), Status::kOk);
+  PEXPECT_EQ(s.AddPose(5001000, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 1u);
+  PEXPECT_EQ(s.AddPose(100, PoseAt(10)), Status::kOk);
+  PEXPECT_EQ(s.counts().samples_out_of_order, 1u);
+  PEXPECT_EQ(s.Rebase(), Status::kOk);
+  PEXPECT_EQ(s.engine().capture_count(), 1u);  // the open capture was closed
+  PEXPECT_EQ(s.AddPose(100, PoseAt(10)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(50, g_line_a), Status::kOk);  // before the new epoch's first sample
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kBeforeFirstPose)], 1u);
+  PEXPECT_EQ(s.AddProfile(600, g_line_b), Status::kOk);
+  PEXPECT_EQ(s.AddPose(1100, PoseAt(10)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 2u);
+  PEXPECT_EQ(s.counts().rebases, 1u);
+  PEXPECT_EQ(s.Finish(), Status::kOk);
+  PEXPECT_EQ(s.engine().capture_count(), 2u);
+}
+
+// The velocity rule looks at every sample in the window around a profile,
+// so a fast feed cannot hide motion between the two samples that bracket
+// the profile: 1 kHz samples, the robot still at the bracketing pair but
+// moving 3 ms before it.
+PTEST(Session, VelocityRuleOverTheWindow) {
+  MakeProfiles();
+  SessionConfig<double> config;
+  config.max_speed = 5.0;                       // mm/s
+  config.max_angular_speed = 0.5 * kDeg;        // rad/s
+  config.motion_window_us = 4000;
+  Session<double>& s = *NewSession(config);
+  // 0-5 ms: moving at 20 mm/s (0.02 mm a sample: within the contract's 0.05).
+  for (int k = 0; k <= 5; ++k) PEXPECT_EQ(s.AddPose(1000 * k, PoseAt(0.02 * k)), Status::kOk);
+  // 6 ms on: at rest.
+  for (int k = 6; k <= 12; ++k) PEXPECT_EQ(s.AddPose(1000 * k, PoseAt(0.1)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(7500, g_line_a), Status::kOk);   // window 3.5-11.5 ms: sees the motion
+  for (int k = 13; k <= 17; ++k) PEXPECT_EQ(s.AddPose(1000 * k, PoseAt(0.1)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(12500, g_line_a), Status::kOk);  // window 8.5-16.5 ms: at rest
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kRobotMoving)], 1u);
+  PEXPECT_EQ(s.counts().used, 1u);
+  // A profile whose window's end has not arrived yet waits for it.
+  PEXPECT_EQ(s.AddProfile(17500, g_line_a), Status::kOk);
+  for (int k = 18; k <= 21; ++k) PEXPECT_EQ(s.AddPose(1000 * k, PoseAt(0.1)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 1u);
+  PEXPECT_EQ(s.AddPose(22000, PoseAt(0.1)), Status::kOk);
+  PEXPECT_EQ(s.AddPose(23000, PoseAt(0.1)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 2u);
+  // Turning: 1 deg/s between two samples in the window.
+  PEXPECT_EQ(s.AddPose(24000, PoseAt(0.1, 0.001)), Status::kOk);
+  for (int k = 25; k <= 30; ++k) PEXPECT_EQ(s.AddPose(1000 * k, PoseAt(0.1, 0.001)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(26000, g_line_a), Status::kOk);
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kRobotMoving)], 2u);
+}
+
+// The engine's capacity: the profile whose capture does not fit, and the
+// profiles of that capture, are counted as kEngineFull, not lost unseen.
+PTEST(Session, EngineFullIsCounted) {
+  MakeProfiles();
+  Session<double>& s = *NewSession();
+  std::int64_t t = 0;
+  Status last = Status::kOk;
+  for (std::size_t j = 0; j <= kMaxCaptures + 1 && last == Status::kOk; ++j) {
+    const double x = 0.2 * static_cast<double>(j);
+    PEXPECT_EQ(s.AddPose(t, PoseAt(x)), Status::kOk);
+    PEXPECT_EQ(s.AddProfile(t + 100, g_line_a), Status::kOk);
+    last = s.AddPose(t + 200, PoseAt(x));
+    t += 10000;
+  }
+  // Capture kMaxCaptures + 1 closes when the next one's profile arrives.
+  if (last == Status::kOk) last = s.Finish();
+  PEXPECT_EQ(last, Status::kCapacityExceeded);
+  PEXPECT_EQ(s.engine().capture_count(), kMaxCaptures);
+  PEXPECT_GE(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kEngineFull)], 1u);
+  PEXPECT_EQ(s.counts().used + s.counts().rejected, static_cast<std::size_t>(t / 10000));
+  PEXPECT_EQ(s.counts().used, kMaxCaptures);
 }
 
 PTEST(Session, CapturesSplitByPoseAndStationAndGateOtherLines) {
@@ -254,6 +355,53 @@ PTEST(Session, PumpDrainsScriptedDevicesWithLatency) {
   // A device error reaches the caller.
   feed.Release(1);
   PEXPECT_EQ(s.Pump(head, feed, Span<ProfilePoint<double>>(buffer)), Status::kDeviceError);
+}
+
+// A 1 kHz feed and a profile every 2 ms, 100 ms of both ready at one pump:
+// samples and profiles go in timestamp order, so the 16-sample history
+// never has to hold more than the samples around one profile.
+PTEST(Session, PumpInTimestampOrderKeepsUpWithAFastFeed) {
+  MakeProfiles();
+  static sim::ScriptedSample<double> samples[101];
+  static sim::ScriptedProfile<double> profiles[50];
+  for (int k = 0; k <= 100; ++k) {
+    samples[k].sample.t_us = 1000 * k;
+    samples[k].sample.base_T_flange = PoseAt(0);
+  }
+  for (int i = 0; i < 50; ++i) profiles[i] = {2000 * i + 500, Span<const ProfilePoint<double>>(g_line_a), Status::kOk};
+  sim::ScriptedPoseFeed<double> feed{Span<const sim::ScriptedSample<double>>(samples)};
+  sim::ScriptedLaserHead<double> head{Span<const sim::ScriptedProfile<double>>(profiles)};
+  ProfilePoint<double> buffer[200];
+  Session<double>& s = *NewSession();
+  feed.ReleaseAll();
+  head.ReleaseAll();
+  PEXPECT_EQ(s.Pump(head, feed, Span<ProfilePoint<double>>(buffer)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 50u);
+  PEXPECT_EQ(s.counts().rejected, 0u);
+}
+
+// With the pose feed behind, the pump reads profiles only while the pending
+// storage has room (8 here): the rest wait in the laser head, none is lost.
+PTEST(Session, PumpLeavesProfilesInTheHeadWhilePendingIsFull) {
+  MakeProfiles();
+  static sim::ScriptedSample<double> samples[30];
+  static sim::ScriptedProfile<double> profiles[20];
+  for (int k = 0; k < 30; ++k) {
+    samples[k].sample.t_us = 1000 * k;
+    samples[k].sample.base_T_flange = PoseAt(0);
+  }
+  for (int i = 0; i < 20; ++i) profiles[i] = {1000 * i + 500, Span<const ProfilePoint<double>>(g_line_a), Status::kOk};
+  sim::ScriptedPoseFeed<double> feed{Span<const sim::ScriptedSample<double>>(samples)};
+  sim::ScriptedLaserHead<double> head{Span<const sim::ScriptedProfile<double>>(profiles)};
+  ProfilePoint<double> buffer[200];
+  Session<double>& s = *NewSession();
+  head.ReleaseAll();
+  PEXPECT_EQ(s.Pump(head, feed, Span<ProfilePoint<double>>(buffer)), Status::kOk);
+  PEXPECT_EQ(head.consumed(), 8u);
+  feed.ReleaseAll();
+  PEXPECT_EQ(s.Pump(head, feed, Span<ProfilePoint<double>>(buffer)), Status::kOk);
+  PEXPECT_EQ(s.Pump(head, feed, Span<ProfilePoint<double>>(buffer)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 20u);
 }
 
 PTEST(Session, NvStoreDoubleHasFlashSemantics) {

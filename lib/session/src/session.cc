@@ -36,19 +36,30 @@ Status Session<S>::SetStation(std::uint32_t id) {
 template <typename S>
 Status Session<S>::AddPose(std::int64_t t_us, const Transform<S>& base_T_flange) {
   if (!FinitePose(base_T_flange)) return Status::kBadInput;
-  if (any_pose_) {
-    const Sample& last = history_[(history_head_ + history_count_ - 1) % kPoseHistory];
-    if (t_us < last.t_us) return Status::kBadInput;
-  } else {
-    any_pose_ = true;
+  if (history_count_ > 0) {
+    const Sample& last = History(history_count_ - 1);
+    if (t_us < last.t_us) {
+      ++counts_.samples_out_of_order;
+      return Status::kOk;
+    }
+    if (t_us == last.t_us) {
+      const bool same = (base_T_flange.translation - last.pose.translation).norm() <= config_.motion_translation &&
+                        RotationAngle<S>(base_T_flange.rotation, last.pose.rotation) <= config_.motion_rotation;
+      ++(same ? counts_.samples_duplicate : counts_.samples_conflicting);
+      return Status::kOk;
+    }
+  } else if (!have_pose_) {
+    have_pose_ = true;
     first_pose_t_us_ = t_us;
   }
+  any_pose_ = true;
   if (history_count_ == kPoseHistory) {
     history_head_ = (history_head_ + 1) % kPoseHistory;
     --history_count_;
   }
   history_[(history_head_ + history_count_) % kPoseHistory] = Sample{t_us, base_T_flange};
   ++history_count_;
+  ++counts_.samples;
   return ResolvePending(false);
 }
 
@@ -71,8 +82,16 @@ Status Session<S>::AddSample(const PoseSample<S>& sample) {
 
 template <typename S>
 Status Session<S>::AddProfile(std::int64_t t_us, Span<const ProfilePoint<S>> points) {
-  if (any_profile_ && t_us < last_profile_t_us_) return Status::kBadInput;
   if (pending_count_ == pending_.size()) return Status::kCapacityExceeded;
+  if (any_profile_ && t_us < last_profile_t_us_) {
+    PendingProfile<S> late;
+    late.t_us = t_us;
+    late.sequence = sequence_++;
+    late.station = station_;
+    late.fit_status = Status::kBadInput;
+    Report(late, ProfileOutcome::kOutOfOrder);
+    return Status::kOk;
+  }
   any_profile_ = true;
   last_profile_t_us_ = t_us;
   PendingProfile<S>& p = pending_[(pending_head_ + pending_count_) % pending_.size()];
@@ -84,51 +103,88 @@ Status Session<S>::AddProfile(std::int64_t t_us, Span<const ProfilePoint<S>> poi
   p.fit = fit.value_or(LineFit<S>());  // a failed fit is counted by its status
   ++pending_count_;
   finished_ = false;
-  return ResolvePending(false);
+  const std::size_t lost_before = counts_.by_outcome[static_cast<std::size_t>(ProfileOutcome::kPoseHistoryLost)];
+  const Status resolved = ResolvePending(false);
+  if (resolved != Status::kOk) return resolved;
+  if (counts_.by_outcome[static_cast<std::size_t>(ProfileOutcome::kPoseHistoryLost)] != lost_before) {
+    return Status::kCapacityExceeded;
+  }
+  return Status::kOk;
+}
+
+template <typename S>
+bool Session<S>::TooFast(std::size_t first, std::size_t last) const {
+  for (std::size_t i = first; i < last; ++i) {
+    const Sample& a = History(i);
+    const Sample& b = History(i + 1);
+    const S dt = static_cast<S>(static_cast<double>(b.t_us - a.t_us) * 1e-6);
+    if (!(dt > S(0))) continue;
+    const S speed = (b.pose.translation - a.pose.translation).norm() / dt;
+    const S turn_rate = RotationAngle<S>(a.pose.rotation, b.pose.rotation) / dt;
+    if (config_.max_speed > S(0) && !(speed <= config_.max_speed)) return true;
+    if (config_.max_angular_speed > S(0) && !(turn_rate <= config_.max_angular_speed)) return true;
+  }
+  return false;
 }
 
 template <typename S>
 bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose) const {
   // prev: the latest sample at or before t; next: the first one after it.
-  const Sample* prev = nullptr;
-  const Sample* next = nullptr;
+  std::size_t next = history_count_;
   for (std::size_t i = 0; i < history_count_; ++i) {
-    const Sample& s = history_[(history_head_ + i) % kPoseHistory];
-    if (s.t_us <= t_us) {
-      prev = &s;
-    } else {
-      next = &s;
+    if (History(i).t_us > t_us) {
+      next = i;
       break;
     }
   }
-  if (next == nullptr) {
+  const bool has_prev = next > 0;
+  if (next == history_count_) {
     if (!final) return false;  // the sample after it may still come
-    if (prev != nullptr && prev->t_us == t_us) {
+    if (has_prev && History(next - 1).t_us == t_us) {
       *outcome = ProfileOutcome::kUsed;
-      *pose = prev->pose;
+      *pose = History(next - 1).pose;
     } else {
-      *outcome = any_pose_ ? ProfileOutcome::kAfterLastPose : ProfileOutcome::kBeforeFirstPose;
+      *outcome = have_pose_ ? ProfileOutcome::kAfterLastPose : ProfileOutcome::kBeforeFirstPose;
     }
     return true;
   }
-  if (prev == nullptr) {
+  if (!has_prev) {
     *outcome = t_us < first_pose_t_us_ ? ProfileOutcome::kBeforeFirstPose : ProfileOutcome::kPoseHistoryLost;
     return true;
   }
-  const std::int64_t span_us = next->t_us - prev->t_us;
+  const Sample& before = History(next - 1);
+  const Sample& after = History(next);
+  // The velocity test's window: from the last sample at or before
+  // t - window to the first at or after t + window.
+  const bool velocity = config_.max_speed > S(0) || config_.max_angular_speed > S(0);
+  std::size_t window_first = next - 1;
+  std::size_t window_last = next;
+  if (velocity && config_.motion_window_us > 0) {
+    const std::int64_t from = t_us - config_.motion_window_us;
+    const std::int64_t to = t_us + config_.motion_window_us;
+    while (window_last + 1 < history_count_ && History(window_last).t_us < to) ++window_last;
+    if (History(window_last).t_us < to && !final) return false;  // the window's end may still come
+    while (window_first > 0 && History(window_first).t_us > from) --window_first;
+    if (History(window_first).t_us > from && first_pose_t_us_ < History(0).t_us) {
+      *outcome = ProfileOutcome::kPoseHistoryLost;  // the window's start has left the history
+      return true;
+    }
+  }
+  const std::int64_t span_us = after.t_us - before.t_us;
   if (config_.max_pose_gap_us > 0 && span_us > config_.max_pose_gap_us) {
     *outcome = ProfileOutcome::kPoseGap;
     return true;
   }
-  const S moved = (next->pose.translation - prev->pose.translation).norm();
-  const S turned = RotationAngle<S>(prev->pose.rotation, next->pose.rotation);
-  if (!(moved <= config_.motion_translation) || !(turned <= config_.motion_rotation)) {
+  const S moved = (after.pose.translation - before.pose.translation).norm();
+  const S turned = RotationAngle<S>(before.pose.rotation, after.pose.rotation);
+  if (!(moved <= config_.motion_translation) || !(turned <= config_.motion_rotation) ||
+      (velocity && TooFast(window_first, window_last))) {
     *outcome = ProfileOutcome::kRobotMoving;
     return true;
   }
-  const S fraction = static_cast<S>(static_cast<double>(t_us - prev->t_us) / static_cast<double>(span_us));
+  const S fraction = static_cast<S>(static_cast<double>(t_us - before.t_us) / static_cast<double>(span_us));
   *outcome = ProfileOutcome::kUsed;
-  *pose = Interpolate<S>(prev->pose, next->pose, fraction);
+  *pose = Interpolate<S>(before.pose, after.pose, fraction);
   return true;
 }
 
@@ -181,7 +237,10 @@ Status Session<S>::Accept(const PendingProfile<S>& p, ProfileOutcome outcome, co
                       RotationAngle<S>(pose.rotation, open_.first_pose.rotation) <= config_.motion_rotation;
     if (!same) {
       const Status st = CloseCapture();
-      if (st != Status::kOk) return st;
+      if (st != Status::kOk) {
+        Report(p, st == Status::kCapacityExceeded ? ProfileOutcome::kEngineFull : ProfileOutcome::kFitFailed);
+        return st;
+      }
     }
   }
   if (!open_.open) {
@@ -226,31 +285,70 @@ template <typename S>
 Status Session<S>::CloseCapture() {
   if (!open_.open) return Status::kOk;
   open_.open = false;
+  Status added = Status::kOk;
   const Result<LineEstimate<S>> estimate = FitLine<S>(open_.moments);
-  if (!estimate.ok()) return estimate.status();
-  LineFit<S> fit;
-  fit.line = estimate->line;
-  fit.moments = open_.moments;
-  fit.sigma = open_.sigma;
-  fit.band = open_.band;
-  fit.counts = open_.counts;
-  Transform<S> pose;
-  pose.rotation = NearestRotation<S>(open_.rotation_sum / static_cast<S>(open_.profiles));
-  pose.translation = open_.translation_sum / static_cast<S>(open_.profiles);
-  return engine_.AddCapture(open_.station, pose, fit);
+  if (estimate.ok()) {
+    LineFit<S> fit;
+    fit.line = estimate->line;
+    fit.moments = open_.moments;
+    fit.sigma = open_.sigma;
+    fit.band = open_.band;
+    fit.counts = open_.counts;
+    Transform<S> pose;
+    pose.rotation = NearestRotation<S>(open_.rotation_sum / static_cast<S>(open_.profiles));
+    pose.translation = open_.translation_sum / static_cast<S>(open_.profiles);
+    added = engine_.AddCapture(open_.station, pose, fit);
+  } else {
+    added = estimate.status();
+  }
+  if (added != Status::kOk) {
+    // Its profiles were counted as used when they joined it: they are not.
+    const ProfileOutcome lost = added == Status::kCapacityExceeded ? ProfileOutcome::kEngineFull
+                                                                   : ProfileOutcome::kFitFailed;
+    counts_.used -= open_.profiles;
+    counts_.by_outcome[static_cast<std::size_t>(ProfileOutcome::kUsed)] -= open_.profiles;
+    counts_.rejected += open_.profiles;
+    counts_.by_outcome[static_cast<std::size_t>(lost)] += open_.profiles;
+  }
+  return added;
+}
+
+template <typename S>
+bool Session<S>::PeekSample(PoseFeed<S>& feed, Status* status) {
+  *status = Status::kOk;
+  if (has_lookahead_) return true;
+  const Status st = feed.ReadSample(&lookahead_);
+  if (st == Status::kUnavailable) return false;
+  if (st != Status::kOk) {
+    *status = st;
+    return false;
+  }
+  has_lookahead_ = true;
+  return true;
 }
 
 template <typename S>
 Status Session<S>::Pump(LaserHead<S>& head, PoseFeed<S>& feed, Span<ProfilePoint<S>> buffer) {
+  bool lost = false;  // a profile or capture lost for capacity during this call
+  // Takes the held sample; capacity losses are noted, other failures end the call.
+  const auto take_sample = [&]() {
+    has_lookahead_ = false;
+    const Status added = AddSample(lookahead_);
+    if (added == Status::kCapacityExceeded) {
+      lost = true;
+      return Status::kOk;
+    }
+    return added;
+  };
+  Status fed = Status::kOk;
   for (;;) {
-    PoseSample<S> sample;
-    const Status st = feed.ReadSample(&sample);
-    if (st == Status::kUnavailable) break;
-    if (st != Status::kOk) return st;
-    const Status added = AddSample(sample);
-    if (added != Status::kOk) return added;
-  }
-  for (;;) {
+    if (pending_count_ == pending_.size()) {
+      // No room for a profile: the next sample may resolve the oldest.
+      if (!PeekSample(feed, &fed)) break;
+      const Status taken = take_sample();
+      if (taken != Status::kOk) return taken;
+      continue;
+    }
     ProfileFrame frame;
     const Status st = head.ReadProfile(buffer, &frame);
     if (st == Status::kUnavailable) break;
@@ -261,10 +359,37 @@ Status Session<S>::Pump(LaserHead<S>& head, PoseFeed<S>& feed, Span<ProfilePoint
     }
     if (st != Status::kOk) return st;
     if (frame.count > buffer.size()) return Status::kDeviceError;  // a backend that broke its contract
+    // The samples stamped up to the profile's time go first.
+    while (PeekSample(feed, &fed) && lookahead_.t_us <= frame.t_us) {
+      const Status taken = take_sample();
+      if (taken != Status::kOk) return taken;
+    }
+    if (fed != Status::kOk) return fed;
     const Status added = AddProfile(frame.t_us, Span<const ProfilePoint<S>>(buffer.data(), frame.count));
-    if (added != Status::kOk) return added;
+    if (added == Status::kCapacityExceeded) {
+      lost = true;
+    } else if (added != Status::kOk) {
+      return added;
+    }
   }
-  return Status::kOk;
+  while (PeekSample(feed, &fed)) {
+    const Status taken = take_sample();
+    if (taken != Status::kOk) return taken;
+  }
+  if (fed != Status::kOk) return fed;
+  return lost ? Status::kCapacityExceeded : Status::kOk;
+}
+
+template <typename S>
+Status Session<S>::Rebase() {
+  const Status resolved = ResolvePending(true);
+  const Status closed = CloseCapture();
+  history_head_ = 0;
+  history_count_ = 0;
+  have_pose_ = false;
+  any_profile_ = false;
+  ++counts_.rebases;
+  return resolved != Status::kOk ? resolved : closed;
 }
 
 template <typename S>

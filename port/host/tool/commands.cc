@@ -187,7 +187,9 @@ json RejectedBy(const SessionCounts& counts) {
           {"pose_history_lost", n(ProfileOutcome::kPoseHistoryLost)},
           {"fit_failed", n(ProfileOutcome::kFitFailed)},
           {"ambiguous", n(ProfileOutcome::kAmbiguous)},
-          {"inconsistent", n(ProfileOutcome::kInconsistent)}};
+          {"inconsistent", n(ProfileOutcome::kInconsistent)},
+          {"out_of_order", n(ProfileOutcome::kOutOfOrder)},
+          {"engine_full", n(ProfileOutcome::kEngineFull)}};
 }
 
 json StationsUnused(const Calibration<double>& cal) {

@@ -35,6 +35,17 @@ struct SessionConfig {
   /// A profile whose bracketing samples are further apart than this is
   /// rejected (the robot may have moved and come back); 0: no limit.
   std::int64_t max_pose_gap_us = 0;
+  /// The motion rule as velocities, independent of the feed rate: a profile
+  /// is rejected when between any two consecutive samples in the window
+  /// [t - motion_window_us, t + motion_window_us] around its time the
+  /// flange moved faster than max_speed or turned faster than
+  /// max_angular_speed. The window covers the exposure and the uncertainty
+  /// of the offset between the profiler's and the robot's clocks (half the
+  /// exposure plus that margin). 0: no velocity test (the speeds) or the
+  /// bracketing samples alone (the window).
+  S max_speed = S(0);                  ///< mm/s
+  S max_angular_speed = S(0);          ///< rad/s
+  std::int64_t motion_window_us = 0;   ///< half-width, us
   RobustFitConfig<S> fit;  ///< the robust line fit of each profile
   EngineConfig<S> engine;  ///< the engine the session feeds
 };
@@ -50,16 +61,23 @@ enum class ProfileOutcome : std::uint8_t {
   kFitFailed,         ///< too few valid points or inliers for a line
   kInconsistent,      ///< its line disagrees with its capture's line
   kAmbiguous,         ///< two competing lines, or a second surface inside the band (the fit's kAmbiguous)
+  kOutOfOrder,        ///< stamped earlier than the profile before it (since the last Rebase)
+  kEngineFull,        ///< its capture did not fit in the engine (kMaxCaptures or kMaxStations)
 };
 /// Number of ProfileOutcome values (the size of SessionCounts::by_outcome).
-inline constexpr std::size_t kProfileOutcomeCount = static_cast<std::size_t>(ProfileOutcome::kAmbiguous) + 1;
+inline constexpr std::size_t kProfileOutcomeCount = static_cast<std::size_t>(ProfileOutcome::kEngineFull) + 1;
 
-/// Counts of the profiles so far.
+/// Counts of the profiles and pose samples so far.
 struct SessionCounts {
   std::size_t used = 0;            ///< profiles in a capture
   std::size_t rejected = 0;        ///< every outcome but kUsed
   std::size_t by_outcome[kProfileOutcomeCount] = {};  ///< indexed by ProfileOutcome
   std::size_t invalid_points = 0;  ///< NaN/Inf points skipped in the used profiles
+  std::size_t samples = 0;                ///< pose samples taken into the history
+  std::size_t samples_out_of_order = 0;   ///< skipped: stamped earlier than the sample before
+  std::size_t samples_conflicting = 0;    ///< skipped: the previous sample's time, another pose
+  std::size_t samples_duplicate = 0;      ///< skipped: the previous sample again
+  std::size_t rebases = 0;                ///< Rebase calls
 };
 
 /// A profile waiting for the pose sample after it. Caller storage only.
@@ -109,37 +127,76 @@ class Session {
   /// The plate placement that the following profiles see. Returns kOk.
   [[nodiscard]] Status SetStation(std::uint32_t id);
 
-  /// Adds a flange pose sample. Returns kBadInput for a non-finite pose or a
-  /// time earlier than the previous sample; the engine's kCapacityExceeded
-  /// when a capture that this sample completes does not fit.
+  /// Adds a flange pose sample. A sample stamped earlier than the one
+  /// before it, or at the same time with another pose, is skipped and
+  /// counted (SessionCounts), not an error; the same sample again is
+  /// skipped.
+  /// @returns
+  /// - kOk: taken, or skipped and counted.
+  /// - kBadInput: a non-finite pose.
+  /// - kCapacityExceeded: a capture that this sample completes does not fit
+  ///   in the engine (its profiles are counted as kEngineFull).
   [[nodiscard]] Status AddPose(std::int64_t t_us, const Transform<S>& base_T_flange);
-  /// Adds a joint-angle sample through the DH table. Returns kBadInput
-  /// without a table, for a count that differs from it, or a non-finite
-  /// angle; otherwise as AddPose.
+  /// Adds a joint-angle sample through the DH table.
+  /// @returns
+  /// - kBadInput: no table, a count that differs from it, or a non-finite
+  ///   angle.
+  /// - otherwise as AddPose.
   [[nodiscard]] Status AddJoints(std::int64_t t_us, Span<const S> q);
-  /// Adds a HAL sample (either kind). Returns as AddPose / AddJoints.
+  /// Adds a HAL sample (either kind).
+  /// @returns as AddPose / AddJoints.
   [[nodiscard]] Status AddSample(const PoseSample<S>& sample);
 
   /// Adds a profile at the current station. A profile that cannot be used
-  /// is counted, not an error: the return is kOk. Returns kBadInput for a
-  /// time earlier than the previous profile; kCapacityExceeded when the
-  /// pending storage is full (the profile is not taken) or a capture does
-  /// not fit in the engine.
+  /// is counted by its outcome, not an error, with the two exceptions below.
+  /// @returns
+  /// - kOk: taken (used, waiting for its later sample, or counted as
+  ///   rejected).
+  /// - kCapacityExceeded: the pending storage is full (the profile is not
+  ///   taken, not counted); or its earlier sample has already left the
+  ///   history (counted as kPoseHistoryLost: PLANECAL_POSE_HISTORY is too
+  ///   short for the laser head's lag behind the pose feed); or a capture
+  ///   does not fit in the engine (counted as kEngineFull).
   [[nodiscard]] Status AddProfile(std::int64_t t_us, Span<const ProfilePoint<S>> points);
 
-  /// Drains both devices once: every ready pose sample, then every ready
-  /// profile (read into buffer). Returns kOk when both ran dry; the first
-  /// kDeviceError, kCapacityExceeded or kBadInput otherwise (the laser
-  /// head's kCapacityExceeded for an oversize profile counts the profile as
-  /// kFitFailed and goes on).
+  /// Drains both devices once, in timestamp order: each ready profile (read
+  /// into buffer) after the ready samples stamped up to its time, then the
+  /// remaining samples. While the pending storage is full, samples are
+  /// taken to resolve the oldest profile and the rest wait in the laser
+  /// head. The laser head's kCapacityExceeded for an oversize profile counts
+  /// it as kFitFailed and goes on.
+  /// @returns
+  /// - kOk: both devices ran dry, or the pending storage is full and the
+  ///   feed dry.
+  /// - kCapacityExceeded: a profile was lost to the history or a capture to
+  ///   the engine during this call (counted; the drain went on).
+  /// - kDeviceError: a device failed (what was read before is kept).
+  /// - kBadInput: a non-finite sample or one the DH table cannot take.
   [[nodiscard]] Status Pump(LaserHead<S>& head, PoseFeed<S>& feed, Span<ProfilePoint<S>> buffer);
 
+  /// A clock discontinuity (a 32-bit counter that wrapped, a controller
+  /// reboot, a PTP step): resolves the waiting profiles with the samples so
+  /// far, closes the open capture and forgets the pose history and the last
+  /// times, so the next sample and profile may carry any time. The captures
+  /// and counts stay.
+  /// @returns
+  /// - kOk: rebased.
+  /// - kCapacityExceeded: the capture it closed did not fit in the engine
+  ///   (counted as kEngineFull; the session is rebased all the same).
+  [[nodiscard]] Status Rebase();
+
   /// No more input: resolves the waiting profiles and closes the last
-  /// capture. Returns kOk or kCapacityExceeded. Idempotent.
+  /// capture. Idempotent.
+  /// @returns
+  /// - kOk: done.
+  /// - kCapacityExceeded: the last capture did not fit in the engine.
   [[nodiscard]] Status Finish();
 
-  /// Finish, then the engine's Solve. Returns kTooFewProfiles when fewer
-  /// than six captures were formed, otherwise the engine's statuses.
+  /// Finish, then the engine's Solve.
+  /// @returns
+  /// - kCapacityExceeded: as Finish.
+  /// - otherwise the engine's Solve statuses (kTooFewProfiles for fewer
+  ///   than six captures).
   [[nodiscard]] Status Solve(Calibration<S>* out);
 
   const SessionCounts& counts() const { return counts_; }  ///< profiles so far, by outcome
@@ -170,6 +227,13 @@ class Session {
   Status ResolvePending(bool final);
   /// True when resolved (*outcome set), false when it must wait for a later sample.
   bool Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose) const;
+  /// True when the flange moved or turned faster than the limits between
+  /// two consecutive history samples i, i + 1 with first <= i < last.
+  bool TooFast(std::size_t first, std::size_t last) const;
+  const Sample& History(std::size_t i) const { return history_[(history_head_ + i) % kPoseHistory]; }
+  /// Reads the next pose sample into lookahead_ unless one is held there.
+  /// False when the feed has none ready (*status kOk) or failed (*status).
+  bool PeekSample(PoseFeed<S>& feed, Status* status);
   Status Accept(const PendingProfile<S>& p, ProfileOutcome outcome, const Transform<S>& pose);
   Status CloseCapture();
   void Count(ProfileOutcome outcome);
@@ -184,8 +248,9 @@ class Session {
   Sample history_[kPoseHistory];
   std::size_t history_head_ = 0;  ///< oldest
   std::size_t history_count_ = 0;
-  bool any_pose_ = false;
-  std::int64_t first_pose_t_us_ = 0;
+  bool any_pose_ = false;   ///< a sample ever arrived (the DH table is fixed then)
+  bool have_pose_ = false;  ///< a sample arrived since the last Rebase
+  std::int64_t first_pose_t_us_ = 0;  ///< of the first sample since the last Rebase
   std::int64_t last_profile_t_us_ = 0;
   bool any_profile_ = false;
   std::uint32_t sequence_ = 0;
@@ -196,6 +261,8 @@ class Session {
   SessionCounts counts_;
   SessionObserver<S>* observer_ = nullptr;
   bool finished_ = false;
+  PoseSample<S> lookahead_;       ///< a sample read by Pump ahead of a profile
+  bool has_lookahead_ = false;
 };
 
 }  // namespace planecal
