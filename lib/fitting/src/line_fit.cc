@@ -710,7 +710,7 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   // 5. Passes over the whole profile: gate, accumulate, refit, and the band
   // again from the refit's noise, until the band changes by less than a
   // tenth and the line moves by less than a tenth of the band across its
-  // inliers (usually one or two passes; at most max_passes).
+  // inliers (one pass for about two profiles in three; at most max_passes).
   LineFit<S> fit;
   Line<S> gate = line1;
   S band = band1;
