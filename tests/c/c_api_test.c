@@ -68,6 +68,27 @@ int main(void) {
   const double bad_q[4] = {1.1, 0, 0, 0}, origin[3] = {0, 0, 0};
   CHECK(planecal_add_pose(s, 0, origin, bad_q) == PLANECAL_BAD_INPUT);
 
+  /* The settings: the contract's defaults, and values out of range refused. */
+  planecal_config config;
+  CHECK(planecal_default_config(NULL) == PLANECAL_BAD_INPUT);
+  CHECK(planecal_default_config(&config) == PLANECAL_OK);
+  CHECK(fabs(config.motion_translation_mm - 0.05) < 1e-6 && fabs(config.motion_rotation_deg - 0.005) < 1e-6);
+  CHECK(fabs(config.max_rotation_sigma_deg - 0.1) < 1e-6 && fabs(config.max_translation_sigma_mm - 0.5) < 1e-6);
+  CHECK(config.pose_noise == PLANECAL_POSE_NOISE_ESTIMATE);
+  config.max_speed_mm_s = -1;
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_BAD_INPUT);
+  config.max_speed_mm_s = NAN;
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_BAD_INPUT);
+  config.max_speed_mm_s = 5;
+  config.pose_noise = 7;
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_BAD_INPUT);
+  config.pose_noise = PLANECAL_POSE_NOISE_ESTIMATE;
+  CHECK(planecal_session_init_config(storage, sizeof storage, NULL, &s) == PLANECAL_BAD_INPUT);
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_OK);
+  CHECK(planecal_rebase(NULL) == PLANECAL_BAD_INPUT);
+  CHECK(strcmp(planecal_status_name(PLANECAL_AMBIGUOUS), "ambiguous") == 0);
+  CHECK(strcmp(planecal_status_name(PLANECAL_WEAK_GEOMETRY), "weak_geometry") == 0);
+
   /* Plate z = 0; hand-eye R = I, t = (10, 5, 100); the flange looks down
    * from 250 mm, so the sensor sees the plate from 150 mm. */
   const double he_t[3] = {10, 5, 100};
@@ -102,6 +123,9 @@ int main(void) {
       CHECK(planecal_add_pose(s, t + 1000, p, q) == PLANECAL_OK);
       t += 100000;
     }
+    /* The controller's clock restarts after each orientation. */
+    CHECK(planecal_rebase(s) == PLANECAL_OK);
+    t = 0;
   }
   size_t used = 0, rejected = 0;
   CHECK(planecal_counts(s, &used, &rejected) == PLANECAL_OK);
@@ -111,6 +135,12 @@ int main(void) {
   CHECK(st == PLANECAL_OK);
   if (st == PLANECAL_OK) {
     CHECK(result.captures == 30 && result.stations == 1);
+    CHECK(result.converged == 1 && result.iterations >= 1 && result.stations_unused == 0);
+    CHECK(fabs(result.weakest_translation_axis[0] * result.weakest_translation_axis[0] +
+               result.weakest_translation_axis[1] * result.weakest_translation_axis[1] +
+               result.weakest_translation_axis[2] * result.weakest_translation_axis[2] - 1.0) < 1e-6);
+    CHECK(result.weakest_rotation_sigma_deg >= result.rotation_sigma_deg[0] &&
+          result.weakest_translation_sigma_mm >= result.translation_sigma_mm[0]);
     for (int i = 0; i < 9; ++i) CHECK(fabs(result.rotation[i] - (i % 4 == 0 ? 1.0 : 0.0)) < 1e-4);
     for (int i = 0; i < 3; ++i) CHECK(fabs(result.translation_mm[i] - he_t[i]) < 0.01);
   } else {

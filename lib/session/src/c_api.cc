@@ -14,7 +14,8 @@
 struct planecal_session {
   planecal::Session<float> session;
   planecal::PendingProfile<float> pending[PLANECAL_C_PENDING_PROFILES];
-  explicit planecal_session(int) : session(planecal::Span<planecal::PendingProfile<float>>(pending)) {}
+  explicit planecal_session(const planecal::SessionConfig<float>& config)
+      : session(planecal::Span<planecal::PendingProfile<float>>(pending), config) {}
 };
 
 namespace {
@@ -32,19 +33,82 @@ static_assert(static_cast<int>(Status::kDegenerateRotations) == PLANECAL_DEGENER
 
 int Code(Status s) { return static_cast<int>(s); }
 
+constexpr double kRadToDeg = 57.29577951308232;
+
+bool NonNegative(double v) { return std::isfinite(v) && v >= 0.0; }
+
+// The C settings as the session's; false for a value out of range.
+bool ToSessionConfig(const planecal_config& c, planecal::SessionConfig<float>* out) {
+  if (!NonNegative(c.motion_translation_mm) || !NonNegative(c.motion_rotation_deg) || c.max_pose_gap_us < 0 ||
+      !NonNegative(c.max_speed_mm_s) || !NonNegative(c.max_angular_speed_deg_s) || c.motion_window_us < 0 ||
+      !NonNegative(c.pose_sigma_mm) || !NonNegative(c.pose_sigma_deg) || !NonNegative(c.max_rotation_sigma_deg) ||
+      !NonNegative(c.max_translation_sigma_mm)) {
+    return false;
+  }
+  planecal::SessionConfig<float> s;
+  s.motion_translation = static_cast<float>(c.motion_translation_mm);
+  s.motion_rotation = static_cast<float>(c.motion_rotation_deg / kRadToDeg);
+  s.max_pose_gap_us = c.max_pose_gap_us;
+  s.max_speed = static_cast<float>(c.max_speed_mm_s);
+  s.max_angular_speed = static_cast<float>(c.max_angular_speed_deg_s / kRadToDeg);
+  s.motion_window_us = c.motion_window_us;
+  switch (c.pose_noise) {
+    case PLANECAL_POSE_NOISE_IGNORE: s.engine.pose_noise = planecal::PoseNoise::kIgnore; break;
+    case PLANECAL_POSE_NOISE_ESTIMATE: s.engine.pose_noise = planecal::PoseNoise::kEstimate; break;
+    case PLANECAL_POSE_NOISE_GIVEN: s.engine.pose_noise = planecal::PoseNoise::kGiven; break;
+    default: return false;
+  }
+  s.engine.pose_sigma_translation = static_cast<float>(c.pose_sigma_mm);
+  s.engine.pose_sigma_rotation = static_cast<float>(c.pose_sigma_deg / kRadToDeg);
+  s.engine.max_rotation_sigma = static_cast<float>(c.max_rotation_sigma_deg / kRadToDeg);
+  s.engine.max_translation_sigma = static_cast<float>(c.max_translation_sigma_mm);
+  *out = s;
+  return true;
+}
+
 }  // namespace
 
 extern "C" {
 
 size_t planecal_session_storage_size(void) { return sizeof(planecal_session); }
 
-int planecal_session_init(void* storage, size_t storage_size, planecal_session** session) {
-  if (storage == nullptr || session == nullptr || storage_size < sizeof(planecal_session) ||
-      reinterpret_cast<std::uintptr_t>(storage) % 8 != 0) {
+int planecal_default_config(planecal_config* config) {
+  if (config == nullptr) return Code(Status::kBadInput);
+  const planecal::SessionConfig<double> d;
+  config->motion_translation_mm = d.motion_translation;
+  config->motion_rotation_deg = d.motion_rotation * kRadToDeg;
+  config->max_pose_gap_us = d.max_pose_gap_us;
+  config->max_speed_mm_s = d.max_speed;
+  config->max_angular_speed_deg_s = d.max_angular_speed * kRadToDeg;
+  config->motion_window_us = d.motion_window_us;
+  config->pose_noise = PLANECAL_POSE_NOISE_ESTIMATE;
+  config->pose_sigma_mm = d.engine.pose_sigma_translation;
+  config->pose_sigma_deg = d.engine.pose_sigma_rotation * kRadToDeg;
+  config->max_rotation_sigma_deg = d.engine.max_rotation_sigma * kRadToDeg;
+  config->max_translation_sigma_mm = d.engine.max_translation_sigma;
+  return PLANECAL_OK;
+}
+
+int planecal_session_init_config(void* storage, size_t storage_size, const planecal_config* config,
+                                 planecal_session** session) {
+  planecal::SessionConfig<float> settings;
+  if (storage == nullptr || session == nullptr || config == nullptr || storage_size < sizeof(planecal_session) ||
+      reinterpret_cast<std::uintptr_t>(storage) % 8 != 0 || !ToSessionConfig(*config, &settings)) {
     return Code(Status::kBadInput);
   }
-  *session = new (storage) planecal_session(0);
+  *session = new (storage) planecal_session(settings);
   return PLANECAL_OK;
+}
+
+int planecal_session_init(void* storage, size_t storage_size, planecal_session** session) {
+  planecal_config defaults;
+  static_cast<void>(planecal_default_config(&defaults));  // cannot fail: non-null
+  return planecal_session_init_config(storage, storage_size, &defaults, session);
+}
+
+int planecal_rebase(planecal_session* session) {
+  if (session == nullptr) return Code(Status::kBadInput);
+  return Code(session->session.Rebase());
 }
 
 int planecal_set_station(planecal_session* session, uint32_t id) {
@@ -95,8 +159,10 @@ int planecal_solve(planecal_session* session, planecal_result* result) {
   if (session == nullptr || result == nullptr) return Code(Status::kBadInput);
   planecal::Calibration<float> cal;
   const Status st = session->session.Solve(&cal);
-  if (st != Status::kOk) return Code(st);
-  constexpr double kRadToDeg = 57.29577951308232;
+  if (st != Status::kOk && st != Status::kWeakGeometry && st != Status::kNotConverged &&
+      st != Status::kInconsistentData) {
+    return Code(st);
+  }
   for (int i = 0; i < 9; ++i) result->rotation[i] = static_cast<double>(cal.flange_T_sensor.rotation(i / 3, i % 3));
   for (int i = 0; i < 3; ++i) {
     result->translation_mm[i] = static_cast<double>(cal.flange_T_sensor.translation(i));
@@ -106,7 +172,17 @@ int planecal_solve(planecal_session* session, planecal_result* result) {
   result->residual_rms_mm = static_cast<double>(cal.residual_rms);
   result->captures = static_cast<uint32_t>(cal.captures);
   result->stations = static_cast<uint32_t>(cal.station_count);
-  return PLANECAL_OK;
+  result->converged = cal.converged ? 1u : 0u;
+  result->iterations = static_cast<uint32_t>(cal.iterations);
+  for (int i = 0; i < 3; ++i) {
+    result->weakest_rotation_axis[i] = static_cast<double>(cal.weakest_rotation_axis(i));
+    result->weakest_translation_axis[i] = static_cast<double>(cal.weakest_translation_axis(i));
+  }
+  result->weakest_rotation_sigma_deg = kRadToDeg * static_cast<double>(cal.weakest_rotation_sigma);
+  result->weakest_translation_sigma_mm = static_cast<double>(cal.weakest_translation_sigma);
+  result->consistency = static_cast<double>(cal.consistency);
+  result->stations_unused = static_cast<uint32_t>(cal.unused_station_count);
+  return Code(st);
 }
 
 int planecal_counts(const planecal_session* session, size_t* used, size_t* rejected) {

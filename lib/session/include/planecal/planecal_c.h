@@ -52,23 +52,71 @@ typedef struct {
   double residual_rms_mm;         /**< along the sensor's range axis */
   uint32_t captures;              /**< captures used */
   uint32_t stations;              /**< plate placements */
+  uint32_t converged;             /**< 1: the refinement met its stopping rule */
+  uint32_t iterations;            /**< refinement iterations */
+  double weakest_rotation_axis[3];      /**< least determined rotation axis, flange frame (unit) */
+  double weakest_rotation_sigma_deg;    /**< its one sigma */
+  double weakest_translation_axis[3];   /**< least determined translation direction, flange frame (unit) */
+  double weakest_translation_sigma_mm;  /**< its one sigma */
+  double consistency;             /**< residuals over the noise the line fits show, per degree of freedom */
+  uint32_t stations_unused;       /**< stations left out for too few captures */
 } planecal_result;
+
+/** How the refinement treats the robot's pose error. */
+enum {
+  PLANECAL_POSE_NOISE_IGNORE = 0,   /**< weight points only */
+  PLANECAL_POSE_NOISE_ESTIMATE = 1, /**< estimate its level from the data (default) */
+  PLANECAL_POSE_NOISE_GIVEN = 2     /**< take it from pose_sigma_mm / pose_sigma_deg */
+};
+
+/** A session's settings; planecal_default_config fills in the defaults
+ * (the session-format contract's). A zero tolerance turns its test off. */
+typedef struct {
+  double motion_translation_mm;   /**< bracketing samples further apart: robot moving (0.05) */
+  double motion_rotation_deg;     /**< ... or turned further (0.005) */
+  int64_t max_pose_gap_us;        /**< bracketing samples further apart in time: rejected (0: no limit) */
+  double max_speed_mm_s;          /**< velocity rule over the window (0: off) */
+  double max_angular_speed_deg_s; /**< (0: off) */
+  int64_t motion_window_us;       /**< half-width of the window: half the exposure plus the clock-offset margin */
+  int pose_noise;                 /**< PLANECAL_POSE_NOISE_* */
+  double pose_sigma_mm;           /**< PLANECAL_POSE_NOISE_GIVEN: per axis */
+  double pose_sigma_deg;          /**< PLANECAL_POSE_NOISE_GIVEN: per axis */
+  double max_rotation_sigma_deg;  /**< weak_geometry beyond this one sigma (0.1) */
+  double max_translation_sigma_mm; /**< weak_geometry beyond this one sigma (0.5) */
+} planecal_config;
 
 /** Bytes of storage a session needs. */
 size_t planecal_session_storage_size(void);
 
-/** Builds a session in storage. Returns PLANECAL_BAD_INPUT for a null
- * pointer, storage smaller than planecal_session_storage_size() or not
- * aligned to 8. */
+/** Writes the default settings into *config. Returns PLANECAL_BAD_INPUT for
+ * a null pointer. */
+int planecal_default_config(planecal_config* config);
+
+/** Builds a session in storage with the default settings. Returns
+ * PLANECAL_BAD_INPUT for a null pointer, storage smaller than
+ * planecal_session_storage_size() or not aligned to 8. */
 int planecal_session_init(void* storage, size_t storage_size, planecal_session** session);
+
+/** Builds a session in storage with *config. Returns as
+ * planecal_session_init, and PLANECAL_BAD_INPUT for a null config, a
+ * negative or non-finite value or an unknown pose_noise. */
+int planecal_session_init_config(void* storage, size_t storage_size, const planecal_config* config,
+                                 planecal_session** session);
+
+/** A clock discontinuity (a wrapped counter, a reboot, a PTP step): the
+ * waiting profiles are resolved, the open capture closed and the pose
+ * history forgotten, so the next sample and profile may carry any time.
+ * Returns PLANECAL_CAPACITY_EXCEEDED when the closed capture did not fit. */
+int planecal_rebase(planecal_session* session);
 
 /** The plate placement the following profiles see. Returns
  * PLANECAL_BAD_INPUT for a null session. */
 int planecal_set_station(planecal_session* session, uint32_t id);
 
 /** A flange pose sample: position in mm, unit quaternion w x y z (the norm
- * may be off by 1e-3). Returns PLANECAL_BAD_INPUT for a bad quaternion, a
- * non-finite value or a time earlier than the previous sample. */
+ * may be off by 1e-3). Returns PLANECAL_BAD_INPUT for a bad quaternion or a
+ * non-finite value. A sample earlier than the previous one, or at its time
+ * with another pose, is skipped and counted. */
 int planecal_add_pose(planecal_session* session, int64_t t_us, const double position_mm[3],
                       const double quaternion_wxyz[4]);
 
@@ -77,18 +125,22 @@ int planecal_add_pose(planecal_session* session, int64_t t_us, const double posi
 int planecal_set_kinematics(planecal_session* session, const double* dh_rows, size_t joints);
 
 /** A joint sample (rad, count angles, one per DH row) at t_us. Returns
- * PLANECAL_BAD_INPUT for a count that differs from the DH table, no table,
- * a non-finite angle or a time earlier than the previous sample. */
+ * PLANECAL_BAD_INPUT for a count that differs from the DH table, no table or
+ * a non-finite angle; otherwise as planecal_add_pose. */
 int planecal_add_joints(planecal_session* session, int64_t t_us, const double* q_rad, size_t count);
 
 /** A profile at the current station. A profile that cannot be used is
- * counted, not an error. Returns PLANECAL_BAD_INPUT for a null pointer or
- * a time earlier than the previous profile's; PLANECAL_CAPACITY_EXCEEDED
- * when the pending storage (32 profiles) is full and when a capture cannot
- * be stored. */
+ * counted, not an error (also one earlier than the previous profile).
+ * Returns PLANECAL_BAD_INPUT for a null pointer; PLANECAL_CAPACITY_EXCEEDED
+ * when the pending storage (32 profiles) is full (not taken), when its
+ * earlier pose sample has left the history, and when a capture cannot be
+ * stored (both counted). */
 int planecal_add_profile(planecal_session* session, int64_t t_us, const planecal_point* points, size_t count);
 
-/** Finishes the session and calibrates. Returns the engine's status. */
+/** Finishes the session and calibrates. Returns the engine's status. On
+ * PLANECAL_OK, and also on PLANECAL_WEAK_GEOMETRY, PLANECAL_NOT_CONVERGED
+ * and PLANECAL_INCONSISTENT_DATA (for diagnosis, not for use), *result holds
+ * the refined calibration; otherwise it is unchanged. */
 int planecal_solve(planecal_session* session, planecal_result* result);
 
 /** Profiles used and rejected so far. Returns PLANECAL_BAD_INPUT for a
