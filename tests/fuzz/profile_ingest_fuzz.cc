@@ -73,7 +73,12 @@ void Run(const std::uint8_t* data, std::size_t size) {
         break;
       }
       case 3:
-        (void)session.SetStation(in.Take<std::uint8_t>());
+        // A station change, or (one time in eight) a clock discontinuity.
+        if (op % 40 == 3) {
+          (void)session.Rebase();
+        } else {
+          (void)session.SetStation(in.Take<std::uint8_t>());
+        }
         break;
       default: {  // a pose near a plausible one: small steps, any rotation
         Transform<S> pose;
@@ -86,6 +91,11 @@ void Run(const std::uint8_t* data, std::size_t size) {
       }
     }
   }
+  // Every profile has exactly one outcome.
+  const SessionCounts& counts = session.counts();
+  std::size_t outcomes = 0;
+  for (std::size_t k = 0; k < kProfileOutcomeCount; ++k) outcomes += counts.by_outcome[k];
+  if (outcomes != counts.used + counts.rejected) __builtin_trap();
   if (session.Finish() != Status::kOk) return;
   Calibration<S> cal;
   if (session.Solve(&cal) == Status::kOk) planecal::fuzz::RequireFinite(cal);
