@@ -112,6 +112,31 @@ Status MakeSeedProtocolScene(Rng& rng, std::size_t stations, Scene* scene) {
   return Status::kOk;
 }
 
+Status MakeViewAxisTurnScene(Rng& rng, std::size_t stations, double wobble_rad, Scene* scene) {
+  const Status made = MakeSeedProtocolScene(rng, stations, scene);
+  if (made != Status::kOk) return made;
+  // Each station's captures 6-10 are its turns (after the base pose and
+  // five translations): replace them by turns about the sensor's viewing
+  // axis through the viewed point, each with a wobble about a random axis.
+  for (std::size_t s = 0; s < stations; ++s) {
+    const Transform<double> base = scene->captures[s * 11].base_T_flange;
+    const Transform<double> base_T_sensor = base * scene->flange_T_sensor;
+    const Vec3<double> view = base_T_sensor.rotation.col(2);
+    const Plane<double>& plane = scene->planes[s];
+    // Where the viewing axis meets the plate.
+    const double along = -(plane.normal.dot(base_T_sensor.translation) + plane.offset) / plane.normal.dot(view);
+    const Vec3<double> c = base_T_sensor.translation + along * view;
+    for (int k = 0; k < 5; ++k) {
+      Transform<double> turn;
+      const double angle = rng.Uniform(10, 25) * kDeg * (rng.Uniform() < 0.5 ? -1.0 : 1.0);
+      turn.rotation = ExpSO3<double>(wobble_rad * RandomUnit(rng)) * ExpSO3<double>(angle * view);
+      turn.translation = c - turn.rotation * c;
+      scene->captures[s * 11 + 6 + static_cast<std::size_t>(k)].base_T_flange = turn * base;
+    }
+  }
+  return Status::kOk;
+}
+
 Status MakeFixedPlateScene(Rng& rng, std::size_t orientations, Scene* scene) {
   if (orientations * 5 > kMaxCaptures) return Status::kCapacityExceeded;
   scene->flange_T_sensor = SeedHandEye();
@@ -174,12 +199,20 @@ Status SimulateProfile(const Scene& scene, const SceneCapture& capture, const Se
   if (std::abs(a1) < 0.1) return Status::kBadInput;
   const std::size_t n = out.size();
   const double step = n > 1 ? (noise.x_max - noise.x_min) / static_cast<double>(n - 1) : 0.0;
+  const double edge = noise.x_max - noise.background_fraction * (noise.x_max - noise.x_min);
   for (std::size_t i = 0; i < n; ++i) {
     const double x = noise.x_min + step * static_cast<double>(i);
     const double z = -(a0 * x + a2) / a1;
     if (!(z > 20.0 && z < 400.0)) return Status::kBadInput;  // outside any measuring range
     out[i].x = static_cast<S>(x + noise.sigma_x * rng.Gaussian());
-    out[i].z = static_cast<S>(z + noise.sigma_z * rng.Gaussian());
+    double z_seen = z + noise.sigma_z * rng.Gaussian();
+    if (x > edge) z_seen += noise.background_offset_mm;
+    if (noise.spike_fraction > 0.0 && rng.Uniform() < noise.spike_fraction) {
+      // One draw per statement: host and target must see the same profile.
+      const double sign = rng.Uniform() < 0.5 ? -1.0 : 1.0;
+      z_seen += sign * rng.Uniform(0.5, 8.0);
+    }
+    out[i].z = static_cast<S>(z_seen);
   }
   return Status::kOk;
 }

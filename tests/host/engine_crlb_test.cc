@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -35,6 +36,9 @@ Eigen::Vector2d LineB(const Transform<double>& pose, const Transform<double>& he
 struct Noise {
   double sigma_z, sigma_x, pose_mm, pose_rad;
   double joint_rad = 0.0;  // robot error in joint space (not in the bound: see JointSpace below)
+  double background = 0.0;  // fraction of the field of view on a surface 20 mm behind
+  double spikes = 0.0;      // fraction of wild points
+  double x_min = -25.0, x_max = 25.0;  // field of view, mm
 };
 
 // The bound on [hand-eye rotation about the flange axes (rad), translation
@@ -110,7 +114,13 @@ struct Tally {
   double err_rot = 0, err_t = 0, cf_rot = 0, cf_t = 0, crlb_rot = 0, crlb_t = 0;
   double z[6] = {};
   double pose_t = 0, pose_r = 0;  // sums of the engine's pose-noise estimates
-  int seeds = 0;
+  int seeds = 0;       // results ok (the statistics are over these)
+  int refused = 0;     // results with another status
+  int beyond_5 = 0;    // ok results with an axis error beyond 5 reported sigmas
+  double worst = 0;    // the largest error / sigma of an ok result
+  int iterations_min = 1 << 30, iterations_max = 0;
+  double iterations_sum = 0;
+  int by_status[16] = {};
   void Print(const char* label) const {
     std::printf("%s, %d seeds: CRLB %.5f deg / %.5f mm, refined %.5f deg / %.5f mm (x%.3f / x%.3f), "
                 "closed form %.5f deg / %.5f mm\n",
@@ -123,6 +133,14 @@ struct Tally {
   double RatioRot() const { return std::sqrt(err_rot / crlb_rot); }
   double RatioT() const { return std::sqrt(err_t / crlb_t); }
   double Z(int i) const { return std::sqrt(z[i] / seeds); }
+  void PrintOutcomes(const char* label) const {
+    std::printf("%s: %d ok, %d refused (", label, seeds, refused);
+    for (int k = 0; k < 16; ++k) {
+      if (by_status[k] != 0 && k != 0) std::printf(" %s %d", StatusName(static_cast<Status>(k)), by_status[k]);
+    }
+    std::printf(" ); ok beyond 5 sigma %d, worst %.2f sigma; iterations %d-%d (mean %.1f)\n", beyond_5, worst,
+                iterations_min, iterations_max, seeds > 0 ? iterations_sum / seeds : 0.0);
+  }
 };
 
 sim::Scene g_scene;
@@ -140,11 +158,14 @@ constexpr std::size_t kPoints = 800, kProfiles = 10;
 #define PLANECAL_SKIP_IN_DEBUG() GTEST_SKIP() << "statistical test: runs in the host-release preset"
 #endif
 
+// Runs kSeeds scenes; require_ok: every solve must return kOk (otherwise
+// refusals are counted and the statistics cover the ok results).
 template <typename MakeScene>
-Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> config = EngineConfig<double>()) {
+Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> config = EngineConfig<double>(),
+                    bool require_ok = true, int seeds = kSeeds) {
   Tally tally;
   g_engine = Engine<double>(config);
-  for (int seed = 0; seed < kSeeds; ++seed) {
+  for (int seed = 0; seed < seeds; ++seed) {
     sim::Rng scene_rng(300 + static_cast<std::uint64_t>(seed));
     EXPECT_EQ(make(scene_rng, &g_scene), Status::kOk);
     sim::SensorNoise sn;
@@ -154,11 +175,26 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
     sn.pose_sigma_mm = noise.pose_mm;
     sn.pose_sigma_rad = noise.pose_rad;
     sn.joint_sigma_rad = noise.joint_rad;
+    sn.background_fraction = noise.background;
+    sn.spike_fraction = noise.spikes;
+    sn.x_min = noise.x_min;
+    sn.x_max = noise.x_max;
     sim::Rng rng(7000 + static_cast<std::uint64_t>(seed));
     EXPECT_EQ(sim::FeedScene<double>(g_scene, sn, kProfiles, rng, Span<ProfilePoint<double>>(g_buf, kPoints), &g_engine),
               Status::kOk);
     Calibration<double> cal;
-    EXPECT_EQ(g_engine.Solve(&cal), Status::kOk);
+    const Status solved = g_engine.Solve(&cal);
+    ++tally.by_status[static_cast<int>(solved)];
+    if (require_ok) {
+      EXPECT_EQ(solved, Status::kOk);
+    }
+    if (solved != Status::kOk) {
+      ++tally.refused;
+      continue;
+    }
+    tally.iterations_min = std::min(tally.iterations_min, static_cast<int>(cal.iterations));
+    tally.iterations_max = std::max(tally.iterations_max, static_cast<int>(cal.iterations));
+    tally.iterations_sum += static_cast<double>(cal.iterations);
     const Transform<double>& truth = g_scene.flange_T_sensor;
     const Vec3<double> e_rot = truth.rotation * LogSO3<double>(truth.rotation.transpose() * cal.flange_T_sensor.rotation);
     const Vec3<double> e_cf = truth.rotation * LogSO3<double>(truth.rotation.transpose() * cal.closed_form.rotation);
@@ -170,10 +206,14 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
     tally.cf_t += (cal.closed_form.translation - truth.translation).squaredNorm();
     tally.crlb_rot += bound.topLeftCorner<3, 3>().trace();
     tally.crlb_t += bound.bottomRightCorner<3, 3>().trace();
+    double worst = 0;
     for (int i = 0; i < 3; ++i) {
       tally.z[i] += std::pow(e_rot(i) / cal.rotation_sigma(i), 2);
       tally.z[3 + i] += std::pow(e_t(i) / cal.translation_sigma(i), 2);
+      worst = std::max({worst, std::abs(e_rot(i)) / cal.rotation_sigma(i), std::abs(e_t(i)) / cal.translation_sigma(i)});
     }
+    tally.worst = std::max(tally.worst, worst);
+    if (worst > 5.0) ++tally.beyond_5;
     tally.pose_t += cal.pose_sigma_translation;
     tally.pose_r += cal.pose_sigma_rotation;
     ++tally.seeds;
@@ -284,6 +324,82 @@ TEST(EngineCrlb, SeedProtocolJointSpaceNoiseSigmaIsHonest) {
               kRadToDeg * t.pose_r / t.seeds);
   ExpectHonestSigma(t);
 }
+
+}  // namespace
+}  // namespace planecal
+
+namespace planecal {
+namespace {
+
+// Scenes a real cell produces beyond the happy path: every ok result must be
+// honest (error/sigma RMS per axis in the band) and none may be off by more
+// than 5 reported sigmas; refusals are counted and must be named.
+void ExpectOkIsHonest(const Tally& t, const char* label, double band, int min_ok) {
+  t.PrintOutcomes(label);
+  if (t.seeds > 0) t.Print(label);
+  EXPECT_EQ(t.beyond_5, 0) << label;
+  EXPECT_GE(t.seeds, min_ok) << label;
+  if (t.seeds >= 30) {
+    ExpectHonestSigma(t, band);
+  }
+}
+
+// A quarter of every line on a surface 20 mm behind the plate, 1 % spikes.
+TEST(EngineScenarios, SeedProtocolBackgroundAndSpikes) {
+  PLANECAL_SKIP_IN_DEBUG();
+  Noise noise = kPointNoise;
+  noise.background = 0.25;
+  noise.spikes = 0.01;
+  const Tally t = RunMonteCarlo(SeedProtocol, noise, EngineConfig<double>(), false);
+  ExpectOkIsHonest(t, "seed protocol, 25 % background + 1 % spikes", kTightBand, 100);
+  // Measured 1.10 / 1.10 against the bound of the captured inliers (the
+  // goal is 1.05; docs/method.md): held below 1.15.
+  EXPECT_LT(t.RatioRot(), 1.15);
+  EXPECT_LT(t.RatioT(), 1.15);
+}
+
+// Unrelated random poses (each its own orientation and point) on 3 plates.
+void RunRandomPoses(std::size_t poses, double band, int min_ok) {
+  const auto make = [poses](sim::Rng& rng, sim::Scene* scene) {
+    return sim::MakeRichOrientationScene(rng, poses, scene, 3);
+  };
+  const Tally t = RunMonteCarlo(make, kPointNoise, EngineConfig<double>(), false);
+  const std::string label = std::to_string(poses) + " random poses on each of 3 plates";
+  ExpectOkIsHonest(t, label.c_str(), band, min_ok);
+}
+TEST(EngineScenarios, RandomPoses3OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); RunRandomPoses(3, kTightBand, 0); }
+TEST(EngineScenarios, RandomPoses4OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); RunRandomPoses(4, kTightBand, 0); }
+TEST(EngineScenarios, RandomPoses5OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); RunRandomPoses(5, kTightBand, 0); }
+TEST(EngineScenarios, RandomPoses20OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); RunRandomPoses(20, kTightBand, 100); }
+
+// Long lines (200 mm of field of view) at the random poses' slopes, 0.5 mm
+// of noise on x and on z: a steep line's z residual carries b0^2 sigma_x^2.
+TEST(EngineScenarios, LongSteepLinesWithXNoise) {
+  PLANECAL_SKIP_IN_DEBUG();
+  Noise noise{0.5, 0.5, 0.0, 0.0};
+  noise.x_min = -100.0;
+  noise.x_max = 100.0;
+  const auto make = [](sim::Rng& rng, sim::Scene* scene) { return sim::MakeRichOrientationScene(rng, 20, scene, 3); };
+  EngineConfig<double> config;
+  config.max_rotation_sigma = 0.0;  // 0.5 mm noise: the tolerances are not the question here
+  config.max_translation_sigma = 0.0;
+  const Tally t = RunMonteCarlo(make, noise, config, false);
+  ExpectOkIsHonest(t, "long lines, 0.5 mm noise on x and z", kTightBand, 100);
+}
+
+// Wrist turns about the viewing axis only, with a small wobble: weakly
+// determined translation. ok must still be right within 5 sigma.
+void RunViewAxisTurns(double wobble_deg) {
+  const auto make = [wobble_deg](sim::Rng& rng, sim::Scene* scene) {
+    return sim::MakeViewAxisTurnScene(rng, 7, wobble_deg / kRadToDeg, scene);
+  };
+  const Tally t = RunMonteCarlo(make, kPointNoise, EngineConfig<double>(), false);
+  const std::string label = "turns about the viewing axis, wobble " + std::to_string(wobble_deg) + " deg";
+  ExpectOkIsHonest(t, label.c_str(), kTightBand, 0);
+}
+TEST(EngineScenarios, ViewAxisTurnsWobble0p02) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.02); }
+TEST(EngineScenarios, ViewAxisTurnsWobble0p1) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.1); }
+TEST(EngineScenarios, ViewAxisTurnsWobble0p5) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.5); }
 
 }  // namespace
 }  // namespace planecal

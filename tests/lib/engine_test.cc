@@ -139,7 +139,7 @@ void RichOrientations(std::uint64_t seed, Engine<S>* engine) {
   PASSERT_TRUE(Feed<S>(g_scene, noise, 2, seed + 10, engine) == Status::kOk);
   Calibration<S> cal;
   PEXPECT_EQ(engine->ClosedForm(&cal), Status::kDegenerateTranslations);
-  PASSERT_TRUE(engine->Solve(&cal) == Status::kOk);
+  PEXPECT_EQ(engine->Solve(&cal), Status::kOk);
   PEXPECT_TRUE(cal.method == InitMethod::kLineDirections);
   // The initialiser is algebraic (measured 0.05 deg / 0.3 mm); the
   // refinement reaches the noise level (measured 0.003 deg / 0.01 mm).

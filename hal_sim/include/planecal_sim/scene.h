@@ -42,6 +42,12 @@ struct SensorNoise {
   // forward kinematics of SimArmDh() at the truth's joint angles, each
   // perturbed by this one-sigma (rad) once a capture. 0: none.
   double joint_sigma_rad = 0.0;
+  // Outliers: the last background_fraction of the field of view sees a
+  // surface background_offset_mm behind the plate, and spike_fraction of
+  // the points are wild (0.5-8 mm off the line, either side).
+  double background_fraction = 0.0;
+  double background_offset_mm = 20.0;
+  double spike_fraction = 0.0;
 };
 
 // The seed paper's hand-eye result (section 4, r22 sign corrected, made
@@ -56,6 +62,13 @@ Status MakeSeedProtocolScene(Rng& rng, std::size_t stations, Scene* scene);
 // One fixed plate and robot-only motion: `orientations` wrist orientations,
 // each with a base pose and four non-coplanar translations.
 Status MakeFixedPlateScene(Rng& rng, std::size_t orientations, Scene* scene);
+
+// The seed protocol with its five wrist turns a station replaced by turns
+// of 10-25 degrees about the sensor's viewing axis (through the point it
+// sees), each tilted by a wobble of wobble_rad about a random axis: with no
+// wobble the translation along the viewing axis is undetermined; a small
+// wobble determines it weakly.
+Status MakeViewAxisTurnScene(Rng& rng, std::size_t stations, double wobble_rad, Scene* scene);
 
 // `stations` plates (default one), each seen from `poses` wrist
 // orientations, every one different and at its own translation: no

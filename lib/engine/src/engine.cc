@@ -321,7 +321,12 @@ template <typename S>
 Status Engine<S>::Solve(Calibration<S>* out) {
   LeaveOutSparseStations(out);
   out->worst_capture_count = 0;
-  Status status = Initialise(out);
+  Status status = Initialise(out);  // may start *out afresh
+  out->captures = count_;
+  out->redundancy = 2 * static_cast<long>(count_) - 6 - 3 * static_cast<long>(station_count_);
+  if (status == Status::kOk && out->redundancy < static_cast<long>(config_.min_redundancy)) {
+    status = Status::kTooFewProfiles;
+  }
   if (status == Status::kOk) status = Refine(out);
   if (status == Status::kOk && config_.consistency_sigmas > S(0)) {
     const S dof = ResidualDof<S>(count_, station_count_);

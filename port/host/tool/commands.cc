@@ -41,6 +41,14 @@ std::string Explain(Status s, const Calibration<double>* cal = nullptr) {
   const bool axis = cal != nullptr && cal->undetermined_axis.norm() > 0.5;
   switch (s) {
     case Status::kTooFewProfiles:
+      if (cal != nullptr && cal->captures >= 6) {
+        const long missing = (static_cast<long>(EngineConfig<double>().min_redundancy) - cal->redundancy + 1) / 2;
+        return "too few captures for the unknowns: " + std::to_string(cal->redundancy) +
+               " redundant equations (two a capture, less 6 + 3 a plate placement), and at least " +
+               std::to_string(EngineConfig<double>().min_redundancy) +
+               " are needed to tell the right solution from a wrong one; add " + std::to_string(missing) +
+               " or more captures at the plate placements already used";
+      }
       return "too few captures were formed from the accepted profiles; a calibration needs at least six";
     case Status::kDegenerateTranslations:
       return "no wrist orientation has three non-coplanar translations, and the orientations alone do not "

@@ -116,6 +116,12 @@ struct EngineConfig {
   /// A station with fewer captures than this cannot fix its plate: it is
   /// left out of the solve and reported (Calibration::unused_station_ids).
   std::size_t min_station_captures = 3;
+  /// Fewest redundant equations (two a capture, less the 6 + 3 x stations
+  /// unknowns) a solve accepts: with fewer, a wrong solution can fit the
+  /// data as well as the right one and nothing can tell them apart
+  /// (measured: 3 random poses on each of 3 plates, 3 redundant equations,
+  /// ok results up to 1,500 sigma off), so the solve is kTooFewProfiles.
+  std::size_t min_redundancy = 6;
   /// Robust loss on whole captures: a capture whose cost exceeds this many
   /// times the median capture cost is down-weighted (quadratic core, Cauchy
   /// tail: its weight is the scale over its cost).
@@ -144,7 +150,10 @@ struct Calibration {
   Plane<S> planes[kMaxStations];                ///< each station's plate, base frame
   std::uint32_t station_ids[kMaxStations] = {};  ///< the caller's id of each station
   std::size_t station_count = 0;                 ///< valid entries of planes and station_ids
-  std::size_t captures = 0;                      ///< captures used
+  std::size_t captures = 0;                      ///< captures used (set by Solve, also when it refuses)
+  /// Redundant equations of the solve: 2 x captures - 6 - 3 x stations
+  /// (used ones); set by Solve, also when it refuses for too few.
+  long redundancy = 0;
   std::size_t iterations = 0;                    ///< refinement iterations taken
   bool converged = false;                        ///< the refinement met its stopping rule
   /// The least determined direction of the rotation (a unit small-rotation
@@ -245,7 +254,9 @@ class Engine {
   /// and the checks that make kOk a promise.
   /// @returns
   /// - kOk: converged, consistent, and every sigma within its tolerance.
-  /// - kTooFewProfiles, kDegenerateTranslations, kDegenerateOrientations,
+  /// - kTooFewProfiles: fewer than min_redundancy redundant equations
+  ///   (out->redundancy), or as Initialise.
+  /// - kDegenerateTranslations, kDegenerateOrientations,
   ///   kDegenerateRotations: as Initialise (out->undetermined_axis says
   ///   which direction is missing).
   /// - kNotConverged: the refinement reached max_iterations or diverged
