@@ -453,5 +453,40 @@ PTEST(EngineHonest, CaptureTwentyMillimetresOffIsDownWeighted) {
   for (int i = 0; i < 3; ++i) PEXPECT_LT(std::abs(e_t(i)), 5.0 * cal.translation_sigma(i) + 1e-3);
 }
 
+// One plate, three wrist orientations 6-9 degrees apart (tilted about two
+// axes), each moved only along one line parallel to the plate: the wrist
+// did rotate about two axes; what is missing is a move off the plate's plane
+// (or another orientation, or a second plate). The refusal must name a
+// direction the translations never took, not ask for more wrist rotation.
+PTEST(EngineHonest, TranslationsAlongOneLineNameTheMissingMove) {
+  g_scene = sim::Scene();
+  g_scene.flange_T_sensor = sim::SeedHandEye();
+  g_scene.station_count = 1;
+  g_scene.planes[0].normal = Vec3<double>(0, 0, 1);
+  g_scene.planes[0].offset = 0.0;
+  Mat3<double> down;  // sensor x along base x, range axis down
+  down << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  const double deg = 1.0 / kRadToDeg;
+  const Vec3<double> tilts[3] = {{0, 0, 0}, {6 * deg, 0, 0}, {3 * deg, 8 * deg, 0}};
+  for (const Vec3<double>& tilt : tilts) {
+    Transform<double> sensor;
+    sensor.rotation = ExpSO3<double>(tilt) * down;
+    for (int k = 0; k < 4; ++k) {
+      const Vec3<double> seen(0.0, -15.0 + 10.0 * k, 0.0);  // moves along base y only
+      sensor.translation = seen - 150.0 * sensor.rotation.col(2);
+      sim::SceneCapture& c = g_scene.captures[g_scene.capture_count++];
+      c.station = 0;
+      c.base_T_flange = sensor * g_scene.flange_T_sensor.Inverse();
+    }
+  }
+  Calibration<double> cal;
+  const Status st = FeedAndSolve(g_scene, 51, &cal);
+  PEXPECT_TRUE(st == Status::kDegenerateTranslations);
+  // The undetermined direction is one the translations never took: it has
+  // no component along the line they moved on (base y).
+  PEXPECT_GT(cal.undetermined_axis.norm(), 0.5);
+  PEXPECT_LT(std::abs(cal.undetermined_axis.y()), 1e-6);
+}
+
 }  // namespace
 }  // namespace planecal

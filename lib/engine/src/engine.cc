@@ -244,7 +244,12 @@ template <typename S>
 Status Engine<S>::Initialise(Calibration<S>* out) const {
   const Status cf = ClosedForm(out);
   if (cf != Status::kDegenerateTranslations && cf != Status::kDegenerateOrientations) return cf;
-  return LineDirections(out) == Status::kOk ? Status::kOk : cf;
+  // The refusal is the closed form's, so is the direction it names (the
+  // line-direction initialiser's would describe another test).
+  const Vec3<S> undetermined = out->undetermined_axis;
+  if (LineDirections(out) == Status::kOk) return Status::kOk;
+  out->undetermined_axis = undetermined;
+  return cf;
 }
 
 template <typename S>
