@@ -242,6 +242,8 @@ const Noise kPointNoise{0.02, 0.005, 0.0, 0.0};
 void ExpectPointNoiseReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), const char* label) {
   const Tally t = RunMonteCarlo(make, kPointNoise);
   t.Print(label);
+  t.PrintOutcomes(label);
+  EXPECT_EQ(t.beyond_5, 0);
   EXPECT_NEAR(t.RatioRot(), 1.0, 0.1);
   EXPECT_NEAR(t.RatioT(), 1.0, 0.1);
   EXPECT_LT(t.err_rot, t.cf_rot);
@@ -278,6 +280,8 @@ void ExpectPoseWeightingReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), 
   points.Print((std::string(label) + ", pose noise, point weighting").c_str());
   const Tally weighted = RunMonteCarlo(make, kPoseNoise);
   weighted.Print((std::string(label) + ", pose noise, estimated pose weighting").c_str());
+  weighted.PrintOutcomes((std::string(label) + ", pose noise, estimated pose weighting").c_str());
+  EXPECT_EQ(weighted.beyond_5, 0);
   std::printf("%s: estimated pose noise %.4f mm / %.5f deg (true 0.02 / 0.002)\n", label,
               weighted.pose_t / weighted.seeds, kRadToDeg * weighted.pose_r / weighted.seeds);
   EXPECT_NEAR(weighted.RatioRot(), 1.0, 0.25);
@@ -320,6 +324,8 @@ TEST(EngineCrlb, SeedProtocolJointSpaceNoiseSigmaIsHonest) {
   joint.joint_rad = 0.0015 / kRadToDeg;
   const Tally t = RunMonteCarlo(SeedProtocol, joint);
   t.Print("seed protocol, joint-space noise 0.0015 deg, estimated pose weighting");
+  t.PrintOutcomes("seed protocol, joint-space noise");
+  EXPECT_EQ(t.beyond_5, 0);
   std::printf("seed protocol, joint-space noise: estimated pose noise %.4f mm / %.5f deg\n", t.pose_t / t.seeds,
               kRadToDeg * t.pose_r / t.seeds);
   ExpectHonestSigma(t);
