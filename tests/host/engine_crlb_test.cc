@@ -403,6 +403,15 @@ void RunViewAxisTurns(double wobble_deg) {
   const std::string label = "turns about the viewing axis, wobble " + std::to_string(wobble_deg) + " deg";
   ExpectOkIsHonest(t, label.c_str(), kTightBand, 0);
 }
+// No wobble: the translation along the viewing axis is undetermined, and
+// every seed must say so by name (one in 50 once ended not_converged).
+TEST(EngineScenarios, ViewAxisTurnsOnlyAreDegenerateRotations) {
+  PLANECAL_SKIP_IN_DEBUG();
+  const auto make = [](sim::Rng& rng, sim::Scene* scene) { return sim::MakeViewAxisTurnScene(rng, 7, 0.0, scene); };
+  const Tally t = RunMonteCarlo(make, kPointNoise, EngineConfig<double>(), false);
+  t.PrintOutcomes("turns about the viewing axis, no wobble");
+  EXPECT_EQ(t.by_status[static_cast<int>(Status::kDegenerateRotations)], kSeeds);
+}
 TEST(EngineScenarios, ViewAxisTurnsWobble0p02) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.02); }
 TEST(EngineScenarios, ViewAxisTurnsWobble0p1) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.1); }
 TEST(EngineScenarios, ViewAxisTurnsWobble0p5) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.5); }
