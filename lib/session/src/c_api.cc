@@ -7,13 +7,9 @@
 
 #include "planecal/session.h"
 
-#ifndef PLANECAL_C_PENDING_PROFILES
-#define PLANECAL_C_PENDING_PROFILES 32  // profiles that may wait for their later pose sample
-#endif
-
 struct planecal_session {
   planecal::Session<float> session;
-  planecal::PendingProfile<float> pending[PLANECAL_C_PENDING_PROFILES];
+  planecal::PendingProfile<float> pending[planecal::kCPendingProfiles];
   explicit planecal_session(const planecal::SessionConfig<float>& config)
       : session(planecal::Span<planecal::PendingProfile<float>>(pending), config) {}
 };

@@ -24,6 +24,9 @@
 #ifndef PLANECAL_POSE_HISTORY
 #define PLANECAL_POSE_HISTORY 16  ///< pose samples a session keeps for profiles that arrive late
 #endif
+#ifndef PLANECAL_C_PENDING_PROFILES
+#define PLANECAL_C_PENDING_PROFILES 32  ///< profiles a C API session holds while they wait for their later pose sample
+#endif
 #ifndef PLANECAL_MAX_PROFILE_POINTS
 #define PLANECAL_MAX_PROFILE_POINTS 4096  ///< points in one profile
 #endif
@@ -35,6 +38,7 @@ inline constexpr std::size_t kMaxStations = PLANECAL_MAX_STATIONS;            //
 inline constexpr std::size_t kMaxDhJoints = PLANECAL_MAX_DH_JOINTS;           ///< see PLANECAL_MAX_DH_JOINTS
 inline constexpr std::size_t kPoseHistory = PLANECAL_POSE_HISTORY;            ///< see PLANECAL_POSE_HISTORY
 inline constexpr std::size_t kMaxProfilePoints = PLANECAL_MAX_PROFILE_POINTS;  ///< see PLANECAL_MAX_PROFILE_POINTS
+inline constexpr std::size_t kCPendingProfiles = PLANECAL_C_PENDING_PROFILES;  ///< see PLANECAL_C_PENDING_PROFILES
 
 static_assert(kMaxCaptures >= 6 && kMaxCaptures <= 65535,
               "PLANECAL_MAX_CAPTURES must be in [6, 65535]: a calibration needs at least six captures");
@@ -42,6 +46,7 @@ static_assert(kMaxStations >= 1 && kMaxStations <= 255, "PLANECAL_MAX_STATIONS m
 static_assert(kMaxStations <= kMaxCaptures, "PLANECAL_MAX_STATIONS cannot exceed PLANECAL_MAX_CAPTURES");
 static_assert(kMaxDhJoints >= 1 && kMaxDhJoints <= 7, "PLANECAL_MAX_DH_JOINTS must be in [1, 7]");
 static_assert(kPoseHistory >= 2 && kPoseHistory <= 1024, "PLANECAL_POSE_HISTORY must be in [2, 1024]");
+static_assert(kCPendingProfiles >= 1 && kCPendingProfiles <= 4096, "PLANECAL_C_PENDING_PROFILES must be in [1, 4096]");
 static_assert(kMaxProfilePoints >= 8 && kMaxProfilePoints <= 65535,
               "PLANECAL_MAX_PROFILE_POINTS must be in [8, 65535]");
 

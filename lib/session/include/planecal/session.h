@@ -121,10 +121,14 @@ class Session {
       : config_(config), engine_(config.engine), pending_(pending) {}
 
   /// Sets the DH table (base to flange) that turns joint samples into poses.
-  /// Returns kBadInput for an empty table or a non-finite parameter, or once
-  /// samples have arrived; kCapacityExceeded for more than kMaxDhJoints.
+  /// @returns
+  /// - kOk: set.
+  /// - kBadInput: an empty table or a non-finite parameter, or samples have
+  ///   already arrived.
+  /// - kCapacityExceeded: more than kMaxDhJoints joints.
   [[nodiscard]] Status SetKinematics(Span<const DhJoint<S>> joints);
-  /// The plate placement that the following profiles see. Returns kOk.
+  /// The plate placement that the following profiles see.
+  /// @returns kOk.
   [[nodiscard]] Status SetStation(std::uint32_t id);
 
   /// Adds a flange pose sample. A sample stamped earlier than the one
