@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <memory>
 #include <string>
 #include <vector>
@@ -151,6 +152,13 @@ ProfilePoint<double> g_buf[800];
 // sanitizer build (Debug) would take minutes and is skipped: these are
 // statistical accuracy tests, run by the host-release preset.
 constexpr int kSeeds = 100;
+// PLANECAL_MC_SEEDS=N runs N seeds instead (a longer statistical run:
+// 100 seeds give a ratio to the bound within about 7 % at one sigma).
+int SeedCount() {
+  const char* env = std::getenv("PLANECAL_MC_SEEDS");
+  const int n = env != nullptr ? std::atoi(env) : 0;
+  return n > 0 ? n : kSeeds;
+}
 constexpr std::size_t kPoints = 800, kProfiles = 10;
 #if defined(NDEBUG)
 #define PLANECAL_SKIP_IN_DEBUG() (void)0
@@ -158,11 +166,11 @@ constexpr std::size_t kPoints = 800, kProfiles = 10;
 #define PLANECAL_SKIP_IN_DEBUG() GTEST_SKIP() << "statistical test: runs in the host-release preset"
 #endif
 
-// Runs kSeeds scenes; require_ok: every solve must return kOk (otherwise
+// Runs SeedCount() scenes; require_ok: every solve must return kOk (otherwise
 // refusals are counted and the statistics cover the ok results).
 template <typename MakeScene>
 Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> config = EngineConfig<double>(),
-                    bool require_ok = true, int seeds = kSeeds) {
+                    bool require_ok = true, int seeds = SeedCount()) {
   Tally tally;
   g_engine = Engine<double>(config);
   for (int seed = 0; seed < seeds; ++seed) {
@@ -358,8 +366,9 @@ TEST(EngineScenarios, SeedProtocolBackgroundAndSpikes) {
   noise.spikes = 0.01;
   const Tally t = RunMonteCarlo(SeedProtocol, noise, EngineConfig<double>(), false);
   ExpectOkIsHonest(t, "seed protocol, 25 % background + 1 % spikes", kTightBand, 100);
-  // Measured 1.10 / 1.10 against the bound of the captured inliers (the
-  // goal is 1.05; docs/method.md): held below 1.15.
+  // Measured 1.10 / 1.10 on these 100 seeds, 1.00 / 0.99 on 400
+  // (PLANECAL_MC_SEEDS=400): the 100-seed figure is sampling noise of about
+  // 7 %. Held below 1.15 here.
   EXPECT_LT(t.RatioRot(), 1.15);
   EXPECT_LT(t.RatioT(), 1.15);
 }
@@ -410,7 +419,7 @@ TEST(EngineScenarios, ViewAxisTurnsOnlyAreDegenerateRotations) {
   const auto make = [](sim::Rng& rng, sim::Scene* scene) { return sim::MakeViewAxisTurnScene(rng, 7, 0.0, scene); };
   const Tally t = RunMonteCarlo(make, kPointNoise, EngineConfig<double>(), false);
   t.PrintOutcomes("turns about the viewing axis, no wobble");
-  EXPECT_EQ(t.by_status[static_cast<int>(Status::kDegenerateRotations)], kSeeds);
+  EXPECT_EQ(t.by_status[static_cast<int>(Status::kDegenerateRotations)], SeedCount());
 }
 TEST(EngineScenarios, ViewAxisTurnsWobble0p02) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.02); }
 TEST(EngineScenarios, ViewAxisTurnsWobble0p1) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.1); }
