@@ -278,15 +278,15 @@ namespace {
 const Noise kPoseNoise{0.02, 0.005, 0.02, 0.002 / kRadToDeg};
 
 void ExpectPoseWeightingReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), const char* label,
-                                        double weighted_band) {
+                                        double points_band, int seeds = SeedCount()) {
   EngineConfig<double> ignore;
   ignore.pose_noise = PoseNoise::kIgnore;
   ignore.consistency_sigmas = 0.0;  // point noise alone cannot explain the pose noise: no test
   ignore.max_rotation_sigma = 0.0;  // point weighting is 9x less efficient here: no tolerances
   ignore.max_translation_sigma = 0.0;
-  const Tally points = RunMonteCarlo(make, kPoseNoise, ignore);
+  const Tally points = RunMonteCarlo(make, kPoseNoise, ignore, true, seeds);
   points.Print((std::string(label) + ", pose noise, point weighting").c_str());
-  const Tally weighted = RunMonteCarlo(make, kPoseNoise);
+  const Tally weighted = RunMonteCarlo(make, kPoseNoise, EngineConfig<double>(), true, seeds);
   weighted.Print((std::string(label) + ", pose noise, estimated pose weighting").c_str());
   weighted.PrintOutcomes((std::string(label) + ", pose noise, estimated pose weighting").c_str());
   EXPECT_EQ(weighted.beyond_5, 0);
@@ -296,22 +296,23 @@ void ExpectPoseWeightingReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), 
   EXPECT_NEAR(weighted.RatioT(), 1.0, 0.25);
   EXPECT_LT(weighted.err_rot, points.err_rot);
   EXPECT_LT(weighted.err_t, points.err_t);
-  ExpectHonestSigma(weighted, weighted_band);
-  // The sandwich keeps point weighting honest too, if not efficient (within
-  // the wide band: measured 0.83-1.08).
-  ExpectHonestSigma(points, kWideBand);
+  ExpectHonestSigma(weighted);
+  // The sandwich keeps point weighting honest too, if not efficient.
+  ExpectHonestSigma(points, points_band);
   EXPECT_NEAR(weighted.pose_t / weighted.seeds, 0.02, 0.006);
   EXPECT_NEAR(kRadToDeg * weighted.pose_r / weighted.seeds, 0.002, 0.0006);
 }
 
 TEST(EngineCrlb, SeedProtocolPoseNoiseWeightedReachesTheBound) {
   PLANECAL_SKIP_IN_DEBUG();
-  ExpectPoseWeightingReachesTheBound(SeedProtocol, "seed protocol", kTightBand);
+  // Point weighting: rx 0.83 over 100 seeds, 0.85 over 400: the wide band.
+  ExpectPoseWeightingReachesTheBound(SeedProtocol, "seed protocol", kWideBand);
 }
 TEST(EngineCrlb, FixedPlatePoseNoiseWeightedReachesTheBound) {
   PLANECAL_SKIP_IN_DEBUG();
-  // Measured 0.97-1.16 (translation z): outside the tight band.
-  ExpectPoseWeightingReachesTheBound(FixedPlate, "fixed plate", kWideBand);
+  // 400 seeds: over the first 100 the pose-weighted tz is 1.16 (sampling);
+  // over 400 every axis of both weightings is within 0.92-1.07.
+  ExpectPoseWeightingReachesTheBound(FixedPlate, "fixed plate", kTightBand, std::max(SeedCount(), 400));
 }
 
 }  // namespace
