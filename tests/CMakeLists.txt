@@ -49,6 +49,15 @@ else()
   add_test(NAME target_tests
     COMMAND ${expect} 0 "^[1-9][0-9]* passed, 0 failed$" ${run} 300 $<TARGET_FILE:target_tests>)
 
+  find_package(Python3 REQUIRED COMPONENTS Interpreter)
+  # Instruction counts (scripts/target-bench): the image under QEMU's
+  # instruction counting, held to the budgets beside the script (10 %).
+  planecal_target_image(target_bench bench/target_bench.cc)
+  add_test(NAME target_bench_budget
+    COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/target_bench.py
+      --core ${PLANECAL_BENCH_CORE} --machine ${PLANECAL_QEMU_MACHINE} --cpu ${PLANECAL_TARGET_CPU}
+      --image $<TARGET_FILE:target_bench> --budgets ${PROJECT_SOURCE_DIR}/scripts/target-bench-budgets.json)
+
   # The demo firmware (session, HAL, engine) on the emulated core.
   add_test(NAME demo_firmware
     COMMAND ${expect} 0 "^double: error [0-9.]+ deg" ${run} 300 $<TARGET_FILE:planecal_demo>)

@@ -62,6 +62,10 @@ __attribute__((noinline)) void PaintStack() {
 
 }  // namespace
 
+// SysTick: a fault unless an image defines planecal_systick_handler (the
+// target benchmark counts the timer's wraps with it).
+extern "C" __attribute__((weak)) void planecal_systick_handler(void) { Fault("unexpected SysTick"); }
+
 extern "C" __attribute__((used, section(".isr_vector"))) const Handler planecal_vector_table[48] = {
     reinterpret_cast<Handler>(&__stack_top__),
     planecal_reset_handler,
@@ -75,7 +79,7 @@ extern "C" __attribute__((used, section(".isr_vector"))) const Handler planecal_
     UnexpectedHandler,  // DebugMonitor
     UnexpectedHandler,  // reserved
     UnexpectedHandler,  // PendSV
-    UnexpectedHandler,  // SysTick
+    planecal_systick_handler,  // SysTick
     // External interrupts: none is enabled; any that fires is a fault.
     UnexpectedHandler, UnexpectedHandler, UnexpectedHandler, UnexpectedHandler, UnexpectedHandler,
     UnexpectedHandler, UnexpectedHandler, UnexpectedHandler, UnexpectedHandler, UnexpectedHandler,

@@ -1,0 +1,184 @@
+// Instruction counts on the Cortex-M images (scripts/target-bench). Run
+// under QEMU with -icount shift=0, the virtual clock advances one
+// nanosecond an instruction, and SysTick, clocked from it, counts a fixed
+// number of instructions a tick; a loop of a known instruction count
+// measures that number, so the image reports instructions, not ticks.
+// Prints one "bench <scalar> <name> <size> <instructions>" line a result.
+#include <cstdint>
+#include <cstdio>
+
+#include "planecal/engine.h"
+#include "planecal/line_fit.h"
+#include "planecal_sim/profile_sim.h"
+#include "planecal_sim/scene.h"
+
+namespace {
+
+using namespace planecal;
+
+volatile std::uint32_t* const kSystCsr = reinterpret_cast<volatile std::uint32_t*>(0xE000E010u);
+volatile std::uint32_t* const kSystRvr = reinterpret_cast<volatile std::uint32_t*>(0xE000E014u);
+volatile std::uint32_t* const kSystCvr = reinterpret_cast<volatile std::uint32_t*>(0xE000E018u);
+constexpr std::uint32_t kReload = 0x00FFFFFFu;
+
+volatile std::uint32_t g_wraps = 0;
+
+// Ticks since StartTimer, wraps included (SysTick counts down).
+std::uint64_t Ticks() {
+  for (;;) {
+    const std::uint32_t before = g_wraps;
+    const std::uint32_t value = *kSystCvr;
+    if (g_wraps == before) return static_cast<std::uint64_t>(before) * (kReload + 1u) + (kReload - value);
+  }
+}
+
+void StartTimer() {
+  *kSystRvr = kReload;
+  *kSystCvr = 0;
+  *kSystCsr = 0x7u;  // enable, interrupt on wrap, processor clock
+  // The first tick loads the reload value into the counter: from then on a
+  // wrap is a wrap.
+  while (*kSystCvr == 0) {
+  }
+  g_wraps = 0;
+}
+
+// 2 n instructions: subs and bne a turn.
+__attribute__((noinline)) void Spin(std::uint32_t n) {
+  __asm__ volatile("1: subs %0, %0, #1\n\tbne 1b" : "+r"(n) : : "cc");
+}
+
+double g_instructions_per_tick = 0.0;
+
+void Calibrate() {
+  constexpr std::uint32_t kTurns = 4000000;
+  const std::uint64_t t0 = Ticks();
+  Spin(kTurns);
+  const std::uint64_t t1 = Ticks();
+  g_instructions_per_tick = 2.0 * kTurns / static_cast<double>(t1 - t0);
+  std::printf("bench - instructions_per_tick 0 %.4f\n", g_instructions_per_tick);
+}
+
+// Instructions of f(), less the empty call's.
+template <typename F>
+double Measure(F f) {
+  const std::uint64_t e0 = Ticks();
+  const std::uint64_t e1 = Ticks();
+  const std::uint64_t t0 = Ticks();
+  f();
+  const std::uint64_t t1 = Ticks();
+  const double ticks = static_cast<double>(t1 - t0) - static_cast<double>(e1 - e0);
+  return ticks * g_instructions_per_tick;
+}
+
+constexpr int kProfiles = 4;  // distinct profiles a size, each fitted once
+ProfilePoint<float> g_points_f[kProfiles][3200];
+ProfilePoint<double> g_points_d[kProfiles][3200];
+template <typename S>
+ProfilePoint<S> (&Points())[kProfiles][3200];
+template <>
+ProfilePoint<float> (&Points<float>())[kProfiles][3200] { return g_points_f; }
+template <>
+ProfilePoint<double> (&Points<double>())[kProfiles][3200] { return g_points_d; }
+
+sim::Scene g_scene;
+Engine<float> g_engine_f;
+Engine<double> g_engine_d;
+Engine<float>& EngineOf(float) { return g_engine_f; }
+Engine<double>& EngineOf(double) { return g_engine_d; }
+
+template <typename S>
+const char* Name() {
+  return sizeof(S) == 4 ? "float" : "double";
+}
+
+// The host benchmark's profiles: slope 0.2, 0.02 mm z and 0.005 mm x noise,
+// 22 % background 20 mm behind, 3 % spikes.
+template <typename S>
+int BenchFit() {
+  for (std::size_t n : {std::size_t{800}, std::size_t{3200}}) {
+    sim::ProfileSpec spec;
+    spec.slope = 0.2;
+    spec.sigma_z = 0.02;
+    spec.sigma_x = 0.005;
+    spec.background_fraction = 0.22;
+    spec.spike_fraction = 0.03;
+    sim::Rng rng(42);
+    for (int k = 0; k < kProfiles; ++k) sim::GenerateProfile<S>(spec, rng, Span<ProfilePoint<S>>(Points<S>()[k], n));
+    int failed = 0;
+    const double instructions = Measure([&] {
+      for (int k = 0; k < kProfiles; ++k) {
+        failed += FitLineRobust<S>(Span<const ProfilePoint<S>>(Points<S>()[k], n)).ok() ? 0 : 1;
+      }
+    });
+    if (failed != 0) return 1;
+    std::printf("bench %s fit_instructions_per_point %u %.2f\n", Name<S>(), static_cast<unsigned>(n),
+                instructions / (kProfiles * static_cast<double>(n)));
+  }
+  return 0;
+}
+
+// The seed protocol's 77 captures (one 200-point profile each): adding the
+// captures, the closed form and the whole solve.
+template <typename S>
+int BenchSolve() {
+  sim::Rng rng(41);
+  if (sim::MakeSeedProtocolScene(rng, 7, &g_scene) != Status::kOk) return 1;
+  Engine<S>& engine = EngineOf(S(0));
+  sim::SensorNoise noise;
+  noise.points = 200;
+  sim::Rng feed(43);
+  if (sim::FeedScene<S>(g_scene, noise, 1, feed, Span<ProfilePoint<S>>(Points<S>()[0], noise.points), &engine) !=
+      Status::kOk) {
+    return 1;
+  }
+  // Adding the captures again: the engine's share of closing a capture.
+  Capture<S> saved[77];
+  std::uint32_t stations[77];
+  const std::size_t count = engine.capture_count();
+  if (count != 77) return 1;
+  LineFit<S> fits[77];
+  for (std::size_t j = 0; j < count; ++j) {
+    saved[j] = engine.capture(j);
+    stations[j] = engine.station_id(saved[j].station());
+    fits[j].moments = saved[j].moments();
+  }
+  engine.Reset();
+  int failed = 0;
+  const double add = Measure([&] {
+    for (std::size_t j = 0; j < count; ++j) {
+      failed += engine.AddCapture(stations[j], saved[j].base_T_flange(), fits[j]) == Status::kOk ? 0 : 1;
+    }
+  });
+  if (failed != 0) return 1;
+  std::printf("bench %s capture_add_instructions 77 %.0f\n", Name<S>(), add / 77.0);
+  Calibration<S> cal;
+  Status closed = Status::kOk;
+  const double closed_form = Measure([&] { closed = engine.ClosedForm(&cal); });
+  if (closed != Status::kOk) return 1;
+  std::printf("bench %s closed_form_instructions 77 %.0f\n", Name<S>(), closed_form);
+  Status solved = Status::kOk;
+  const double solve = Measure([&] { solved = engine.Solve(&cal); });
+  if (solved != Status::kOk) return 1;
+  std::printf("bench %s solve_instructions 77 %.0f\n", Name<S>(), solve);
+  return 0;
+}
+
+}  // namespace
+
+int main() {
+  StartTimer();
+  Calibrate();
+  if (BenchFit<float>() != 0 || BenchFit<double>() != 0) {
+    std::printf("bench failed: a fit\n");
+    return 1;
+  }
+  if (BenchSolve<float>() != 0 || BenchSolve<double>() != 0) {
+    std::printf("bench failed: the solve\n");
+    return 1;
+  }
+  std::printf("bench done\n");
+  return 0;
+}
+
+extern "C" void planecal_systick_handler(void) { g_wraps = g_wraps + 1u; }
