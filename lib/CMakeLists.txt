@@ -20,7 +20,8 @@ add_library(planecal_math STATIC
   fitting/src/line_fit.cc
   engine/src/engine.cc
   engine/src/engine_line_directions.cc
-  engine/src/engine_refine.cc)
+  engine/src/engine_refine.cc
+  engine/src/plan.cc)
 add_library(planecal::math ALIAS planecal_math)
 foreach(dir IN LISTS planecal_math_includes)
   target_include_directories(planecal_math PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/${dir}>)

@@ -6,6 +6,7 @@ set(PLANECAL_FREESTANDING_TESTS
   lib/geometry_test.cc
   lib/line_fit_test.cc
   lib/line_fit_adversarial_test.cc
+  lib/plan_test.cc
   lib/engine_test.cc
   lib/session_test.cc
   lib/cell_session_test.cc

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "planecal/engine.h"
+#include "planecal/plan.h"
 #include "planecal_sim/scene.h"
 #include "tangents.h"
 
@@ -425,6 +426,103 @@ TEST(EngineScenarios, ViewAxisTurnsOnlyAreDegenerateRotations) {
 TEST(EngineScenarios, ViewAxisTurnsWobble0p02) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.02); }
 TEST(EngineScenarios, ViewAxisTurnsWobble0p1) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.1); }
 TEST(EngineScenarios, ViewAxisTurnsWobble0p5) { PLANECAL_SKIP_IN_DEBUG(); RunViewAxisTurns(0.5); }
+
+}  // namespace
+}  // namespace planecal
+
+namespace planecal {
+namespace {
+
+Engine<double> g_plan;
+
+// Planning: the sigma predicted from the plan alone (the scene's poses and
+// plates, the nominal hand-eye, the expected points and noise) against the
+// errors of the solve of the simulated recording, seed by seed: error over
+// predicted sigma, RMS over 200 seeds, per axis, within [0.85, 1.15].
+void ExpectPredictionMatches(const Noise& noise, const Transform<double>& nominal_offset, const char* label) {
+  EngineConfig<double> plan_config;
+  if (noise.pose_mm > 0.0) {
+    plan_config.pose_noise = PoseNoise::kGiven;
+    plan_config.pose_sigma_translation = noise.pose_mm;
+    plan_config.pose_sigma_rotation = noise.pose_rad;
+  }
+  const int seeds = std::max(SeedCount(), 200);
+  double z[6] = {};
+  int counted = 0;
+  double predicted_rot = 0.0, predicted_t = 0.0, err_rot = 0.0, err_t = 0.0;
+  for (int seed = 0; seed < seeds; ++seed) {
+    sim::Rng scene_rng(300 + static_cast<std::uint64_t>(seed));
+    ASSERT_EQ(SeedProtocol(scene_rng, &g_scene), Status::kOk);
+    // The plan: the nominal hand-eye (the truth moved by nominal_offset, as
+    // a CAD mount is off the real one) and the true plates and poses.
+    Transform<double> nominal = g_scene.flange_T_sensor * nominal_offset;
+    g_plan = Engine<double>(plan_config);
+    for (std::size_t j = 0; j < g_scene.capture_count; ++j) {
+      PlannedCapture<double> planned;
+      planned.station = g_scene.captures[j].station;
+      planned.base_T_flange = g_scene.captures[j].base_T_flange;
+      planned.points = kPoints * kProfiles;
+      planned.sigma_z = noise.sigma_z;
+      planned.sigma_x = noise.sigma_x;
+      ASSERT_EQ(AddPlannedCapture(planned, nominal, g_scene.planes[planned.station], &g_plan), Status::kOk);
+    }
+    Calibration<double> predicted;
+    ASSERT_EQ(g_plan.Solve(&predicted), Status::kOk);
+    // The recording.
+    sim::SensorNoise sn;
+    sn.points = kPoints;
+    sn.sigma_z = noise.sigma_z;
+    sn.sigma_x = noise.sigma_x;
+    sn.pose_sigma_mm = noise.pose_mm;
+    sn.pose_sigma_rad = noise.pose_rad;
+    sim::Rng rng(7000 + static_cast<std::uint64_t>(seed));
+    g_engine = Engine<double>();
+    ASSERT_EQ(sim::FeedScene<double>(g_scene, sn, kProfiles, rng, Span<ProfilePoint<double>>(g_buf, kPoints), &g_engine),
+              Status::kOk);
+    Calibration<double> cal;
+    ASSERT_EQ(g_engine.Solve(&cal), Status::kOk);
+    const Transform<double>& truth = g_scene.flange_T_sensor;
+    const Vec3<double> e_rot = truth.rotation * LogSO3<double>(truth.rotation.transpose() * cal.flange_T_sensor.rotation);
+    const Vec3<double> e_t = cal.flange_T_sensor.translation - truth.translation;
+    for (int i = 0; i < 3; ++i) {
+      z[i] += std::pow(e_rot(i) / predicted.rotation_sigma(i), 2);
+      z[3 + i] += std::pow(e_t(i) / predicted.translation_sigma(i), 2);
+    }
+    predicted_rot += predicted.rotation_sigma.squaredNorm();
+    predicted_t += predicted.translation_sigma.squaredNorm();
+    err_rot += e_rot.squaredNorm();
+    err_t += e_t.squaredNorm();
+    ++counted;
+  }
+  std::printf("%s, %d seeds: predicted %.5f deg / %.5f mm, refined RMS %.5f deg / %.5f mm\n", label, counted,
+              kRadToDeg * std::sqrt(predicted_rot / counted), std::sqrt(predicted_t / counted),
+              kRadToDeg * std::sqrt(err_rot / counted), std::sqrt(err_t / counted));
+  std::printf("%s: error/predicted sigma RMS rot %.2f %.2f %.2f, trans %.2f %.2f %.2f\n", label,
+              std::sqrt(z[0] / counted), std::sqrt(z[1] / counted), std::sqrt(z[2] / counted),
+              std::sqrt(z[3] / counted), std::sqrt(z[4] / counted), std::sqrt(z[5] / counted));
+  for (int i = 0; i < 6; ++i) {
+    EXPECT_GT(std::sqrt(z[i] / counted), 1.0 - kTightBand) << "axis " << i;
+    EXPECT_LT(std::sqrt(z[i] / counted), 1.0 + kTightBand) << "axis " << i;
+  }
+}
+
+TEST(EnginePlan, PredictedSigmaMatchesTheRecordingsError) {
+  PLANECAL_SKIP_IN_DEBUG();
+  ExpectPredictionMatches(kPointNoise, Transform<double>(), "plan, seed protocol, point noise");
+}
+TEST(EnginePlan, PredictedSigmaWithPoseNoise) {
+  PLANECAL_SKIP_IN_DEBUG();
+  ExpectPredictionMatches(kPoseNoise, Transform<double>(), "plan, seed protocol, pose noise");
+}
+// A nominal hand-eye 1 degree and 3 mm off the real one (a CAD mount): the
+// prediction hardly moves.
+TEST(EnginePlan, PredictionFromAnOffNominal) {
+  PLANECAL_SKIP_IN_DEBUG();
+  Transform<double> offset;
+  offset.rotation = ExpSO3<double>(Vec3<double>(0.01, -0.01, 0.0107));
+  offset.translation = Vec3<double>(2.0, -1.5, 1.5);
+  ExpectPredictionMatches(kPointNoise, offset, "plan from a nominal 1 deg / 3 mm off, point noise");
+}
 
 }  // namespace
 }  // namespace planecal
