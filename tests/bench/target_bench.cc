@@ -6,9 +6,11 @@
 // Prints one "bench <scalar> <name> <size> <instructions>" line a result.
 #include <cstdint>
 #include <cstdio>
+#include <new>
 
 #include "planecal/engine.h"
 #include "planecal/line_fit.h"
+#include "planecal/session.h"
 #include "planecal_sim/profile_sim.h"
 #include "planecal_sim/scene.h"
 
@@ -118,6 +120,35 @@ int BenchFit() {
   return 0;
 }
 
+PendingProfile<float> g_pending_f[4];
+PendingProfile<double> g_pending_d[4];
+Span<PendingProfile<float>> PendingOf(float) { return Span<PendingProfile<float>>(g_pending_f); }
+Span<PendingProfile<double>> PendingOf(double) { return Span<PendingProfile<double>>(g_pending_d); }
+alignas(Session<double>) unsigned char g_session_storage[sizeof(Session<double>)];
+
+// Closing a capture: a session holding one open capture of one profile,
+// then Finish, which closes it (pose average, line refit, the engine's
+// AddCapture).
+template <typename S>
+int BenchCaptureClose() {
+  static_assert(sizeof(Session<S>) <= sizeof(g_session_storage), "storage");
+  Session<S>* session = new (g_session_storage) Session<S>(PendingOf(S(0)));
+  Transform<S> pose;
+  pose.rotation = RotX<S>(S(0.3));
+  pose.translation = Vec3<S>(S(500), S(20), S(300));
+  if (session->AddPose(0, pose) != Status::kOk ||
+      session->AddProfile(500, Span<const ProfilePoint<S>>(Points<S>()[0], 800)) != Status::kOk ||
+      session->AddPose(1000, pose) != Status::kOk || session->counts().used != 1) {
+    return 1;
+  }
+  Status finished = Status::kOk;
+  const double close = Measure([&] { finished = session->Finish(); });
+  if (finished != Status::kOk || session->engine().capture_count() != 1) return 1;
+  std::printf("bench %s capture_close_instructions 1 %.0f\n", Name<S>(), close);
+  session->~Session<S>();
+  return 0;
+}
+
 // The seed protocol's 77 captures (one 200-point profile each): adding the
 // captures, the closed form and the whole solve.
 template <typename S>
@@ -171,6 +202,10 @@ int main() {
   Calibrate();
   if (BenchFit<float>() != 0 || BenchFit<double>() != 0) {
     std::printf("bench failed: a fit\n");
+    return 1;
+  }
+  if (BenchCaptureClose<float>() != 0 || BenchCaptureClose<double>() != 0) {
+    std::printf("bench failed: the capture close\n");
     return 1;
   }
   if (BenchSolve<float>() != 0 || BenchSolve<double>() != 0) {
