@@ -404,6 +404,44 @@ PTEST(Session, PumpLeavesProfilesInTheHeadWhilePendingIsFull) {
   PEXPECT_EQ(s.counts().used, 20u);
 }
 
+// A capture's pose is the mean of its profiles' poses: with rotations a
+// few thousandths of a degree apart (within the motion threshold) the
+// session's float orthonormalisation agrees with the nearest rotation of
+// the mean matrix to rounding, and is a rotation.
+template <typename S>
+void CheckCapturePoseAverage() {
+  static PendingProfile<S> pending[4];
+  static ProfilePoint<S> points[200];
+  for (std::size_t i = 0; i < 200; ++i) points[i] = {static_cast<S>(g_line_a[i].x), static_cast<S>(g_line_a[i].z)};
+  Session<S> session{Span<PendingProfile<S>>(pending)};
+  Mat3<double> sum = Mat3<double>::Zero();
+  for (int k = 0; k < 3; ++k) {
+    Transform<S> pose;
+    const Mat3<double> r = RotZ<double>(0.0015 * kDeg * k) * RotX<double>(0.3 + 0.001 * kDeg * k);
+    pose.rotation = r.cast<S>();
+    pose.translation = Vec3<S>(S(500), S(20), S(300));
+    sum += r;
+    PEXPECT_EQ(session.AddPose(1000 * (2 * k), pose), Status::kOk);
+    PEXPECT_EQ(session.AddProfile(1000 * (2 * k) + 500, Span<const ProfilePoint<S>>(points)), Status::kOk);
+    PEXPECT_EQ(session.AddPose(1000 * (2 * k) + 1000, pose), Status::kOk);
+  }
+  PEXPECT_EQ(session.Finish(), Status::kOk);
+  PASSERT_TRUE(session.engine().capture_count() == 1u);
+  const Mat3<double> got = session.engine().capture(0).rotation().template cast<double>();
+  const Mat3<double> want = NearestRotation<double>(sum / 3.0);
+  const double tolerance = sizeof(S) == 4 ? 1e-6 : 1e-12;
+  PEXPECT_LT((got - want).cwiseAbs().maxCoeff(), tolerance);
+  PEXPECT_LT((got.transpose() * got - Mat3<double>::Identity()).cwiseAbs().maxCoeff(), tolerance);
+}
+PTEST(Session, CapturePoseAverageFloat) {
+  MakeProfiles();
+  CheckCapturePoseAverage<float>();
+}
+PTEST(Session, CapturePoseAverageDouble) {
+  MakeProfiles();
+  CheckCapturePoseAverage<double>();
+}
+
 PTEST(Session, NvStoreDoubleHasFlashSemantics) {
   std::uint8_t memory[64];
   sim::SimNvStore store(Span<std::uint8_t>(memory), 16);

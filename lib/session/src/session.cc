@@ -295,7 +295,17 @@ Status Session<S>::CloseCapture() {
     fit.band = open_.band;
     fit.counts = open_.counts;
     Transform<S> pose;
-    pose.rotation = NearestRotation<S>(open_.rotation_sum / static_cast<S>(open_.profiles));
+    // The profiles of a capture turned by at most the motion threshold
+    // (0.005 degrees) against each other, so their mean rotation matrix is
+    // orthonormal to about that angle squared: two Newton-Schulz steps of
+    // the polar decomposition, M (3 I - M^T M) / 2, give its rotation to
+    // rounding, in S (NearestRotation's eigenproblem runs in double, which
+    // a Cortex-M4F executes in software: 25 k instructions a capture).
+    Mat3<S> mean = open_.rotation_sum / static_cast<S>(open_.profiles);
+    for (int step = 0; step < 2; ++step) {
+      mean = mean * (S(3) * Mat3<S>::Identity() - mean.transpose() * mean) * S(0.5);
+    }
+    pose.rotation = mean;
     pose.translation = open_.translation_sum / static_cast<S>(open_.profiles);
     added = engine_.AddCapture(open_.station, pose, fit);
   } else {
