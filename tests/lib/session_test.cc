@@ -442,6 +442,44 @@ PTEST(Session, CapturePoseAverageDouble) {
   CheckCapturePoseAverage<double>();
 }
 
+// A profile with two surfaces (45 % of it on a floor 20 mm behind) is
+// ambiguous alone; inside a capture whose other profiles show the plate, the
+// capture's line decides and the profile is used. Without such a capture
+// (first of its pose, or at another pose) it is counted as ambiguous.
+PTEST(Session, CaptureDecidesAnAmbiguousProfile) {
+  MakeProfiles();
+  static ProfilePoint<double> two_surfaces[200];
+  sim::Rng rng(9);
+  sim::ProfileSpec spec;
+  spec.background_fraction = 0.45;
+  sim::GenerateProfile<double>(spec, rng, Span<ProfilePoint<double>>(two_surfaces));
+  PASSERT_TRUE(FitLineRobust<double>(Span<const ProfilePoint<double>>(two_surfaces)).status() == Status::kAmbiguous);
+  Session<double>& s = *NewSession();
+  PEXPECT_EQ(s.AddPose(0, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(100, two_surfaces), Status::kOk);  // first of its capture: nothing decides
+  PEXPECT_EQ(s.AddPose(200, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(300, g_line_a), Status::kOk);
+  PEXPECT_EQ(s.AddPose(400, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.AddProfile(500, two_surfaces), Status::kOk);  // the open capture decides
+  PEXPECT_EQ(s.AddPose(600, PoseAt(0)), Status::kOk);
+  PEXPECT_EQ(s.counts().used, 2u);
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kAmbiguous)], 1u);
+  // At another pose the open capture's line is not this profile's.
+  PEXPECT_EQ(s.AddProfile(700, two_surfaces), Status::kOk);
+  PEXPECT_EQ(s.AddPose(800, PoseAt(5)), Status::kOk);
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kRobotMoving)], 1u);
+  PEXPECT_EQ(s.AddProfile(900, two_surfaces), Status::kOk);
+  PEXPECT_EQ(s.AddPose(1000, PoseAt(5)), Status::kOk);
+  PEXPECT_EQ(s.counts().by_outcome[static_cast<int>(ProfileOutcome::kAmbiguous)], 2u);
+  PEXPECT_EQ(s.counts().used, 2u);
+  PEXPECT_EQ(s.Finish(), Status::kOk);
+  PEXPECT_EQ(s.engine().capture_count(), 1u);
+  // The capture's line is the plate's, not the floor's: its inliers are the
+  // plate points of both kinds of profile.
+  const Capture<double>& c = s.engine().capture(0);
+  PEXPECT_GT(c.count(), 200u + 100u);
+}
+
 PTEST(Session, NvStoreDoubleHasFlashSemantics) {
   std::uint8_t memory[64];
   sim::SimNvStore store(Span<std::uint8_t>(memory), 16);

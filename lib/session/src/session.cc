@@ -101,6 +101,27 @@ Status Session<S>::AddProfile(std::int64_t t_us, Span<const ProfilePoint<S>> poi
   const Result<LineFit<S>> fit = FitLineRobust<S>(points, config_.fit);
   p.fit_status = fit.status();
   p.fit = fit.value_or(LineFit<S>());  // a failed fit is counted by its status
+  p.decided_by_capture = false;
+  if (p.fit_status == Status::kAmbiguous && open_.open && open_.station == station_) {
+    // Two surfaces in this profile: the open capture's line says which is
+    // the plate, if the profile joins that capture (checked in Accept).
+    LineFit<S> gated;
+    gated.moments = Moments<S>(Vec2<S>(open_.line.normal.y(), -open_.line.normal.x()));  // along the line
+    gated.counts = GateIntoMoments(points, open_.line, open_.moments.mean(), open_.band, &gated.moments);
+    const S needed = std::max(static_cast<S>(config_.fit.min_inliers),
+                              config_.fit.min_inlier_fraction * static_cast<S>(gated.counts.valid));
+    const Result<LineEstimate<S>> line = FitLine<S>(gated.moments);
+    if (static_cast<S>(gated.counts.inliers) >= needed && line.ok()) {
+      gated.line = line->line;
+      gated.sigma = open_.sigma;
+      gated.band = open_.band;
+      gated.gate = open_.line;
+      p.fit = gated;
+      p.fit_status = Status::kOk;
+      p.decided_by_capture = true;
+      p.capture_serial = open_.serial;
+    }
+  }
   ++pending_count_;
   finished_ = false;
   const std::size_t lost_before = counts_.by_outcome[static_cast<std::size_t>(ProfileOutcome::kPoseHistoryLost)];
@@ -235,6 +256,10 @@ Status Session<S>::Accept(const PendingProfile<S>& p, ProfileOutcome outcome, co
     const bool same = open_.station == p.station &&
                       (pose.translation - open_.first_pose.translation).norm() <= config_.motion_translation &&
                       RotationAngle<S>(pose.rotation, open_.first_pose.rotation) <= config_.motion_rotation;
+    if (p.decided_by_capture && (!same || open_.serial != p.capture_serial)) {
+      Report(p, ProfileOutcome::kAmbiguous);  // the capture that decided is not its own
+      return Status::kOk;
+    }
     if (!same) {
       const Status st = CloseCapture();
       if (st != Status::kOk) {
@@ -243,8 +268,13 @@ Status Session<S>::Accept(const PendingProfile<S>& p, ProfileOutcome outcome, co
       }
     }
   }
+  if (!open_.open && p.decided_by_capture) {
+    Report(p, ProfileOutcome::kAmbiguous);
+    return Status::kOk;
+  }
   if (!open_.open) {
     open_.open = true;
+    ++open_.serial;
     open_.station = p.station;
     open_.first_pose = pose;
     open_.rotation_sum = pose.rotation;

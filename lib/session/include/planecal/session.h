@@ -60,7 +60,7 @@ enum class ProfileOutcome : std::uint8_t {
   kPoseHistoryLost,   ///< its earlier sample has left the history
   kFitFailed,         ///< too few valid points or inliers for a line
   kInconsistent,      ///< its line disagrees with its capture's line
-  kAmbiguous,         ///< two competing lines, or a second surface inside the band (the fit's kAmbiguous)
+  kAmbiguous,         ///< two competing lines or a second surface inside the band (the fit's kAmbiguous), and no open capture at its pose whose line decides
   kOutOfOrder,        ///< stamped earlier than the profile before it (since the last Rebase)
   kEngineFull,        ///< its capture did not fit in the engine (kMaxCaptures or kMaxStations)
 };
@@ -87,6 +87,10 @@ struct PendingProfile {
   std::uint32_t sequence = 0;       ///< its number in arrival order
   std::uint32_t station = 0;        ///< the station id current at its arrival
   Status fit_status = Status::kOk;  ///< of its robust line fit
+  /// Its own fit was kAmbiguous and the open capture's line decided
+  /// (fit is the profile gated against it): it may join that capture only.
+  bool decided_by_capture = false;
+  std::uint32_t capture_serial = 0;  ///< the capture that decided (OpenCapture::serial)
   LineFit<S> fit;                   ///< valid when fit_status is kOk
 };
 
@@ -216,6 +220,7 @@ class Session {
   /// The open capture: pooled moments, summed poses, and how many.
   struct OpenCapture {
     bool open = false;
+    std::uint32_t serial = 0;  ///< counts the captures opened
     std::uint32_t station = 0;
     Transform<S> first_pose;
     Mat3<S> rotation_sum;
