@@ -167,6 +167,22 @@ constexpr std::size_t kPoints = 800, kProfiles = 10;
 #define PLANECAL_SKIP_IN_DEBUG() GTEST_SKIP() << "statistical test: runs in the host-release preset"
 #endif
 
+// The simulated sensor and robot of a Noise row.
+sim::SensorNoise SensorOf(const Noise& noise) {
+  sim::SensorNoise sn;
+  sn.points = kPoints;
+  sn.sigma_z = noise.sigma_z;
+  sn.sigma_x = noise.sigma_x;
+  sn.pose_sigma_mm = noise.pose_mm;
+  sn.pose_sigma_rad = noise.pose_rad;
+  sn.joint_sigma_rad = noise.joint_rad;
+  sn.background_fraction = noise.background;
+  sn.spike_fraction = noise.spikes;
+  sn.x_min = noise.x_min;
+  sn.x_max = noise.x_max;
+  return sn;
+}
+
 // Runs SeedCount() scenes; require_ok: every solve must return kOk (otherwise
 // refusals are counted and the statistics cover the ok results).
 template <typename MakeScene>
@@ -177,17 +193,7 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
   for (int seed = 0; seed < seeds; ++seed) {
     sim::Rng scene_rng(300 + static_cast<std::uint64_t>(seed));
     EXPECT_EQ(make(scene_rng, &g_scene), Status::kOk);
-    sim::SensorNoise sn;
-    sn.points = kPoints;
-    sn.sigma_z = noise.sigma_z;
-    sn.sigma_x = noise.sigma_x;
-    sn.pose_sigma_mm = noise.pose_mm;
-    sn.pose_sigma_rad = noise.pose_rad;
-    sn.joint_sigma_rad = noise.joint_rad;
-    sn.background_fraction = noise.background;
-    sn.spike_fraction = noise.spikes;
-    sn.x_min = noise.x_min;
-    sn.x_max = noise.x_max;
+    const sim::SensorNoise sn = SensorOf(noise);
     sim::Rng rng(7000 + static_cast<std::uint64_t>(seed));
     EXPECT_EQ(sim::FeedScene<double>(g_scene, sn, kProfiles, rng, Span<ProfilePoint<double>>(g_buf, kPoints), &g_engine),
               Status::kOk);
@@ -469,12 +475,7 @@ void ExpectPredictionMatches(const Noise& noise, const Transform<double>& nomina
     Calibration<double> predicted;
     ASSERT_EQ(g_plan.Solve(&predicted), Status::kOk);
     // The recording.
-    sim::SensorNoise sn;
-    sn.points = kPoints;
-    sn.sigma_z = noise.sigma_z;
-    sn.sigma_x = noise.sigma_x;
-    sn.pose_sigma_mm = noise.pose_mm;
-    sn.pose_sigma_rad = noise.pose_rad;
+    const sim::SensorNoise sn = SensorOf(noise);
     sim::Rng rng(7000 + static_cast<std::uint64_t>(seed));
     g_engine = Engine<double>();
     ASSERT_EQ(sim::FeedScene<double>(g_scene, sn, kProfiles, rng, Span<ProfilePoint<double>>(g_buf, kPoints), &g_engine),
