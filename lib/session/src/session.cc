@@ -332,8 +332,10 @@ Status Session<S>::CloseCapture() {
     // rounding, in S (NearestRotation's eigenproblem runs in double, which
     // a Cortex-M4F executes in software: 25 k instructions a capture).
     Mat3<S> mean = open_.rotation_sum / static_cast<S>(open_.profiles);
-    for (int step = 0; step < 2; ++step) {
-      mean = mean * (S(3) * Mat3<S>::Identity() - mean.transpose() * mean) * S(0.5);
+    if (open_.profiles > 1) {  // one profile: its own pose, unchanged
+      for (int step = 0; step < 2; ++step) {
+        mean = mean * (S(3) * Mat3<S>::Identity() - mean.transpose() * mean) * S(0.5);
+      }
     }
     pose.rotation = mean;
     pose.translation = open_.translation_sum / static_cast<S>(open_.profiles);
