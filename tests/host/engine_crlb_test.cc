@@ -446,7 +446,7 @@ Engine<double> g_plan;
 // errors of the solve of the simulated recording, seed by seed: error over
 // predicted sigma, RMS over 200 seeds, per axis, within [0.85, 1.15].
 void ExpectPredictionMatches(const Noise& noise, const Transform<double>& nominal_offset, const char* label) {
-  EngineConfig<double> plan_config;
+  EngineConfig<double> plan_config = PlanningConfig<double>();
   if (noise.pose_mm > 0.0) {
     plan_config.pose_noise = PoseNoise::kGiven;
     plan_config.pose_sigma_translation = noise.pose_mm;

@@ -12,8 +12,8 @@ namespace planecal {
 namespace {
 
 sim::Scene g_plan_scene;
-Engine<float> g_plan_f;
-Engine<double> g_plan_d;
+Engine<float> g_plan_f{PlanningConfig<float>()};
+Engine<double> g_plan_d{PlanningConfig<double>()};
 
 template <typename S>
 Transform<S> Cast(const Transform<double>& t) {

@@ -6,11 +6,13 @@
 /// residual scatter); the engine's own Solve over such captures then
 /// reports exactly the uncertainty, weakest directions and verdict the
 /// solve of the recorded captures will report, to the noise of the
-/// estimate. Freestanding, float and double.
+/// estimate. Build the planning engine with PlanningConfig(). Freestanding,
+/// float and double.
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 
 #include "planecal/engine.h"
 #include "planecal/geometry.h"
@@ -30,6 +32,16 @@ struct PlannedCapture {
   S sigma_z = S(0.02);              ///< range noise of a point, mm
   S sigma_x = S(0.005);             ///< noise along the line, mm
 };
+
+/// The configuration of a planning engine: base (the tolerances and pose
+/// noise the recording's solve will use; for robot pose noise, kGiven with
+/// its levels) without the robust capture weights, which on noise-free
+/// captures would act on rounding.
+template <typename S>
+EngineConfig<S> PlanningConfig(EngineConfig<S> base = EngineConfig<S>()) {
+  base.capture_outlier_scale = std::numeric_limits<S>::infinity();
+  return base;
+}
 
 /// Adds to *engine the capture that planned would be without noise, seen
 /// through flange_T_sensor (the nominal hand-eye, such as the CAD mount) on
