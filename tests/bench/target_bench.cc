@@ -126,7 +126,7 @@ Span<PendingProfile<float>> PendingOf(float) { return Span<PendingProfile<float>
 Span<PendingProfile<double>> PendingOf(double) { return Span<PendingProfile<double>>(g_pending_d); }
 alignas(Session<double>) unsigned char g_session_storage[sizeof(Session<double>)];
 
-// Closing a capture: a session holding one open capture of one profile,
+// Closing a capture: a session holding one open capture of two profiles,
 // then Finish, which closes it (pose average, line refit, the engine's
 // AddCapture).
 template <typename S>
@@ -138,13 +138,14 @@ int BenchCaptureClose() {
   pose.translation = Vec3<S>(S(500), S(20), S(300));
   if (session->AddPose(0, pose) != Status::kOk ||
       session->AddProfile(500, Span<const ProfilePoint<S>>(Points<S>()[0], 800)) != Status::kOk ||
-      session->AddPose(1000, pose) != Status::kOk || session->counts().used != 1) {
+      session->AddProfile(600, Span<const ProfilePoint<S>>(Points<S>()[0], 800)) != Status::kOk ||
+      session->AddPose(1000, pose) != Status::kOk || session->counts().used != 2) {
     return 1;
   }
   Status finished = Status::kOk;
   const double close = Measure([&] { finished = session->Finish(); });
   if (finished != Status::kOk || session->engine().capture_count() != 1) return 1;
-  std::printf("bench %s capture_close_instructions 1 %.0f\n", Name<S>(), close);
+  std::printf("bench %s capture_close_instructions 2 %.0f\n", Name<S>(), close);
   session->~Session<S>();
   return 0;
 }
