@@ -430,6 +430,13 @@ void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t 
 
 constexpr double kMinNormalZ = 0.1;  // |normal.z| below this: line along the range axis
 
+// The inlier half-width for noise sigma: band_sigmas sigmas within
+// [min_band, max_band].
+template <typename S>
+S BandFor(S sigma, const RobustFitConfig<S>& config) {
+  return std::min(std::max(config.band_sigmas * sigma, config.min_band), config.max_band);
+}
+
 // Fewest subsample points off the first line that can make a competing
 // surface.
 constexpr std::uint32_t kMinCompetitorPoints = 8;
@@ -632,7 +639,7 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   const S truncation = TruncatedVarianceFactor(k);
   const S small_sample = m > 2 ? S(1) + S(5) / static_cast<S>(m - 2) : S(1);
   const S sigma0 = S(1.4826) * small_sample * static_cast<S>(BucketMiddle(best.bucket));
-  const S band0 = std::min(std::max(k * sigma0, config.min_band), config.max_band);
+  const S band0 = BandFor(sigma0, config);
   // The same subsample again at the points' own precision (in float the
   // copy is exact; in double the profile is walked again), summed in the
   // hypothesis' frame about its anchor (a point on it): no division and no
@@ -666,10 +673,9 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   const Result<LineEstimate<S>> sub_fit = FitLine(sub_moments);
   if (sub_fit.ok()) {
     line1 = sub_fit->line;
-    band1 = std::min(std::max(k * std::sqrt(sub_fit->residual_variance / truncation), config.min_band),
-                     config.max_band);
+    band1 = BandFor(std::sqrt(sub_fit->residual_variance / truncation), config);
   }  // otherwise keep the hypothesis; the full pass below decides
-  const Vec2<S> anchor0 = sub_moments.count() > 0 ? sub_moments.mean() : best_anchor;
+  Vec2<S> anchor = sub_moments.count() > 0 ? sub_moments.mean() : best_anchor;  // near the data
 
   // 4. A competing surface: the subsample points off line1's band, searched
   // again (in place: the subsample is not needed after this). A line among
@@ -714,7 +720,6 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   LineFit<S> fit;
   Line<S> gate = line1;
   S band = band1;
-  Vec2<S> anchor = anchor0;
   const std::size_t passes = config.max_passes > 0 ? config.max_passes : 1;
   // The two halves of the profile (in its point order) are gated apart, so
   // their lines can be compared afterwards.
@@ -731,14 +736,12 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     fit.band = band;
     fit.gate = gate;
     if (fit.counts.valid < 2) return Status::kTooFewPoints;
-    const S needed = std::max(static_cast<S>(config.min_inliers),
-                              config.min_inlier_fraction * static_cast<S>(fit.counts.valid));
-    if (static_cast<S>(fit.counts.inliers) < needed) return Status::kTooFewInliers;
+    if (!EnoughInliers(fit.counts, config)) return Status::kTooFewInliers;
     const Result<LineEstimate<S>> estimate = FitLine(fit.moments);
     if (!estimate.ok()) return estimate.status();
     fit.line = estimate->line;
     fit.sigma = std::sqrt(estimate->residual_variance / truncation);
-    const S next_band = std::min(std::max(k * fit.sigma, config.min_band), config.max_band);
+    const S next_band = BandFor(fit.sigma, config);
     // How far the refit departs from the gate over the inliers' extent
     // (their mean plus and minus sqrt(3) standard deviations along the gate,
     // the moments' frame axis).
@@ -778,7 +781,7 @@ void CaptureLine<S>::Refit() {
   fit_.line = est->line;
   fit_.sigma = std::sqrt(est->residual_variance / TruncatedVarianceFactor(config_.band_sigmas));
   // The capture's noise estimate is better than the first subsample's.
-  fit_.band = std::min(std::max(config_.band_sigmas * fit_.sigma, config_.min_band), config_.max_band);
+  fit_.band = BandFor(fit_.sigma, config_);
 }
 
 template <typename S>
@@ -812,9 +815,7 @@ Status CaptureLine<S>::EndProfile() {
   Moments<S> pending = pending_;
   pending_ = Moments<S>(Direction(fit_.line));
   if (!has_fit_) return Status::kOk;
-  const S needed =
-      std::max(static_cast<S>(config_.min_inliers), config_.min_inlier_fraction * static_cast<S>(c.valid));
-  const bool enough = c.valid == 0 || static_cast<S>(c.inliers) >= needed;
+  const bool enough = c.valid == 0 || EnoughInliers(c, config_);
   if (in_first_profile_) {
     in_first_profile_ = false;
     if (!enough) {

@@ -11,6 +11,11 @@ bool FinitePose(const Transform<S>& t) {
   return AllFinite(t.rotation) && AllFinite(t.translation);
 }
 
+// The outcome of the profiles of a capture the engine refused.
+ProfileOutcome LostCaptureOutcome(Status refused) {
+  return refused == Status::kCapacityExceeded ? ProfileOutcome::kEngineFull : ProfileOutcome::kFitFailed;
+}
+
 }  // namespace
 
 template <typename S>
@@ -43,9 +48,7 @@ Status Session<S>::AddPose(std::int64_t t_us, const Transform<S>& base_T_flange)
       return Status::kOk;
     }
     if (t_us == last.t_us) {
-      const bool same = (base_T_flange.translation - last.pose.translation).norm() <= config_.motion_translation &&
-                        RotationAngle<S>(base_T_flange.rotation, last.pose.rotation) <= config_.motion_rotation;
-      ++(same ? counts_.samples_duplicate : counts_.samples_conflicting);
+      ++(WithinMotion(base_T_flange, last.pose) ? counts_.samples_duplicate : counts_.samples_conflicting);
       return Status::kOk;
     }
   } else if (!have_pose_) {
@@ -108,10 +111,8 @@ Status Session<S>::AddProfile(std::int64_t t_us, Span<const ProfilePoint<S>> poi
     LineFit<S> gated;
     gated.moments = Moments<S>(Vec2<S>(open_.line.normal.y(), -open_.line.normal.x()));  // along the line
     gated.counts = GateIntoMoments(points, open_.line, open_.moments.mean(), open_.band, &gated.moments);
-    const S needed = std::max(static_cast<S>(config_.fit.min_inliers),
-                              config_.fit.min_inlier_fraction * static_cast<S>(gated.counts.valid));
     const Result<LineEstimate<S>> line = FitLine<S>(gated.moments);
-    if (static_cast<S>(gated.counts.inliers) >= needed && line.ok()) {
+    if (EnoughInliers(gated.counts, config_.fit) && line.ok()) {
       gated.line = line->line;
       gated.sigma = open_.sigma;
       gated.band = open_.band;
@@ -131,6 +132,12 @@ Status Session<S>::AddProfile(std::int64_t t_us, Span<const ProfilePoint<S>> poi
     return Status::kCapacityExceeded;
   }
   return Status::kOk;
+}
+
+template <typename S>
+bool Session<S>::WithinMotion(const Transform<S>& a, const Transform<S>& b) const {
+  return (a.translation - b.translation).norm() <= config_.motion_translation &&
+         RotationAngle<S>(a.rotation, b.rotation) <= config_.motion_rotation;
 }
 
 template <typename S>
@@ -196,10 +203,7 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
     *outcome = ProfileOutcome::kPoseGap;
     return true;
   }
-  const S moved = (after.pose.translation - before.pose.translation).norm();
-  const S turned = RotationAngle<S>(before.pose.rotation, after.pose.rotation);
-  if (!(moved <= config_.motion_translation) || !(turned <= config_.motion_rotation) ||
-      (velocity && TooFast(window_first, window_last))) {
+  if (!WithinMotion(before.pose, after.pose) || (velocity && TooFast(window_first, window_last))) {
     *outcome = ProfileOutcome::kRobotMoving;
     return true;
   }
@@ -251,26 +255,19 @@ Status Session<S>::Accept(const PendingProfile<S>& p, ProfileOutcome outcome, co
     return Status::kOk;
   }
   // Same station and the same pose (within the motion thresholds) as the
-  // open capture: pool; otherwise the open capture is complete.
-  if (open_.open) {
-    const bool same = open_.station == p.station &&
-                      (pose.translation - open_.first_pose.translation).norm() <= config_.motion_translation &&
-                      RotationAngle<S>(pose.rotation, open_.first_pose.rotation) <= config_.motion_rotation;
-    if (p.decided_by_capture && (!same || open_.serial != p.capture_serial)) {
-      Report(p, ProfileOutcome::kAmbiguous);  // the capture that decided is not its own
-      return Status::kOk;
-    }
-    if (!same) {
-      const Status st = CloseCapture();
-      if (st != Status::kOk) {
-        Report(p, st == Status::kCapacityExceeded ? ProfileOutcome::kEngineFull : ProfileOutcome::kFitFailed);
-        return st;
-      }
-    }
-  }
-  if (!open_.open && p.decided_by_capture) {
+  // open capture: pool; otherwise the open capture is complete. A profile
+  // the open capture's line decided may join only that capture.
+  const bool same = open_.open && open_.station == p.station && WithinMotion(pose, open_.first_pose);
+  if (p.decided_by_capture && !(same && open_.serial == p.capture_serial)) {
     Report(p, ProfileOutcome::kAmbiguous);
     return Status::kOk;
+  }
+  if (open_.open && !same) {
+    const Status st = CloseCapture();
+    if (st != Status::kOk) {
+      Report(p, LostCaptureOutcome(st));
+      return st;
+    }
   }
   if (!open_.open) {
     open_.open = true;
@@ -345,8 +342,7 @@ Status Session<S>::CloseCapture() {
   }
   if (added != Status::kOk) {
     // Its profiles were counted as used when they joined it: they are not.
-    const ProfileOutcome lost = added == Status::kCapacityExceeded ? ProfileOutcome::kEngineFull
-                                                                   : ProfileOutcome::kFitFailed;
+    const ProfileOutcome lost = LostCaptureOutcome(added);
     counts_.used -= open_.profiles;
     counts_.by_outcome[static_cast<std::size_t>(ProfileOutcome::kUsed)] -= open_.profiles;
     counts_.rejected += open_.profiles;

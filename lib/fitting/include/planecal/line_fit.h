@@ -7,6 +7,7 @@
 /// micrometre digits: raw sums of x^2 at 150 mm range would lose them.
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
 
 #include "planecal/config.h"
@@ -124,6 +125,15 @@ struct PointCounts {
     return *this;
   }
 };
+
+/// True when counts hold enough inliers for a line under config: at least
+/// min_inliers and min_inlier_fraction of the valid points.
+template <typename S>
+bool EnoughInliers(const PointCounts& counts, const RobustFitConfig<S>& config) {
+  const S needed = std::max(static_cast<S>(config.min_inliers),
+                            config.min_inlier_fraction * static_cast<S>(counts.valid));
+  return static_cast<S>(counts.inliers) >= needed;
+}
 
 /// The result of fitting one profile (or one capture) robustly.
 template <typename S>

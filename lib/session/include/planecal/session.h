@@ -236,6 +236,9 @@ class Session {
   Status ResolvePending(bool final);
   /// True when resolved (*outcome set), false when it must wait for a later sample.
   bool Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose) const;
+  /// True when poses a and b differ by no more than the motion thresholds
+  /// (a NaN difference is not within them).
+  bool WithinMotion(const Transform<S>& a, const Transform<S>& b) const;
   /// True when the flange moved or turned faster than the limits between
   /// two consecutive history samples i, i + 1 with first <= i < last.
   bool TooFast(std::size_t first, std::size_t last) const;
