@@ -28,14 +28,18 @@ include(CMakePackageConfigHelpers)
 # config.h makes the same choice for builds without this file.
 if(PLANECAL_TARGET_BUILD)
   set(planecal_default_captures 128)
+  set(planecal_default_history 16)
 else()
   set(planecal_default_captures 256)
+  # A host session may see a 1 kHz feed with sweeps, whose still test looks
+  # 12 ms either side of a profile.
+  set(planecal_default_history 64)
 endif()
 set(PLANECAL_MAX_CAPTURES ${planecal_default_captures} CACHE STRING "Captures an engine holds")
 set(PLANECAL_MAX_STATIONS 16 CACHE STRING "Plate placements an engine holds")
 set(PLANECAL_MAX_DH_JOINTS 7 CACHE STRING "Joints of a DH pose feed")
 set(PLANECAL_MAX_PROFILE_POINTS 4096 CACHE STRING "Points in one profile")
-set(PLANECAL_POSE_HISTORY 16 CACHE STRING "Pose samples a session keeps for late profiles")
+set(PLANECAL_POSE_HISTORY ${planecal_default_history} CACHE STRING "Pose samples a session keeps for late profiles")
 set(PLANECAL_ROBUST_SUBSAMPLE 128 CACHE STRING "Points the robust line fit's consensus search draws")
 set(PLANECAL_ROBUST_HYPOTHESES 32 CACHE STRING "Line hypotheses the robust fit tries")
 set(PLANECAL_CONFIG_DEFINITIONS

@@ -5,6 +5,7 @@ add_library(planecal_sim STATIC
   src/profile_sim.cc
   src/scene.cc
   src/sphere_sim.cc
+  src/sweep_sim.cc
   src/cell.cc)
 add_library(planecal::sim ALIAS planecal_sim)
 set_target_properties(planecal_sim PROPERTIES EXPORT_NAME sim)

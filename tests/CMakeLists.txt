@@ -192,6 +192,10 @@ if(NOT PLANECAL_TARGET_BUILD)
   add_test(NAME integrator_guide_example
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/harness/example_check.sh $<TARGET_FILE:planecal_tool> ${PROJECT_SOURCE_DIR})
 
+  add_test(NAME still_results_unchanged
+    COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/harness/still_results_check.sh $<TARGET_FILE:planecal_tool>
+            ${CMAKE_CURRENT_SOURCE_DIR}/data/still_results)
+
   add_executable(api_contract_test host/api_contract_test.cc)
   target_link_libraries(api_contract_test PRIVATE planecal planecal_port_host GTest::gtest_main planecal_test_warnings)
   gtest_discover_tests(api_contract_test DISCOVERY_TIMEOUT 60)
@@ -205,6 +209,11 @@ if(NOT PLANECAL_TARGET_BUILD)
   target_link_libraries(engine_crlb_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
     planecal_test_warnings)
   gtest_discover_tests(engine_crlb_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+
+  add_executable(sweep_test host/sweep_test.cc)
+  target_link_libraries(sweep_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
+    planecal_test_warnings)
+  gtest_discover_tests(sweep_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 
   add_executable(engine_monte_carlo_test host/engine_monte_carlo_test.cc)
   target_link_libraries(engine_monte_carlo_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main

@@ -70,6 +70,14 @@ Vec3<double> PlateNormal(Rng& rng, double max_tilt) {
 
 }  // namespace
 
+Vec3<double> RandomPlateNormal(Rng& rng, double max_tilt_rad) { return PlateNormal(rng, max_tilt_rad); }
+
+Transform<double> RandomViewingSensor(Rng& rng, const Vec3<double>& at, const Vec3<double>& normal, double tilt_rad) {
+  return ViewingSensor(rng, at, normal, tilt_rad);
+}
+
+Vec3<double> RandomInPlane(Rng& rng, const Vec3<double>& normal) { return RandomOrthogonal(rng, normal); }
+
 Transform<double> SeedHandEye() {
   Mat3<double> printed;
   printed << 0.0916, -0.1551, -0.9836, -0.9633, -0.2642, -0.0481, -0.2524, 0.9519, -0.1736;

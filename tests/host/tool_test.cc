@@ -1158,3 +1158,79 @@ TEST(ToolPlan, DhCellsGiveJoints) {
 }
 
 }  // namespace
+
+namespace {
+
+// `# truth time_offset_us <tau>`, as simulate --scenario sweeps writes it.
+double TruthTimeOffset(const std::string& path) {
+  std::ifstream in(path);
+  std::string line;
+  while (std::getline(in, line)) {
+    std::istringstream s(line);
+    std::string hash, truth, what;
+    double tau = 0;
+    if (s >> hash >> truth >> what >> tau && truth == "truth" && what == "time_offset_us") return tau;
+  }
+  return NAN;
+}
+
+// calibrate --sweeps on the sweep scenario: the offset within 20 us of the
+// truth (the goal's band; the engine's is about 1 us) with its sigma, the
+// hand eye near the truth, the ramps counted as accelerating; without the
+// flag every moving profile is rejected and nothing calibrates.
+TEST(ToolSweeps, CalibrateSweepsEstimatesTheTimeOffset) {
+  const std::string session = TempPath("sweeps.txt");
+  ASSERT_EQ(Tool("simulate --scenario sweeps --seed 3 --points 120 --time-offset-us 6500 --speed-mm-s 80 "
+                 "--pose-rate-hz 500 --out " + session)
+                .exit_code,
+            0);
+  EXPECT_EQ(TruthTimeOffset(session), 6500.0);
+  const ToolRun cal = Tool("calibrate --json --sweeps " + session);
+  ASSERT_EQ(cal.exit_code, 0) << cal.out;
+  const json j = json::parse(cal.out);
+  EXPECT_EQ(j.at("sweeps"), 36);
+  EXPECT_NEAR(j.at("time_offset_us").get<double>(), 6500.0, 20.0);
+  const double tau_std = j.at("std").at("time_offset_us").get<double>();
+  EXPECT_GT(tau_std, 0.0);
+  EXPECT_LT(std::abs(j.at("time_offset_us").get<double>() - 6500.0), 5.0 * tau_std + 1.0);
+  const Truth truth = ReadTruth(session);
+  EXPECT_LT(planecal::RotationAngle<double>(RotationOf(j.at("hand_eye").at("rotation")), truth.rotation) * 57.29578, 0.01);
+  EXPECT_LT((VectorOf(j.at("hand_eye").at("translation_mm")) - truth.translation).norm(), 0.02);
+  EXPECT_GT(j.at("profiles").at("rejected_by").at("accelerating").get<int>(), 0);
+  EXPECT_LT(j.at("residual_rms_mm").get<double>(), 0.05);
+
+  // Without the flag the contract's motion rule: the moving profiles are
+  // rejected; what calibrates is the ramps' slowest few profiles, far less
+  // precise.
+  const ToolRun still = Tool("calibrate --json " + session);
+  const json s = json::parse(still.out);
+  if (still.exit_code == 0) {
+    EXPECT_GT(s.at("profiles").at("rejected_by").at("moving").get<double>(),
+              0.9 * (s.at("profiles").at("used").get<double>() + s.at("profiles").at("rejected").get<double>()));
+    EXPECT_EQ(s.count("time_offset_us"), 0u);
+    EXPECT_GT(VectorOf(s.at("std").at("translation_mm")).norm(),
+              10.0 * VectorOf(j.at("std").at("translation_mm")).norm());
+  } else {
+    EXPECT_EQ(still.exit_code, 3);
+  }
+}
+
+// Sweeps all moving away from their plates: weak_geometry, and the message
+// says what to sweep.
+TEST(ToolSweeps, OneWaySweepsAreWeakGeometry) {
+  const std::string session = TempPath("oneway.txt");
+  ASSERT_EQ(Tool("simulate --scenario sweeps-one-way --seed 4 --points 80 --out " + session).exit_code, 0);
+  const ToolRun cal = Tool("calibrate --json --sweeps " + session);
+  EXPECT_EQ(cal.exit_code, 3);
+  const json j = json::parse(cal.out);
+  EXPECT_EQ(j.at("code"), "weak_geometry");
+  EXPECT_NE(j.at("message").get<std::string>().find("time offset"), std::string::npos);
+  EXPECT_NE(j.at("message").get<std::string>().find("opposite directions"), std::string::npos);
+}
+
+TEST(ToolSweeps, BadSweepOptionsExitTwo) {
+  EXPECT_EQ(Tool("simulate --scenario sweeps --speed-mm-s 0 --out -").exit_code, 2);
+  EXPECT_EQ(Tool("simulate --scenario sweeps --pose-rate-hz 1 --out -").exit_code, 2);
+}
+
+}  // namespace

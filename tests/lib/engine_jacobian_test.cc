@@ -224,5 +224,92 @@ PTEST(EngineJacobian, WrongSideIsCaught) {
   PEXPECT_GT(worst, 1e-2);
 }
 
+
+// A sweep's terms: the three rows with the time offset and the drift row,
+// against central differences in every parameter: hand eye (right, 6),
+// plate (tangent, 3) and the time offset (1).
+template <typename S>
+double SweepError(const LineWeight<S>* weight) {
+  JacobianScene<S> s;
+  JacobianScene<double> sd;
+  if (!s.ok || !sd.ok) return 1e9;
+  SweepPart<S> part;
+  SweepPart<double> part_d;
+  const double v[3] = {30.0, -20.0, 40.0};
+  for (int i = 0; i < 3; ++i) {
+    part.velocity[i] = static_cast<S>(v[i]);
+    part_d.velocity[i] = v[i];
+  }
+  part.scatter_tt = S(5);
+  part_d.scatter_tt = 5.0;
+  part.slope[0] = S(0.3);
+  part_d.slope[0] = 0.3;
+  part.slope[1] = S(-1.2);
+  part_d.slope[1] = -1.2;
+  const double tau = 0.004;
+  LineWeight<double> wd = weight != nullptr ? ToDouble(*weight) : LineWeight<double>();
+  if (weight != nullptr) wd.lt = static_cast<double>(weight->lt);
+  const LineWeight<double>* weight_d = weight != nullptr ? &wd : nullptr;
+  const CaptureTerms<S> at = detail::EvaluateCapture(s.capture, s.flange_T_sensor, s.plane, weight, &part, S(tau));
+  if (!at.ok || !at.sweep) return 1e9;
+  auto rows = [](const CaptureTerms<double>& t) {
+    Eigen::Matrix<double, 4, 1> r;
+    r << t.r, t.r_t;
+    return r;
+  };
+  double worst = 0.0;
+  for (int k = 0; k < 10; ++k) {
+    Transform<double> xp = sd.flange_T_sensor, xm = sd.flange_T_sensor;
+    Plane<double> pp = sd.plane, pm = sd.plane;
+    double tp = tau, tm = tau;
+    const double h = 1e-6;
+    if (k < 6) {
+      HandEyeRight(k, h, &xp, &pp);
+      HandEyeRight(k, -h, &xm, &pm);
+    } else if (k < 9) {
+      auto move = [&](double step, Plane<double>* p) {
+        if (k < 8) {
+          p->normal = (p->normal + step * detail::TangentBasis(p->normal).col(k - 6)).normalized();
+        } else {
+          p->offset += step;
+        }
+      };
+      move(h, &pp);
+      move(-h, &pm);
+    } else {
+      tp += h;
+      tm -= h;
+    }
+    const CaptureTerms<double> p = detail::EvaluateCapture(sd.capture, xp, pp, weight_d, &part_d, tp);
+    const CaptureTerms<double> m = detail::EvaluateCapture(sd.capture, xm, pm, weight_d, &part_d, tm);
+    const Eigen::Matrix<double, 4, 1> fd = (rows(p) - rows(m)) / (2 * h);
+    Eigen::Matrix<double, 4, 1> analytic;
+    if (k < 6) {
+      analytic << at.J_r_wrt_hand_eye_right.col(k).template cast<double>(),
+          static_cast<double>(at.J_rt_wrt_hand_eye_right(k));
+    } else if (k < 9) {
+      analytic << at.J_r_wrt_plane_tangent.col(k - 6).template cast<double>(),
+          static_cast<double>(at.J_rt_wrt_plane_tangent(k - 6));
+    } else {
+      analytic << at.J_r_wrt_tau.template cast<double>(), 0.0;
+    }
+    worst = std::max(worst, ColumnError<4>(fd, analytic));
+  }
+  return worst;
+}
+
+PTEST(EngineJacobian, SweepTermsDouble) {
+  PEXPECT_LT(SweepError<double>(nullptr), Tolerance<double>());
+  LineWeight<double> w = SomeWeight<double>();
+  w.lt = 25.0;
+  PEXPECT_LT(SweepError<double>(&w), Tolerance<double>());
+}
+PTEST(EngineJacobian, SweepTermsFloat) {
+  PEXPECT_LT(SweepError<float>(nullptr), Tolerance<float>());
+  LineWeight<float> w = SomeWeight<float>();
+  w.lt = 25.0f;
+  PEXPECT_LT(SweepError<float>(&w), Tolerance<float>());
+}
+
 }  // namespace
 }  // namespace planecal

@@ -48,6 +48,7 @@ Result<Capture<S>> Capture<S>::Make(const Transform<S>& base_T_flange, const Mom
   c.along_ = std::max(moments.frame_scatter().trace() - c.across_, S(0));
   c.count_ = static_cast<std::uint32_t>(moments.count());
   c.station_ = station;
+  c.sweep_ = kNoSweep;
   return c;
 }
 
@@ -66,6 +67,45 @@ Status Engine<S>::AddCapture(std::uint32_t station_id, const Transform<S>& base_
     station_ids_[station_count_++] = station_id;
   }
   captures_[count_++] = *made;
+  return Status::kOk;
+}
+
+template <typename S>
+Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_flange, const Vec3<S>& velocity,
+                           const SweepMoments& moments) {
+  if (!AllFinite(velocity) || !AllFinite(moments.mean) || !AllFinite(moments.scatter)) return Status::kBadInput;
+  const double tt = moments.scatter(2, 2);
+  if (!(tt > 0.0)) return Status::kBadInput;
+  // The line at one instant: the (x, z) scatter with the drift along t
+  // removed, S_uu - S_ut S_ut^T / S_tt (method.md, "Sweeps"), taken into its
+  // own principal frame in double, where the small residual scatter is not
+  // a difference of large numbers (no trigonometry: the major axis of
+  // [[a, b], [b, c]] is (lambda - c, b) or (b, lambda - a)).
+  const Vec2<double> ut = moments.scatter.block<2, 1>(0, 2);
+  const Mat2<double> cond = moments.scatter.block<2, 2>(0, 0) - ut * ut.transpose() / tt;
+  const double a = cond(0, 0), b = cond(0, 1), c = cond(1, 1);
+  const double lambda = 0.5 * (a + c) + std::sqrt(0.25 * (a - c) * (a - c) + b * b);
+  Vec2<double> axis = a >= c ? Vec2<double>(lambda - c, b) : Vec2<double>(b, lambda - a);
+  const double length = axis.norm();
+  axis = length > 0.0 ? Vec2<double>(axis / length) : Vec2<double>(1.0, 0.0);
+  Mat2<double> frame;
+  frame.col(0) = axis;
+  frame.col(1) = Vec2<double>(-axis.y(), axis.x());
+  const Mat2<double> frame_scatter = frame.transpose() * cond * frame;
+  const Moments<S> instant = Moments<S>::FromParts(
+      moments.count, Vec2<double>(moments.mean.x(), moments.mean.y()).template cast<S>(), axis.template cast<S>(),
+      frame_scatter.template cast<S>());
+  LineFit<S> fit;
+  fit.moments = instant;
+  if (sweep_count_ == kMaxSweeps) return Status::kCapacityExceeded;
+  const Status added = AddCapture(station_id, base_T_flange, fit);
+  if (added != Status::kOk) return added;
+  SweepPart<S>& part = sweeps_[sweep_count_];
+  for (int i = 0; i < 3; ++i) part.velocity[i] = velocity(i);
+  part.scatter_tt = static_cast<S>(tt);
+  part.slope[0] = static_cast<S>(ut.x() / tt);
+  part.slope[1] = static_cast<S>(ut.y() / tt);
+  captures_[count_ - 1].sweep_ = static_cast<std::uint16_t>(sweep_count_++);
   return Status::kOk;
 }
 
@@ -340,13 +380,28 @@ Status Engine<S>::SolveInto(Calibration<S>* out, S* capture_weights) {
   out->worst_capture_count = 0;
   Status status = Initialise(out);  // may start *out afresh
   out->captures = count_;
-  out->redundancy = 2 * static_cast<long>(count_) - 6 - 3 * static_cast<long>(station_count_);
+  std::size_t sweeps = 0;
+  for (std::size_t j = 0; j < count_; ++j) sweeps += captures_[j].is_sweep() ? 1 : 0;
+  out->sweeps = sweeps;
+  out->time_offset_weak = false;
+  // A sweep adds its drift equation; sweeps add the time offset.
+  out->redundancy = 2 * static_cast<long>(count_) - 6 - 3 * static_cast<long>(station_count_) +
+                    (sweeps > 0 ? static_cast<long>(sweeps) - 1 : 0);
   if (status == Status::kOk && out->redundancy < static_cast<long>(config_.min_redundancy)) {
     status = Status::kTooFewProfiles;
   }
   if (status == Status::kOk) status = Refine(out, capture_weights);
+  // Sweeps whose offset the data cannot fix (all of a plate's sweeps
+  // moving the same way along its normal): the refinement wanders along
+  // the offset and need not converge; the answer is the weak offset.
+  if (status == Status::kNotConverged && sweeps > 0 &&
+      (!std::isfinite(out->time_offset_sigma) ||
+       (config_.max_time_offset_sigma > S(0) && !(out->time_offset_sigma <= config_.max_time_offset_sigma)))) {
+    out->time_offset_weak = true;
+    status = Status::kWeakGeometry;
+  }
   if (status == Status::kOk && config_.consistency_sigmas > S(0)) {
-    const S dof = ResidualDof<S>(count_, station_count_);
+    const S dof = ResidualDof<S>(count_, station_count_, sweeps);
     if (dof > S(0) && out->consistency > S(1) + config_.consistency_sigmas * std::sqrt(S(2) / dof)) {
       status = Status::kInconsistentData;
     }
@@ -356,7 +411,11 @@ Status Engine<S>::SolveInto(Calibration<S>* out, S* capture_weights) {
         config_.max_rotation_sigma > S(0) && !(out->weakest_rotation_sigma <= config_.max_rotation_sigma);
     const bool translation_weak =
         config_.max_translation_sigma > S(0) && !(out->weakest_translation_sigma <= config_.max_translation_sigma);
-    if (rotation_weak || translation_weak) status = Status::kWeakGeometry;
+    // An undetermined offset (infinite sigma) is weak whatever the tolerance.
+    out->time_offset_weak =
+        sweeps > 0 && (!std::isfinite(out->time_offset_sigma) ||
+                       (config_.max_time_offset_sigma > S(0) && !(out->time_offset_sigma <= config_.max_time_offset_sigma)));
+    if (rotation_weak || translation_weak || out->time_offset_weak) status = Status::kWeakGeometry;
   }
   // The refinement indexed the captures after the partition; name the
   // worst ones by their index in the engine.

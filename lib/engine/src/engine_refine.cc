@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <type_traits>
 
 #include "engine_terms.h"
 #include "small_matrix.h"
@@ -19,10 +20,14 @@ using namespace detail;
 
 template <typename T>
 void detail::NormalEquations<T>::Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red,
-                                        Mat3<T>* hss_inv) const {
+                                        Mat3<T>* hss_inv, TauBlock<T>* tau_red) const {
   *h_red = h_cc;
   h_red->diagonal() += mu * (h_cc.diagonal().array() + T(1e-9)).matrix();
   *g_red = g_c;
+  if (tau_red != nullptr) {
+    *tau_red = tau;
+    tau_red->h_tt += mu * (tau.h_tt + T(1e-9));
+  }
   for (std::size_t s = 0; s < station_count; ++s) {
     Mat3<T> hss = stations[s].h_ss;
     hss.diagonal() += mu * (stations[s].h_ss.diagonal().array() + T(1e-9)).matrix();
@@ -32,6 +37,12 @@ void detail::NormalEquations<T>::Reduce(T mu, std::size_t station_count, Mat6<T>
     const Mat63<T> k = stations[s].h_cs * hss_inv[s];
     *h_red -= k * stations[s].h_cs.transpose();
     *g_red -= k * stations[s].g_s;
+    if (tau_red != nullptr) {
+      const Vec3<T> kt = hss_inv[s] * stations[s].h_st;
+      tau_red->h_ct -= stations[s].h_cs * kt;
+      tau_red->h_tt -= stations[s].h_st.dot(kt);
+      tau_red->g_t -= kt.dot(stations[s].g_s);
+    }
   }
 }
 
@@ -45,8 +56,16 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   S* scratch = work.scratch;
   RefineSteps<S>& steps = *work.template Begin<RefineSteps<S>>();
   NormalEquations<S>& normal = steps.normal;
-  const S observations = S(2) * static_cast<S>(count_);
-  const S dof = ResidualDof<S>(count_, station_count_);
+  // Sweeps among the captures: the time offset is a parameter.
+  std::size_t sweeps = 0;
+  for (std::size_t j = 0; j < count_; ++j) sweeps += captures_[j].is_sweep() ? 1 : 0;
+  const bool has_tau = sweeps > 0;
+  S tau = has_tau ? config_.initial_time_offset : S(0);
+  auto sweep_of = [&](const Capture<S>& c) -> const SweepPart<S>* {
+    return c.is_sweep() ? &sweeps_[c.sweep()] : nullptr;
+  };
+  const S observations = S(2) * static_cast<S>(count_) + static_cast<S>(sweeps);
+  const S dof = ResidualDof<S>(count_, station_count_, sweeps);
   const S params = observations - dof;
 
   // Pose-noise weighting (method.md): each capture's line b carries its own
@@ -77,16 +96,19 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   // noise (shrunk towards the pooled level by 20 degrees of freedom, so a
   // capture of few points does not get an extreme weight) and the pose
   // terms' shapes.
-  auto line_cov = [&](std::size_t j, Mat2<S>* c0, Mat2<S>* a_t, Mat2<S>* a_r, Vec2<S>* e) -> bool {
+  auto line_cov = [&](std::size_t j, Mat2<S>* c0, Mat2<S>* a_t, Mat2<S>* a_r, Vec2<S>* e, S* var_z_out = nullptr) -> bool {
     const Capture<S>& c = captures_[j];
     Eigen::Matrix<S, 2, 6> J_b_wrt_pose_left;
     Vec2<S> b;
-    if (!PoseJacobianLeft(c, flange_T_sensor, planes[c.station()], &J_b_wrt_pose_left, &b)) return false;
+    if (!PoseJacobianLeft(c, flange_T_sensor, planes[c.station()], &J_b_wrt_pose_left, &b, sweep_of(c), tau)) {
+      return false;
+    }
     const ObservedLine<S> seen = ObserveLine(c);
     *e = b - seen.b;
     const S own_dof = static_cast<S>(c.count()) - S(2);
     const S var_z = (seen.rss + S(20) * point_var * (S(1) + seen.b(0) * seen.b(0))) / (own_dof + S(20));
     *c0 = var_z * seen.inv_hth;
+    if (var_z_out != nullptr) *var_z_out = var_z;
     *a_t = J_b_wrt_pose_left.template leftCols<3>() * J_b_wrt_pose_left.template leftCols<3>().transpose();
     *a_r = J_b_wrt_pose_left.template rightCols<3>() * J_b_wrt_pose_left.template rightCols<3>().transpose();
     return true;
@@ -121,8 +143,10 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     for (std::size_t j = 0; j < count_; ++j) {
       LineWeight<S>& lw = line_weight[j];
       lw = LineWeight<S>();
-      if (!line_cov(j, &c0, &a_t, &a_r, &e)) continue;
+      S var_z = S(0);
+      if (!line_cov(j, &c0, &a_t, &a_r, &e, &var_z)) continue;
       const Mat2<S> w = (c0 + var_t * a_t + var_r * a_r).inverse();
+      lw.lt = var_z > S(0) ? S(1) / std::sqrt(var_z) : S(0);
       lw.l00 = std::sqrt(std::max(w(0, 0), S(0)));
       lw.l10 = lw.l00 > S(0) ? w(1, 0) / lw.l00 : S(0);
       lw.l11 = std::sqrt(std::max(w(1, 1) - lw.l10 * lw.l10, S(0)));
@@ -135,12 +159,13 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   };
 
   // Weighted cost at a trial state (the weights stay those of the current one).
-  auto cost_at = [&](const Transform<S>& x, const Plane<S>* p, const S* w) -> S {
+  auto cost_at = [&](const Transform<S>& x, const Plane<S>* p, S tau_at, const S* w) -> S {
     S total = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
-      const CaptureTerms<S> t = EvaluateCapture(captures_[j], x, p[captures_[j].station()], weight_of(j));
+      const Capture<S>& c = captures_[j];
+      const CaptureTerms<S> t = EvaluateCapture(c, x, p[c.station()], weight_of(j), sweep_of(c), tau_at);
       if (!t.ok) return std::numeric_limits<S>::infinity();
-      total += w[j] * t.r.squaredNorm();
+      total += w[j] * t.SquaredNorm();
     }
     return total;
   };
@@ -151,10 +176,10 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   auto update_weights = [&]() -> S {
     S change = update_line_weights();
     for (std::size_t j = 0; j < count_; ++j) {
-      const CaptureTerms<S> t =
-          EvaluateCapture(captures_[j], flange_T_sensor, planes[captures_[j].station()], weight_of(j));
-      const S per = pose_weighted ? S(1) : static_cast<S>(captures_[j].count());
-      scratch[j] = t.ok ? t.r.squaredNorm() / per : S(0);
+      const Capture<S>& c = captures_[j];
+      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
+      const S per = pose_weighted ? S(1) : static_cast<S>(c.count());
+      scratch[j] = t.ok ? t.SquaredNorm() / per : S(0);
       // NaN ranks last for the median (the selection needs ordered values).
       if (!(scratch[j] <= std::numeric_limits<S>::max())) scratch[j] = std::numeric_limits<S>::infinity();
     }
@@ -181,9 +206,9 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     normal.Clear(station_count_);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
+      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
       if (!t.ok) return std::numeric_limits<S>::infinity();
-      total += weights[j] * t.r.squaredNorm();
+      total += weights[j] * t.SquaredNorm();
       normal.Add(t, c.station(), weights[j]);
     }
     return total;
@@ -214,9 +239,27 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       Mat6<S> h_red;
       Vec6<S> g_red;
       Mat3<S>* hss_inv = steps.hss_inv;
-      normal.Reduce(mu, station_count_, &h_red, &g_red, hss_inv);
-      const Vec6<S> dc = -SolveSpd(h_red, g_red);
-      if (!AllFinite(dc)) {
+      TauBlock<S> tau_red;
+      normal.Reduce(mu, station_count_, &h_red, &g_red, hss_inv, has_tau ? &tau_red : nullptr);
+      Vec6<S> dc;
+      S dtau = S(0);
+      if (has_tau) {
+        // The hand eye and the time offset together.
+        Eigen::Matrix<S, 7, 7> h7;
+        h7.template topLeftCorner<6, 6>() = h_red;
+        h7.template block<6, 1>(0, 6) = tau_red.h_ct;
+        h7.template block<1, 6>(6, 0) = tau_red.h_ct.transpose();
+        h7(6, 6) = tau_red.h_tt;
+        Eigen::Matrix<S, 7, 1> g7;
+        g7.template head<6>() = g_red;
+        g7(6) = tau_red.g_t;
+        const Eigen::Matrix<S, 7, 1> d7 = -SolveSpd(h7, g7);
+        dc = d7.template head<6>();
+        dtau = d7(6);
+      } else {
+        dc = -SolveSpd(h_red, g_red);
+      }
+      if (!AllFinite(dc) || !std::isfinite(dtau)) {
         mu *= S(10);
         continue;
       }
@@ -225,14 +268,17 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       flange_T_sensor_new.translation = flange_T_sensor.translation + dc.template tail<3>();
       Plane<S>* planes_new = steps.planes_new;
       for (std::size_t s = 0; s < station_count_; ++s) {
-        const Vec3<S> ds = -hss_inv[s] * (normal.stations[s].g_s + normal.stations[s].h_cs.transpose() * dc);
+        Vec3<S> rhs = normal.stations[s].g_s + normal.stations[s].h_cs.transpose() * dc;
+        if (has_tau) rhs += normal.stations[s].h_st * dtau;
+        const Vec3<S> ds = -hss_inv[s] * rhs;
         planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
         planes_new[s].offset = planes[s].offset + ds(2);
       }
-      const S new_cost = cost_at(flange_T_sensor_new, planes_new, weights);
+      const S new_cost = cost_at(flange_T_sensor_new, planes_new, tau + dtau, weights);
       if (std::isfinite(new_cost) && new_cost <= cost) {
         const S decrease = cost - new_cost;
         flange_T_sensor = flange_T_sensor_new;
+        tau += dtau;
         for (std::size_t s = 0; s < station_count_; ++s) planes[s] = planes_new[s];
         mu = std::max(mu / S(3), S(1e-12));
         accepted = true;
@@ -250,102 +296,192 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
 
   // Uncertainty from the reduced information at the solution, accumulated
   // in double whatever S is (each capture's reduced gradient is a
-  // difference of nearly equal terms, which float does not resolve).
+  // difference of nearly equal terms, which float does not resolve), over
+  // P parameters: the hand eye, and the time offset (P = 7) with sweeps.
   // The iterations' terms are dead from here: `normal` and `steps` must not be used below.
-  RefineCovariance& covariance = *work.template Begin<RefineCovariance>();
-  NormalEquations<double>& normal_d = covariance.normal;
-  normal_d.Clear(station_count_);
-  double chi2 = 0.0;
-  double point_cost = 0.0;
-  double points = 0.0;
-  for (std::size_t j = 0; j < count_; ++j) {
-    const Capture<S>& c = captures_[j];
-    const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
-    if (!t.ok) continue;
-    const double w = static_cast<double>(weights[j]);
-    normal_d.Add(t, c.station(), w);
-    const double r2 = static_cast<double>(t.r.squaredNorm());
-    // Each capture's misfit in units of its noise, for the consistency test.
-    double misfit = 0.0;
-    if (pose_weighted) {
-      misfit = r2;
-      point_cost += static_cast<double>(EvaluateCapture(c, flange_T_sensor, planes[c.station()]).r.squaredNorm());
-    } else {
-      const double rss = static_cast<double>(ObserveLine(c).rss);
-      misfit = (r2 - rss) / static_cast<double>(cost_unit);
-      point_cost += r2;
+  // Fills cal's uncertainty, goodness of fit and residual; false when the
+  // covariance or its eigenvalues are not finite.
+  auto covariance_of = [&](auto parameters_tag) -> bool {
+    constexpr int P = decltype(parameters_tag)::value;
+    using MatP = Eigen::Matrix<double, P, P>;
+    constexpr bool with_tau = P == 7;
+    RefineCovariance<P>& covariance = *work.template Begin<RefineCovariance<P>>();
+    NormalEquations<double>& normal_d = covariance.normal;
+    normal_d.Clear(station_count_);
+    double chi2 = 0.0;
+    double point_cost = 0.0;
+    double points = 0.0;
+    for (std::size_t j = 0; j < count_; ++j) {
+      const Capture<S>& c = captures_[j];
+      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
+      if (!t.ok) continue;
+      const double w = static_cast<double>(weights[j]);
+      normal_d.Add(t, c.station(), w);
+      const double r2 = static_cast<double>(t.SquaredNorm());
+      // Each capture's misfit in units of its noise, for the consistency test.
+      double misfit = 0.0;
+      if (pose_weighted) {
+        misfit = r2;
+        point_cost += static_cast<double>(
+            EvaluateCapture<S>(c, flange_T_sensor, planes[c.station()], nullptr, sweep_of(c), tau).SquaredNorm());
+      } else {
+        const double rss = static_cast<double>(ObserveLine(c).rss);
+        misfit = (r2 - rss) / static_cast<double>(cost_unit);
+        point_cost += r2;
+      }
+      scratch[j] = static_cast<S>(misfit);
+      chi2 += w * misfit;
+      points += static_cast<double>(c.count());
     }
-    scratch[j] = static_cast<S>(misfit);
-    chi2 += w * misfit;
-    points += static_cast<double>(c.count());
-  }
-  Mat6<double>& h_red = covariance.h_red;
-  Vec6<double> g_red;
-  Mat3<double>* hss_inv = covariance.hss_inv;
-  normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv);
-  // Not positive definite (an undetermined direction): NaN, caught below.
-  Mat6<double>& h_inv = covariance.h_inv;
-  h_inv = SolveSpd(h_red, Mat6<double>::Identity().eval());
-  // Scaled by the goodness of fit where it exceeds 1 (the noise levels hit
-  // their caps or the point noise is not what the lines showed), never
-  // below the model.
-  const double consistency = dof > S(0) ? chi2 / static_cast<double>(dof) : 1.0;
-  const double unit = static_cast<double>(pose_weighted ? S(1) : cost_unit) * std::max(consistency, 1.0);
-  // The weighted-squares sandwich H_w^-1 M H_w^-1 with the model's meat
-  // M = sum w^2 J~^T J~, J~ = J_c - J_s (H_cs H_ss^-1)^T each capture's
-  // Jacobian with its plate eliminated: the covariance the noise model
-  // predicts for these weights (H^-1 when every weight is 1). Point
-  // weighting ignores the pose error that all points of a capture share,
-  // so its model understates the scatter between captures: there the
-  // cluster-robust sandwich (meat sum g g^T, g = w J~^T r, CR1 small-sample
-  // factor) is the estimate, where it has the captures to stand on (more
-  // than twice as many as parameters); the model, scaled by the misfit,
-  // below that.
-  const double clusters = static_cast<double>(count_);
-  const double parameters = static_cast<double>(params);
-  const bool empirical = !pose_weighted && clusters > 2.0 * parameters;
-  Mat6<double>& m_red = covariance.m_red;
-  m_red.setZero();
-  for (std::size_t j = 0; j < count_; ++j) {
-    const Capture<S>& c = captures_[j];
-    const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j));
-    if (!t.ok) continue;
-    const Eigen::Matrix<double, 3, 6> reduced =
-        t.J_r_wrt_hand_eye_right.template cast<double>() -
-        t.J_r_wrt_plane_tangent.template cast<double>() *
-            (normal_d.stations[c.station()].h_cs * hss_inv[c.station()]).transpose();
-    const double w = static_cast<double>(weights[j]);
-    if (empirical) {
-      const Vec6<double> g = w * (reduced.transpose() * t.r.template cast<double>());
-      m_red.noalias() += g * g.transpose();
-    } else {
-      m_red.noalias() += (w * w) * (reduced.transpose() * reduced);
+    Mat6<double>& h_red = covariance.h_red;
+    Vec6<double> g_red;
+    Mat3<double>* hss_inv = covariance.hss_inv;
+    TauBlock<double> tau_red;
+    normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv, with_tau ? &tau_red : nullptr);
+    // The reduced information of all P parameters.
+    MatP& h_full = covariance.h_full;
+    if constexpr (P == 7) {
+      h_full.template topLeftCorner<6, 6>() = h_red;
+      h_full.template block<6, 1>(0, 6) = tau_red.h_ct;
+      h_full.template block<1, 6>(6, 0) = tau_red.h_ct.transpose();
+      h_full(6, 6) = tau_red.h_tt;
     }
+    const MatP* h_reduced = nullptr;
+    if constexpr (P == 7) {
+      h_reduced = &h_full;
+    } else {
+      h_reduced = &h_red;
+    }
+    // Not positive definite (an undetermined direction): NaN, caught below.
+    MatP& h_inv = covariance.h_inv;
+    h_inv = SolveSpd(*h_reduced, MatP::Identity().eval());
+    // Scaled by the goodness of fit where it exceeds 1 (the noise levels hit
+    // their caps or the point noise is not what the lines showed), never
+    // below the model.
+    const double consistency = dof > S(0) ? chi2 / static_cast<double>(dof) : 1.0;
+    const double unit = static_cast<double>(pose_weighted ? S(1) : cost_unit) * std::max(consistency, 1.0);
+    // The weighted-squares sandwich H_w^-1 M H_w^-1 with the model's meat
+    // M = sum w^2 J~^T J~, J~ = J_c - J_s (H_cs H_ss^-1)^T each capture's
+    // Jacobian with its plate eliminated: the covariance the noise model
+    // predicts for these weights (H^-1 when every weight is 1). Point
+    // weighting ignores the pose error that all points of a capture share,
+    // so its model understates the scatter between captures: there the
+    // cluster-robust sandwich (meat sum g g^T, g = w J~^T r, CR1 small-sample
+    // factor) is the estimate, where it has the captures to stand on (more
+    // than twice as many as parameters); the model, scaled by the misfit,
+    // below that.
+    const double clusters = static_cast<double>(count_);
+    const double parameter_count = static_cast<double>(params);
+    const bool empirical = !pose_weighted && clusters > 2.0 * parameter_count;
+    MatP& m_red = covariance.m_red;
+    m_red.setZero();
+    for (std::size_t j = 0; j < count_; ++j) {
+      const Capture<S>& c = captures_[j];
+      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
+      if (!t.ok) continue;
+      const double w = static_cast<double>(weights[j]);
+      const NormalEquations<double>::Station& st = normal_d.stations[c.station()];
+      if constexpr (P == 6) {
+        const Eigen::Matrix<double, 3, 6> reduced =
+            t.J_r_wrt_hand_eye_right.template cast<double>() -
+            t.J_r_wrt_plane_tangent.template cast<double>() * (st.h_cs * hss_inv[c.station()]).transpose();
+        if (empirical) {
+          const Vec6<double> g = w * (reduced.transpose() * t.r.template cast<double>());
+          m_red.noalias() += g * g.transpose();
+        } else {
+          m_red.noalias() += (w * w) * (reduced.transpose() * reduced);
+        }
+      } else {
+        Eigen::Matrix<double, 7, 3> coupling;
+        coupling.template topRows<6>() = st.h_cs;
+        coupling.row(6) = st.h_st.transpose();
+        const Eigen::Matrix<double, 7, 3> k = coupling * hss_inv[c.station()];
+        Eigen::Matrix<double, 3, 7> jc;
+        jc.template leftCols<6>() = t.J_r_wrt_hand_eye_right.template cast<double>();
+        jc.col(6) = t.sweep ? Vec3<double>(t.J_r_wrt_tau.template cast<double>()) : Vec3<double>::Zero();
+        const Eigen::Matrix<double, 3, 7> reduced = jc - t.J_r_wrt_plane_tangent.template cast<double>() * k.transpose();
+        Eigen::Matrix<double, 1, 7> reduced_t = Eigen::Matrix<double, 1, 7>::Zero();
+        if (t.sweep) {
+          reduced_t.template leftCols<6>() = t.J_rt_wrt_hand_eye_right.template cast<double>();
+          reduced_t -= t.J_rt_wrt_plane_tangent.template cast<double>() * k.transpose();
+        }
+        const double r_t = t.sweep ? static_cast<double>(t.r_t) : 0.0;
+        if (empirical) {
+          const Eigen::Matrix<double, 7, 1> g =
+              w * (reduced.transpose() * t.r.template cast<double>() + reduced_t.transpose() * r_t);
+          m_red.noalias() += g * g.transpose();
+        } else {
+          m_red.noalias() += (w * w) * (reduced.transpose() * reduced + reduced_t.transpose() * reduced_t);
+        }
+      }
+    }
+    const double scale = empirical ? clusters / (clusters - parameter_count) : unit;
+    MatP& cov = covariance.cov;
+    MatP& product_full = covariance.product_full;
+    product_full.noalias() = m_red * h_inv;
+    cov.noalias() = h_inv * product_full;
+    cov *= scale;
+    // Symmetric, and the rotation perturbation (about the sensor axes)
+    // reported about the flange axes.
+    Mat6<double>& product = covariance.product;
+    product = 0.5 * (cov.template topLeftCorner<6, 6>() + cov.template topLeftCorner<6, 6>().transpose());
+    Mat6<double>& cov_flange = covariance.cov_flange;
+    const Mat3<double> flange_R_sensor = flange_T_sensor.rotation.template cast<double>();
+    cov_flange.template block<3, 3>(0, 0) =
+        flange_R_sensor * product.template block<3, 3>(0, 0) * flange_R_sensor.transpose();
+    cov_flange.template block<3, 3>(0, 3) = flange_R_sensor * product.template block<3, 3>(0, 3);
+    cov_flange.template block<3, 3>(3, 0) = cov_flange.template block<3, 3>(0, 3).transpose();
+    cov_flange.template block<3, 3>(3, 3) = product.template block<3, 3>(3, 3);
+    // The weakest direction of each block: the eigenvector of its largest
+    // variance (the 3x3 eigenproblems of engine_terms.h, in double).
+    Mat3<double> rot_vectors, trans_vectors;
+    const Vec3<double> rot_values =
+        SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(0, 0)), &rot_vectors);
+    const Vec3<double> trans_values =
+        SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(3, 3)), &trans_vectors);
+    // The hand eye's own information (the time offset's Schur complement
+    // taken out of it); h_red is not needed after h_inv: diagonalised in place.
+    if constexpr (P == 7) {
+      if (tau_red.h_tt > 0.0) h_red -= tau_red.h_ct * tau_red.h_ct.transpose() / tau_red.h_tt;
+    }
+    const bool eigen_ok =
+        SymmetricEigen(h_red.data(), 6, static_cast<double*>(nullptr), covariance.reduced_values.data());
+    cal->covariance = cov_flange.template cast<S>();
+    cal->rotation_sigma =
+        cov_flange.template block<3, 3>(0, 0).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
+    cal->translation_sigma =
+        cov_flange.template block<3, 3>(3, 3).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
+    cal->weakest_rotation_axis = rot_vectors.col(2).template cast<S>();
+    cal->weakest_rotation_sigma = static_cast<S>(std::sqrt(std::max(rot_values(2), 0.0)));
+    cal->weakest_translation_axis = trans_vectors.col(2).template cast<S>();
+    cal->weakest_translation_sigma = static_cast<S>(std::sqrt(std::max(trans_values(2), 0.0)));
+    cal->consistency = static_cast<S>(consistency);
+    cal->residual_rms = static_cast<S>(points > 0.0 ? std::sqrt(point_cost / points) : 0.0);
+    // Positive semi-definite: a negative eigenvalue is rounding.
+    cal->weakest_direction_eigenvalue = static_cast<S>(std::max(covariance.reduced_values(5), 0.0));
+    double tau_var = 0.0;
+    if constexpr (P == 7) tau_var = cov(6, 6);
+    cal->time_offset_sigma = static_cast<S>(std::sqrt(std::max(tau_var, 0.0)));
+    const bool sigma_ok = AllFinite(cal->rotation_sigma) && AllFinite(cal->translation_sigma) &&
+                          std::isfinite(tau_var) && rot_values(0) > 0.0 && trans_values(0) > 0.0;
+    return eigen_ok && sigma_ok;
+  };
+  bool covariance_ok = false;
+  cal->sweeps = sweeps;
+  cal->time_offset = tau;
+  cal->time_offset_weak = false;
+  if (has_tau) {
+    covariance_ok = covariance_of(std::integral_constant<int, 7>());
+    if (!covariance_ok) {
+      // The time offset undetermined (sweeps that never move towards and
+      // away from a plate): the hand eye's uncertainty with the offset held,
+      // and an infinite one for it.
+      covariance_ok = covariance_of(std::integral_constant<int, 6>());
+      cal->time_offset_sigma = std::numeric_limits<S>::infinity();
+    }
+  } else {
+    covariance_ok = covariance_of(std::integral_constant<int, 6>());
   }
-  const double scale = empirical ? clusters / (clusters - parameters) : unit;
-  Mat6<double>& cov = covariance.cov;
-  Mat6<double>& product = covariance.product;
-  product.noalias() = m_red * h_inv;
-  cov.noalias() = h_inv * product;
-  cov *= scale;
-  // Symmetric, and the rotation perturbation (about the sensor axes)
-  // reported about the flange axes.
-  product = 0.5 * (cov + cov.transpose());
-  const Mat3<double> flange_R_sensor = flange_T_sensor.rotation.template cast<double>();
-  cov.template block<3, 3>(0, 0) = flange_R_sensor * product.template block<3, 3>(0, 0) * flange_R_sensor.transpose();
-  cov.template block<3, 3>(0, 3) = flange_R_sensor * product.template block<3, 3>(0, 3);
-  cov.template block<3, 3>(3, 0) = cov.template block<3, 3>(0, 3).transpose();
-  cov.template block<3, 3>(3, 3) = product.template block<3, 3>(3, 3);
-  const Mat6<double>& cov_flange = cov;
-  // The weakest direction of each block: the eigenvector of its largest
-  // variance (the 3x3 eigenproblems of engine_terms.h, in double).
-  Mat3<double> rot_vectors, trans_vectors;
-  const Vec3<double> rot_values = SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(0, 0)), &rot_vectors);
-  const Vec3<double> trans_values =
-      SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(3, 3)), &trans_vectors);
-  // h_red is not needed after h_inv: diagonalised in place.
-  const bool eigen_ok =
-      SymmetricEigen(h_red.data(), 6, static_cast<double*>(nullptr), covariance.reduced_values.data());
 
   // The worst station and captures by misfit, for kInconsistentData.
   {
@@ -383,26 +519,14 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   }
   cal->flange_T_sensor = flange_T_sensor;
   for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];
-  cal->covariance = cov_flange.template cast<S>();
-  cal->rotation_sigma = cov_flange.template block<3, 3>(0, 0).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
-  cal->translation_sigma =
-      cov_flange.template block<3, 3>(3, 3).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
-  cal->weakest_rotation_axis = rot_vectors.col(2).template cast<S>();
-  cal->weakest_rotation_sigma = static_cast<S>(std::sqrt(std::max(rot_values(2), 0.0)));
-  cal->weakest_translation_axis = trans_vectors.col(2).template cast<S>();
-  cal->weakest_translation_sigma = static_cast<S>(std::sqrt(std::max(trans_values(2), 0.0)));
-  cal->consistency = static_cast<S>(consistency);
-  cal->residual_rms = static_cast<S>(points > 0.0 ? std::sqrt(point_cost / points) : 0.0);
   cal->iterations = iter;
   cal->converged = converged;
   cal->point_sigma = std::sqrt(point_var);
   cal->pose_sigma_translation = pose_weighted ? std::sqrt(var_t) : S(0);
   cal->pose_sigma_rotation = pose_weighted ? std::sqrt(var_r) : S(0);
-  // Positive semi-definite: a negative eigenvalue is rounding.
-  cal->weakest_direction_eigenvalue = static_cast<S>(std::max(covariance.reduced_values(5), 0.0));
-  const bool sigma_ok = AllFinite(cal->rotation_sigma) && AllFinite(cal->translation_sigma) &&
-                        rot_values(0) > 0.0 && trans_values(0) > 0.0;
-  if (!eigen_ok || !FiniteTransform(flange_T_sensor) || !sigma_ok || !converged) return Status::kNotConverged;
+  if (!covariance_ok || !FiniteTransform(flange_T_sensor) || !std::isfinite(tau) || !converged) {
+    return Status::kNotConverged;
+  }
   return Status::kOk;
 }
 

@@ -67,8 +67,10 @@ S ConditionRatio(const Mat3<S>& a, Vec3<S>* values = nullptr, Mat3<S>* vectors =
 // Degrees of freedom the captures' line residuals keep after the fit: two
 // a capture, less the hand eye (6) and three a station.
 template <typename S>
-S ResidualDof(std::size_t captures, std::size_t stations) {
-  return S(2) * static_cast<S>(captures) - S(6) - S(3) * static_cast<S>(stations);
+S ResidualDof(std::size_t captures, std::size_t stations, std::size_t sweeps = 0) {
+  // A sweep adds its drift row, and sweeps the time offset.
+  const S extra = sweeps > 0 ? static_cast<S>(sweeps) - S(1) : S(0);
+  return S(2) * static_cast<S>(captures) - S(6) - S(3) * static_cast<S>(stations) + extra;
 }
 
 template <typename S>
@@ -137,9 +139,16 @@ ObservedLine<S> ObserveLine(const Capture<S>& c) {
 // Never inlined: the line-direction initialiser calls it once, and inlined
 // there its 784-byte frame (double, M4F) added to the initialiser's own on
 // the deepest chain of Solve.
+//
+// A sweep (sweep not null) moves the flange by velocity (tau + t) at time t
+// from its points' mean: a2 gains (n . v) tau, and the drift row r_t =
+// sqrt(S_tt) (b3 + b0 slope_x + slope_z) with b3 = (n . v) / a1 compares the
+// line's drift in time with the one the plate and the motion predict
+// (method.md, "Sweeps").
 template <typename S>
 [[gnu::noinline]] CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& flange_T_sensor,
-                                                  const Plane<S>& plane, const LineWeight<S>* weight = nullptr) {
+                                                  const Plane<S>& plane, const LineWeight<S>* weight = nullptr,
+                                                  const SweepPart<S>* sweep = nullptr, S tau = S(0)) {
   CaptureTerms<S> out;
   const Mat3<S> base_R_flange = c.rotation();
   const Vec3<S>& n_base = plane.normal;
@@ -148,7 +157,13 @@ template <typename S>
   const Vec3<S> sensor_origin_base = base_R_flange * flange_T_sensor.translation + c.translation();
   const S a0 = n_base.dot(x_base);
   const S a1 = n_base.dot(z_base);
-  const S a2 = n_base.dot(sensor_origin_base) + plane.offset;
+  Vec3<S> velocity = Vec3<S>::Zero();
+  S nv = S(0);
+  if (sweep != nullptr) {
+    velocity = Vec3<S>(sweep->velocity[0], sweep->velocity[1], sweep->velocity[2]);
+    nv = n_base.dot(velocity);
+  }
+  const S a2 = n_base.dot(sensor_origin_base) + plane.offset + nv * tau;
   out.ok = std::abs(a1) > S(1e-3);
   if (!out.ok) return out;
   const S b0 = a0 / a1;
@@ -170,6 +185,21 @@ template <typename S>
   J_a_wrt_plane_tangent(0, 2) = S(0);
   J_a_wrt_plane_tangent(1, 2) = S(0);
   J_a_wrt_plane_tangent(2, 2) = S(1);
+  if (sweep != nullptr) J_a_wrt_plane_tangent.template block<1, 2>(2, 0) += tau * (velocity.transpose() * tb);
+  // The drift row of a sweep, scaled by k (its point noise's in the
+  // pose-weighted form).
+  auto add_drift = [&](const Eigen::Matrix<S, 3, 3>& J_r_wrt_a, S k) {
+    out.sweep = true;
+    out.J_r_wrt_tau = J_r_wrt_a.col(2) * nv;
+    const S slope_x = sweep->slope[0];
+    const S slope_z = sweep->slope[1];
+    out.r_t = k * (nv / a1 + b0 * slope_x + slope_z);
+    Eigen::Matrix<S, 1, 3> J_rt_wrt_a;
+    J_rt_wrt_a << k * slope_x / a1, -k * (nv + slope_x * a0) / (a1 * a1), S(0);
+    out.J_rt_wrt_hand_eye_right = J_rt_wrt_a * J_a_wrt_hand_eye_right;
+    out.J_rt_wrt_plane_tangent = J_rt_wrt_a * J_a_wrt_plane_tangent;
+    out.J_rt_wrt_plane_tangent.template head<2>() += (k / a1) * (velocity.transpose() * tb);
+  };
   if (weight != nullptr) {
     // Pose-weighted form: r = L^T (b - b_hat), one zero row to keep the shape.
     const ObservedLine<S> seen = ObserveLine(c);
@@ -179,6 +209,7 @@ template <typename S>
     const Eigen::Matrix<S, 3, 3> J_r_wrt_a = lt * J_b_wrt_a;
     out.J_r_wrt_hand_eye_right = J_r_wrt_a * J_a_wrt_hand_eye_right;
     out.J_r_wrt_plane_tangent = J_r_wrt_a * J_a_wrt_plane_tangent;
+    if (sweep != nullptr) add_drift(J_r_wrt_a, weight->lt * std::sqrt(std::max(sweep->scatter_tt, S(0))));
     return out;
   }
   // Moments in the capture's line frame, where the scatter is diagonal:
@@ -198,6 +229,7 @@ template <typename S>
   const Eigen::Matrix<S, 3, 3> J_r_wrt_a = J_r_wrt_b * J_b_wrt_a;
   out.J_r_wrt_hand_eye_right = J_r_wrt_a * J_a_wrt_hand_eye_right;
   out.J_r_wrt_plane_tangent = J_r_wrt_a * J_a_wrt_plane_tangent;
+  if (sweep != nullptr) add_drift(J_r_wrt_a, std::sqrt(std::max(sweep->scatter_tt, S(0))));
   return out;
 }
 
@@ -205,9 +237,11 @@ template <typename S>
 // (the base side): base_R_flange -> Exp(w) base_R_flange, base_t_flange ->
 // base_t_flange + v, columns [v (3), w (3)]: how the robot's pose error moves
 // the line the sensor sees; and b itself. False when the line is edge-on.
+// A sweep's (sweep not null) line includes its shift by the time offset tau.
 template <typename S>
 bool PoseJacobianLeft(const Capture<S>& c, const Transform<S>& flange_T_sensor, const Plane<S>& plane,
-                      Eigen::Matrix<S, 2, 6>* J_b_wrt_pose_left, Vec2<S>* b) {
+                      Eigen::Matrix<S, 2, 6>* J_b_wrt_pose_left, Vec2<S>* b, const SweepPart<S>* sweep = nullptr,
+                      S tau = S(0)) {
   const Mat3<S> base_R_flange = c.rotation();
   const Vec3<S>& n_base = plane.normal;
   const Vec3<S> x_base = base_R_flange * flange_T_sensor.rotation.col(0);
@@ -215,7 +249,8 @@ bool PoseJacobianLeft(const Capture<S>& c, const Transform<S>& flange_T_sensor, 
   const Vec3<S> lever_base = base_R_flange * flange_T_sensor.translation;
   const S a0 = n_base.dot(x_base);
   const S a1 = n_base.dot(z_base);
-  const S a2 = n_base.dot(lever_base + c.translation()) + plane.offset;
+  S a2 = n_base.dot(lever_base + c.translation()) + plane.offset;
+  if (sweep != nullptr) a2 += tau * n_base.dot(Vec3<S>(sweep->velocity[0], sweep->velocity[1], sweep->velocity[2]));
   if (!(std::abs(a1) > S(1e-3))) return false;
   Eigen::Matrix<S, 2, 3> J_b_wrt_a;
   J_b_wrt_a << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;

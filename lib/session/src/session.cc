@@ -2,6 +2,7 @@
 #include "planecal/session.h"
 
 #include <cmath>
+#include <limits>
 
 namespace planecal {
 namespace {
@@ -141,7 +142,7 @@ bool Session<S>::WithinMotion(const Transform<S>& a, const Transform<S>& b) cons
 }
 
 template <typename S>
-bool Session<S>::TooFast(std::size_t first, std::size_t last) const {
+bool Session<S>::TooFast(std::size_t first, std::size_t last, S max_speed) const {
   for (std::size_t i = first; i < last; ++i) {
     const Sample& a = History(i);
     const Sample& b = History(i + 1);
@@ -149,14 +150,15 @@ bool Session<S>::TooFast(std::size_t first, std::size_t last) const {
     if (!(dt > S(0))) continue;
     const S speed = (b.pose.translation - a.pose.translation).norm() / dt;
     const S turn_rate = RotationAngle<S>(a.pose.rotation, b.pose.rotation) / dt;
-    if (config_.max_speed > S(0) && !(speed <= config_.max_speed)) return true;
+    if (max_speed > S(0) && !(speed <= max_speed)) return true;
     if (config_.max_angular_speed > S(0) && !(turn_rate <= config_.max_angular_speed)) return true;
   }
   return false;
 }
 
 template <typename S>
-bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose) const {
+bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose,
+                         Vec3<S>* velocity_out) const {
   // prev: the latest sample at or before t; next: the first one after it.
   std::size_t next = history_count_;
   for (std::size_t i = 0; i < history_count_; ++i) {
@@ -184,12 +186,21 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
   const Sample& after = History(next);
   // The velocity test's window: from the last sample at or before
   // t - window to the first at or after t + window.
-  const bool velocity = config_.max_speed > S(0) || config_.max_angular_speed > S(0);
+  // With sweeps, still means still over a window that covers any time
+  // offset: a profile stamped t was taken at t + tau, when the robot may
+  // already (or still) move.
+  const S max_speed = config_.sweeps && !(config_.max_speed > S(0) && config_.max_speed < config_.sweep_min_speed)
+                          ? config_.sweep_min_speed
+                          : config_.max_speed;
+  const std::int64_t window_us = config_.sweeps && config_.motion_window_us < kSweepStillWindowUs
+                                     ? kSweepStillWindowUs
+                                     : config_.motion_window_us;
+  const bool velocity = max_speed > S(0) || config_.max_angular_speed > S(0);
   std::size_t window_first = next - 1;
   std::size_t window_last = next;
-  if (velocity && config_.motion_window_us > 0) {
-    const std::int64_t from = t_us - config_.motion_window_us;
-    const std::int64_t to = t_us + config_.motion_window_us;
+  if (velocity && window_us > 0) {
+    const std::int64_t from = t_us - window_us;
+    const std::int64_t to = t_us + window_us;
     while (window_last + 1 < history_count_ && History(window_last).t_us < to) ++window_last;
     if (History(window_last).t_us < to && !final) return false;  // the window's end may still come
     while (window_first > 0 && History(window_first).t_us > from) --window_first;
@@ -203,11 +214,33 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
     *outcome = ProfileOutcome::kPoseGap;
     return true;
   }
-  if (!WithinMotion(before.pose, after.pose) || (velocity && TooFast(window_first, window_last))) {
+  const S fraction = static_cast<S>(static_cast<double>(t_us - before.t_us) / static_cast<double>(span_us));
+  const Vec3<S> bracket_velocity =
+      (after.pose.translation - before.pose.translation) / static_cast<S>(static_cast<double>(span_us) * 1e-6);
+  const bool sweeping = config_.sweeps && !(bracket_velocity.norm() < config_.sweep_min_speed);
+  if (!WithinMotion(before.pose, after.pose) || (velocity && TooFast(window_first, window_last, max_speed)) || sweeping) {
     *outcome = ProfileOutcome::kRobotMoving;
+    if (config_.sweeps && velocity_out != nullptr) {
+      *pose = Interpolate<S>(before.pose, after.pose, fraction);
+      *velocity_out = bracket_velocity;
+      // A sweep's profile: the flange on one straight line at one velocity
+      // over the whole window, since the profile may have been taken up to
+      // the window's half-width before or after its stamp says.
+      const Vec3<double> p0 = pose->translation.template cast<double>();
+      const Vec3<double> v = bracket_velocity.template cast<double>();
+      for (std::size_t i = window_first; i <= window_last; ++i) {
+        const Sample& k = History(i);
+        const Vec3<double> on_line = p0 + v * (static_cast<double>(k.t_us - t_us) * 1e-6);
+        if (!((k.pose.translation.template cast<double>() - on_line).norm() <=
+              static_cast<double>(config_.sweep_path_tolerance)) ||
+            !(RotationAngle<S>(k.pose.rotation, pose->rotation) <= config_.motion_rotation)) {
+          *outcome = ProfileOutcome::kAccelerating;
+          break;
+        }
+      }
+    }
     return true;
   }
-  const S fraction = static_cast<S>(static_cast<double>(t_us - before.t_us) / static_cast<double>(span_us));
   *outcome = ProfileOutcome::kUsed;
   *pose = Interpolate<S>(before.pose, after.pose, fraction);
   return true;
@@ -219,11 +252,14 @@ Status Session<S>::ResolvePending(bool final) {
     const PendingProfile<S>& p = pending_[pending_head_];
     ProfileOutcome outcome = ProfileOutcome::kUsed;
     Transform<S> pose;
-    if (!Bracket(p.t_us, final, &outcome, &pose)) return Status::kOk;  // FIFO: later ones wait too
+    Vec3<S> velocity = Vec3<S>::Constant(std::numeric_limits<S>::quiet_NaN());
+    if (!Bracket(p.t_us, final, &outcome, &pose, &velocity)) return Status::kOk;  // FIFO: later ones wait too
+    const bool sweep = config_.sweeps && outcome == ProfileOutcome::kRobotMoving && AllFinite(velocity) &&
+                       p.fit_status == Status::kOk && !p.decided_by_capture;
     if (outcome == ProfileOutcome::kUsed && p.fit_status != Status::kOk) {
       outcome = p.fit_status == Status::kAmbiguous ? ProfileOutcome::kAmbiguous : ProfileOutcome::kFitFailed;
     }
-    const Status st = Accept(p, outcome, pose);
+    const Status st = sweep ? AcceptSweep(p, pose, velocity) : Accept(p, outcome, pose);
     pending_head_ = (pending_head_ + 1) % pending_.size();
     --pending_count_;
     if (st != Status::kOk) return st;
@@ -253,6 +289,13 @@ Status Session<S>::Accept(const PendingProfile<S>& p, ProfileOutcome outcome, co
   if (outcome != ProfileOutcome::kUsed) {
     Report(p, outcome);
     return Status::kOk;
+  }
+  if (sweep_.open) {
+    const Status st = CloseSweep();
+    if (st != Status::kOk) {
+      Report(p, LostCaptureOutcome(st));
+      return st;
+    }
   }
   // Same station and the same pose (within the motion thresholds) as the
   // open capture: pool; otherwise the open capture is complete. A profile
@@ -352,6 +395,183 @@ Status Session<S>::CloseCapture() {
 }
 
 template <typename S>
+Vec3<double> Session<S>::OpenSweep::Velocity() const {
+  const double spread = stt - st * st / n;
+  return n >= 2.0 && spread > 0.0 ? Vec3<double>((stp - sp * (st / n)) / spread) : first_velocity;
+}
+
+template <typename S>
+Vec3<double> Session<S>::OpenSweep::Predict(double t_s) const {
+  const double spread = stt - st * st / n;
+  if (n >= 2.0 && spread > 0.0) return first_position + sp / n + Velocity() * (t_s - st / n);
+  return first_position + first_velocity * t_s;
+}
+
+template <typename S>
+void Session<S>::OpenSweep::AddPoints(const Moments<S>& profile, const Vec3<double>& d) {
+  const std::size_t k = profile.count();
+  if (k == 0) return;
+  Eigen::Matrix<double, 5, 1> m;
+  m << static_cast<double>(profile.mean().x()), static_cast<double>(profile.mean().y()), d;
+  const double na = static_cast<double>(count);
+  const double nb = static_cast<double>(k);
+  const double total = na + nb;
+  const Eigen::Matrix<double, 5, 1> delta = m - mean;
+  // The profile's scatter turned from its line's frame in double: in float
+  // the small residual across the line would not survive the turn.
+  const Vec2<double> a = profile.axis().template cast<double>();
+  Mat2<double> r;
+  r << a.x(), -a.y(), a.y(), a.x();
+  scatter.template topLeftCorner<2, 2>() += r * profile.frame_scatter().template cast<double>() * r.transpose();
+  scatter += (na * nb / total) * delta * delta.transpose();
+  mean += (nb / total) * delta;
+  count += k;
+}
+
+template <typename S>
+SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& w) const {
+  Eigen::Matrix<double, 3, 5> p = Eigen::Matrix<double, 3, 5>::Zero();
+  p(0, 0) = 1.0;
+  p(1, 1) = 1.0;
+  p.template block<1, 3>(2, 2) = w.transpose();
+  SweepMoments m;
+  m.count = count;
+  m.mean = p * mean;
+  m.scatter = p * scatter * p.transpose();
+  return m;
+}
+
+template <typename S>
+Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity) {
+  if (open_.open) {
+    const Status st = CloseCapture();
+    if (st != Status::kOk) {
+      Report(p, LostCaptureOutcome(st));
+      return st;
+    }
+  }
+  OpenSweep& w = sweep_;
+  const double t_s = static_cast<double>(p.t_us - w.first_t_us) * 1e-6;
+  const Vec3<double> position = pose.translation.template cast<double>();
+  bool joins = w.open && w.station == p.station && p.t_us - w.last_t_us <= config_.sweep_max_gap_us &&
+               RotationAngle<S>(pose.rotation, w.rotation) <= config_.motion_rotation;
+  Vec3<double> v = Vec3<double>::Zero();
+  if (joins) {
+    // On the sweep's line: across it within the path tolerance (along it a
+    // speed ripple is no error: the close measures time along the line),
+    // and at the sweep's velocity within its tolerance (a ramp's first
+    // profiles still lie on the line but already move at another speed).
+    v = w.Velocity();
+    const double speed = v.norm();
+    const Vec3<double> off = position - w.Predict(t_s);
+    const Vec3<double> along = speed > 0.0 ? Vec3<double>(v / speed) : Vec3<double>::Zero();
+    const double tolerance = static_cast<double>(config_.sweep_path_tolerance);
+    const double speed_tolerance = static_cast<double>(config_.sweep_speed_tolerance) * speed +
+                                   static_cast<double>(config_.sweep_min_speed) * 0.2;
+    joins = (off - along * along.dot(off)).norm() <= tolerance && std::abs(along.dot(off)) <= 10.0 * tolerance &&
+            (velocity.template cast<double>() - v).norm() <= speed_tolerance;
+  }
+  if (joins && w.profiles >= 3 && v.squaredNorm() > 0.0) {
+    // Its inliers must lie on the sweep's plane z = z0 + c1 x + c2 t at
+    // their time along the line: RMS distance along z from their moments,
+    // within the band.
+    const SweepMoments sm = w.Project(v / v.squaredNorm());
+    const Mat3<double>& m = sm.scatter;
+    const double det = m(0, 0) * m(2, 2) - m(0, 2) * m(0, 2);
+    if (det > 0.0) {
+      const double c1 = (m(0, 1) * m(2, 2) - m(1, 2) * m(0, 2)) / det;
+      const double c2 = (m(0, 0) * m(1, 2) - m(0, 2) * m(0, 1)) / det;
+      const Moments<S>& pm = p.fit.moments;
+      const Vec3<double>& mean = sm.mean;
+      const double t_line = v.dot(position - w.first_position) / v.squaredNorm();
+      const double mx = static_cast<double>(pm.mean().x());
+      const double centre =
+          static_cast<double>(pm.mean().y()) - (mean.y() + c1 * (mx - mean.x()) + c2 * (t_line - mean.z()));
+      const Mat2<double> sc = pm.Scatter().template cast<double>();
+      const Vec2<double> d(-c1, 1.0);
+      const double count = static_cast<double>(pm.count());
+      const double rms2 = centre * centre + d.dot(sc * d) / count;
+      const double band = static_cast<double>(w.band);
+      if (!(rms2 <= band * band * (1.0 + c1 * c1))) {
+        Report(p, ProfileOutcome::kInconsistent);
+        return Status::kOk;
+      }
+    }
+  }
+  if (w.open && !joins) {
+    const Status st = CloseSweep();
+    if (st != Status::kOk) {
+      Report(p, LostCaptureOutcome(st));
+      return st;
+    }
+  }
+  if (!w.open) {
+    w.open = true;
+    w.station = p.station;
+    w.first_t_us = p.t_us;
+    w.rotation = pose.rotation;
+    w.first_position = position;
+    w.first_velocity = velocity.template cast<double>();
+    w.n = w.st = w.stt = 0.0;
+    w.sp.setZero();
+    w.stp.setZero();
+    w.count = 0;
+    w.mean.setZero();
+    w.scatter.setZero();
+    w.profiles = 0;
+    w.band = p.fit.band;
+  }
+  const double t = static_cast<double>(p.t_us - w.first_t_us) * 1e-6;
+  const Vec3<double> dp = position - w.first_position;
+  w.n += 1.0;
+  w.st += t;
+  w.stt += t * t;
+  w.sp += dp;
+  w.stp += t * dp;
+  w.AddPoints(p.fit.moments, dp);
+  w.last_t_us = p.t_us;
+  if (w.profiles < kSweepRecall) w.recall[w.profiles] = p.sequence;
+  ++w.profiles;
+  counts_.invalid_points += p.fit.counts.invalid;
+  Report(p, ProfileOutcome::kUsed);
+  return Status::kOk;
+}
+
+template <typename S>
+Status Session<S>::CloseSweep() {
+  OpenSweep& w = sweep_;
+  if (!w.open) return Status::kOk;
+  w.open = false;
+  const std::size_t min_profiles = config_.sweep_min_profiles < kSweepRecall ? config_.sweep_min_profiles : kSweepRecall;
+  const Vec3<double> v = w.Velocity();
+  Status added = Status::kOk;
+  ProfileOutcome lost = ProfileOutcome::kAccelerating;
+  if (w.profiles < min_profiles || w.profiles < 2 || !(v.squaredNorm() > 0.0)) {
+    added = Status::kNotFound;  // not a sweep: no status to return
+  } else {
+    // The points' time along the line, t = v . d / |v|^2, and the flange at
+    // their mean displacement.
+    const SweepMoments moments = w.Project(v / v.squaredNorm());
+    Transform<S> pose;
+    pose.rotation = w.rotation;
+    pose.translation = (w.first_position + w.mean.template tail<3>()).template cast<S>();
+    added = engine_.AddSweep(w.station, pose, v.template cast<S>(), moments);
+    if (added != Status::kOk) lost = LostCaptureOutcome(added);
+  }
+  if (added == Status::kOk) return Status::kOk;
+  // Its profiles were counted as used when they joined it: they are not.
+  counts_.used -= w.profiles;
+  counts_.by_outcome[static_cast<std::size_t>(ProfileOutcome::kUsed)] -= w.profiles;
+  counts_.rejected += w.profiles;
+  counts_.by_outcome[static_cast<std::size_t>(lost)] += w.profiles;
+  if (observer_ != nullptr) {
+    const std::size_t told = w.profiles < kSweepRecall ? w.profiles : kSweepRecall;
+    for (std::size_t i = 0; i < told; ++i) observer_->OnProfile(w.recall[i], lost, LineFit<S>(), engine_.capture_count());
+  }
+  return added == Status::kNotFound ? Status::kOk : added;
+}
+
+template <typename S>
 bool Session<S>::PeekSample(PoseFeed<S>& feed, Status* status) {
   *status = Status::kOk;
   if (has_lookahead_) return true;
@@ -421,13 +641,14 @@ Status Session<S>::Pump(LaserHead<S>& head, PoseFeed<S>& feed, Span<ProfilePoint
 template <typename S>
 Status Session<S>::Rebase() {
   const Status resolved = ResolvePending(true);
+  const Status swept = CloseSweep();
   const Status closed = CloseCapture();
   history_head_ = 0;
   history_count_ = 0;
   have_pose_ = false;
   any_profile_ = false;
   ++counts_.rebases;
-  return resolved != Status::kOk ? resolved : closed;
+  return resolved != Status::kOk ? resolved : swept != Status::kOk ? swept : closed;
 }
 
 template <typename S>
@@ -435,6 +656,8 @@ Status Session<S>::Finish() {
   if (finished_) return Status::kOk;
   const Status resolved = ResolvePending(true);
   if (resolved != Status::kOk) return resolved;
+  const Status swept = CloseSweep();
+  if (swept != Status::kOk) return swept;
   const Status closed = CloseCapture();
   if (closed != Status::kOk) return closed;
   finished_ = true;

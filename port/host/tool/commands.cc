@@ -95,6 +95,16 @@ std::string Explain(Status s, const Calibration<double>* cal = nullptr) {
     }
     case Status::kWeakGeometry: {
       if (cal == nullptr) return "a one-sigma of the result exceeds its tolerance";
+      if (cal->time_offset_weak) {
+        return (std::isfinite(cal->time_offset_sigma)
+                    ? Format("the sweeps determine the time offset between the profiler and the pose feed only to "
+                             "a one-sigma of %.3g us",
+                             1e6 * cal->time_offset_sigma)
+                    : std::string("the sweeps do not determine the time offset between the profiler and the pose "
+                                  "feed")) +
+               ": sweep towards and away from each plate (opposite directions with a component along its normal), "
+               "or add still captures at the same orientations";
+      }
       return "the motion determines the hand-eye transform only weakly: the rotation about " +
              Direction(cal->weakest_rotation_axis, "flange") +
              Format(" has a one-sigma of %.3g degrees", kRadToDeg * cal->weakest_rotation_sigma) +
@@ -136,7 +146,8 @@ std::vector<std::pair<std::string, std::size_t>> RejectedCounts(const SessionCou
           {"ambiguous", n(ProfileOutcome::kAmbiguous)},
           {"inconsistent", n(ProfileOutcome::kInconsistent)},
           {"out_of_order", n(ProfileOutcome::kOutOfOrder)},
-          {"engine_full", n(ProfileOutcome::kEngineFull)}};
+          {"engine_full", n(ProfileOutcome::kEngineFull)},
+          {"accelerating", n(ProfileOutcome::kAccelerating)}};
 }
 
 int Fail(std::ostream& out, bool as_json, int exit_code, const std::string& code, const std::string& message) {
@@ -217,6 +228,7 @@ int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostrea
   SessionConfig<double> config;
   config.engine.max_rotation_sigma = options.max_std_deg / kRadToDeg;
   config.engine.max_translation_sigma = options.max_std_mm;
+  config.sweeps = options.sweeps;
   ReadError error;
   if (!RunSession(in, &run, &error, config)) return FailRead(out, as_json, error);
   if (run.status != Status::kOk) return FailRun(out, as_json, run);
@@ -230,7 +242,9 @@ int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostrea
   Calibration<double> cal;
   const Status st = session.Solve(&cal);
   if (st == Status::kWeakGeometry) {
-    return FailWith(out, as_json, kExitUndetermined, StatusName(st), Explain(st, &cal), {{"weakest", Weakest(cal)}});
+    json extra = {{"weakest", Weakest(cal)}};
+    if (cal.sweeps > 0 && std::isfinite(cal.time_offset_sigma)) extra["time_offset_std_us"] = 1e6 * cal.time_offset_sigma;
+    return FailWith(out, as_json, kExitUndetermined, StatusName(st), Explain(st, &cal), extra);
   } else if (st != Status::kOk) {
     std::string message = Explain(st, &cal);
     if (st == Status::kTooFewProfiles) {
@@ -251,7 +265,13 @@ int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostrea
     std::size_t k = 0;
     while (k < cal.station_count && cal.station_ids[k] != id) ++k;
     if (k == cal.station_count) continue;
-    sum += CaptureSquares(c, cal.flange_T_sensor, cal.planes[k]);
+    // A sweep's line sits where the flange was tau later than the feed said.
+    Vec3<double> shift = Vec3<double>::Zero();
+    if (c.is_sweep()) {
+      const SweepPart<double>& part = engine.sweep(c);
+      shift = cal.time_offset * Vec3<double>(part.velocity[0], part.velocity[1], part.velocity[2]);
+    }
+    sum += CaptureSquares(c, cal.flange_T_sensor, cal.planes[k], shift);
     count += static_cast<double>(c.count());
   }
   const double residual_rms = count > 0.0 ? std::sqrt(std::max(sum, 0.0) / count) : 0.0;
@@ -288,6 +308,14 @@ int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostrea
         {"pose_sigma_mm", cal.pose_sigma_translation},
         {"pose_sigma_deg", kRadToDeg * cal.pose_sigma_rotation}}}};
   if (cal.unused_station_count > 0) result["stations_unused"] = StationsUnused(cal);
+  if (options.sweeps) {
+    // The offset only when sweeps estimated it (still captures alone say nothing of it).
+    result["sweeps"] = cal.sweeps;
+    if (cal.sweeps > 0) {
+      result["time_offset_us"] = 1e6 * cal.time_offset;
+      result["std"]["time_offset_us"] = 1e6 * cal.time_offset_sigma;
+    }
+  }
   // Never print a NaN with status ok (the engine checks; this is the last gate).
   const std::string text = Dump(result, 2);
   if (text.find("null") != std::string::npos || !std::isfinite(residual_rms)) {
@@ -315,6 +343,11 @@ int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostrea
     std::snprintf(line, sizeof line, "  residual RMS %.4f mm; profiles used %zu, rejected %zu; %zu iterations\n",
                   residual_rms, counts.used, counts.rejected, cal.iterations);
     out << line;
+    if (cal.sweeps > 0) {
+      std::snprintf(line, sizeof line, "  time offset %.1f us (1-sigma %.1f us) from %zu sweeps\n", 1e6 * cal.time_offset,
+                    1e6 * cal.time_offset_sigma, cal.sweeps);
+      out << line;
+    }
     if (data.has_truth) {
       const Transform<double>& truth = data.truth_flange_T_sensor;
       std::snprintf(line, sizeof line,

@@ -22,6 +22,7 @@ struct CalibrateOptions {
   bool as_json = false;
   double max_std_deg = 0.1;  // weak_geometry tolerances; 0 turns one off
   double max_std_mm = 0.5;
+  bool sweeps = false;  // moving profiles at constant velocity as sweeps, and the time offset
   bool log = true;  // a summary line on stderr
 };
 

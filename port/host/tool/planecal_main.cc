@@ -21,6 +21,7 @@
 #include "report.h"
 #include "spheres.h"
 #include "planecal_sim/sphere_sim.h"
+#include "planecal_sim/sweep_sim.h"
 #include "session_file.h"
 
 namespace planecal::tool {
@@ -101,8 +102,93 @@ int SimulateSpheres(const std::string& scenario, std::uint64_t seed, std::size_t
   return kExitOk;
 }
 
+// The sweep scenes (docs/method.md, "Sweeps"): three plates, each scanned
+// at three wrist orientations by four constant-velocity sweeps with ramps,
+// a pose feed and a profiler whose clocks differ by a time offset.
+struct SweepOptions {
+  double speed_mm_s = 50.0;
+  double time_offset_us = 3000.0;
+  double pose_rate_hz = 250.0;
+};
+
+int SimulateSweeps(const std::string& scenario, std::uint64_t seed, std::size_t points, const SweepOptions& options,
+                   const std::string& out_path) {
+  if (!(options.speed_mm_s >= 5.0 && options.speed_mm_s <= 500.0) || !(options.pose_rate_hz >= 10.0) ||
+      !(options.pose_rate_hz <= 100000.0) || !(std::abs(options.time_offset_us) <= 1e6)) {
+    return Fail(std::cerr, false, kExitBadInput, "bad_input",
+                "--speed-mm-s must be 5 to 500, --pose-rate-hz 10 to 100000, |--time-offset-us| at most 1e6");
+  }
+  auto scene = std::make_unique<sim::SweepScene>();
+  sim::Rng rng(seed);
+  sim::SweepConfig config;
+  config.speed_mm_s = options.speed_mm_s;
+  config.time_offset_us = options.time_offset_us;
+  config.pose_period_us = static_cast<std::int64_t>(std::llround(1e6 / options.pose_rate_hz));
+  config.pose_jitter_us = config.pose_period_us / 10;
+  // A robot's path as the tests assume it (docs/method.md, "Sweeps"): 0.2 %
+  // speed ripple at 10 Hz, a 5 um bow.
+  config.ripple = 0.002;
+  config.path_bow_mm = 0.005;
+  config.noise.points = points > 0 ? points : 400;
+  const Status made = sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), scenario != "sweeps-one-way");
+  if (made != Status::kOk) return Fail(std::cerr, false, 1, StatusName(made), "the scenario could not be built");
+  sim::SweepCell cell(*scene, config, seed);
+  if (cell.status() != Status::kOk) {
+    return Fail(std::cerr, false, kExitBadInput, "bad_input", "the sweep speed leaves no constant-velocity phase");
+  }
+  std::string message;
+  const std::unique_ptr<ByteSink> out = CreateByteFile(out_path, &message);
+  if (out == nullptr) return Fail(std::cerr, false, kExitBadInput, "bad_input", message);
+  const Transform<double>& he = scene->cell.flange_T_sensor;
+  const Quat<double> q(he.rotation);
+  out->Printf("# planecal simulate --scenario %s --seed %llu\n", scenario.c_str(), static_cast<unsigned long long>(seed));
+  out->Printf("# truth hand_eye quaternion_wxyz %.12f %.12f %.12f %.12f translation_mm %.6f %.6f %.6f\n", q.w(), q.x(),
+              q.y(), q.z(), he.translation.x(), he.translation.y(), he.translation.z());
+  out->Printf("# truth hand_eye rotation");
+  for (int i = 0; i < 3; ++i) {
+    for (int k = 0; k < 3; ++k) out->Printf(" %.12f", he.rotation(i, k));
+  }
+  out->Printf("\n");
+  for (std::size_t s = 0; s < scene->cell.station_count; ++s) {
+    const Plane<double>& p = scene->cell.planes[s];
+    out->Printf("# truth station %zu normal %.12f %.12f %.12f offset_mm %.6f\n", s, p.normal.x(), p.normal.y(),
+                p.normal.z(), p.offset);
+  }
+  out->Printf("# truth time_offset_us %.3f\n", config.time_offset_us);
+  out->Printf("# truth sweeps %zu speed_mm_s %g pose_rate_hz %g robot_time_s %.3f\n", scene->count, config.speed_mm_s,
+              options.pose_rate_hz, cell.duration_s());
+  out->Printf("planecal-session 1\n");
+  std::vector<ProfilePoint<double>> buffer(config.noise.points);
+  std::size_t k = 0, i = 0;
+  std::uint32_t station = 0xFFFFFFFFu;
+  while (k < cell.sample_count() || i < cell.profile_count()) {
+    const bool take_sample =
+        i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us);
+    if (take_sample) {
+      const PoseSample<double> s = cell.Sample(k++);
+      const Quat<double> sq(s.base_T_flange.rotation);
+      const Vec3<double>& t = s.base_T_flange.translation;
+      out->Printf("pose %lld %.6f %.6f %.6f %.12f %.12f %.12f %.12f\n", static_cast<long long>(s.t_us), t.x(), t.y(),
+                  t.z(), sq.w(), sq.x(), sq.y(), sq.z());
+      continue;
+    }
+    const sim::SweepProfileInfo info = cell.Profile(i);
+    if (info.station != station) {
+      out->Printf("station %u\n", info.station);
+      station = info.station;
+    }
+    if (cell.RenderProfile<double>(i++, Span<ProfilePoint<double>>(buffer.data(), buffer.size())) != Status::kOk) {
+      return Fail(std::cerr, false, 1, "simulation", "a simulated laser line misses the plate or the measuring range");
+    }
+    WriteProfile(out.get(), info.t_us, buffer);
+  }
+  if (!out->Close()) return Fail(std::cerr, false, kExitBadInput, "bad_input", "cannot write '" + out_path + "'");
+  return kExitOk;
+}
+
 int Simulate(const std::string& scenario, std::uint64_t seed, std::size_t points, std::size_t per_capture,
-             double noise_mm, double noise_deg, const std::string& out_path) {
+             double noise_mm, double noise_deg, const SweepOptions& sweep, const std::string& out_path) {
+  if (scenario == "sweeps" || scenario == "sweeps-one-way") return SimulateSweeps(scenario, seed, points, sweep, out_path);
   if ((noise_mm < 0.0 && noise_mm != -1.0) || (noise_deg < 0.0 && noise_deg != -1.0)) {
     return Fail(std::cerr, false, kExitBadInput, "bad_input", "--pose-noise-mm and --pose-noise-deg must be 0 or more");
   }
@@ -117,7 +203,7 @@ int Simulate(const std::string& scenario, std::uint64_t seed, std::size_t points
     std::string names;
     for (const char* const* n = sim::ScenarioNames(); *n != nullptr; ++n) names += std::string(" ") + *n;
     return Fail(std::cerr, false, kExitBadInput, "bad_input",
-                "unknown scenario '" + scenario + "'; known:" + names + " ball-bar seed-validation");
+                "unknown scenario '" + scenario + "'; known:" + names + " ball-bar seed-validation sweeps sweeps-one-way");
   }
   if (made != Status::kOk) return Fail(std::cerr, false, 1, StatusName(made), "the scenario could not be built");
   if (points > 0) {
@@ -212,12 +298,17 @@ int main(int argc, char** argv) {
   bool as_json = false;
   CalibrateOptions options;
   CLI::App* simulate = app.add_subcommand("simulate", "write a simulated session with its truth");
-  simulate->add_option("--scenario", scenario, "seed, seed-noisy-robot, seed-joints, fixed-plate, rich-orientations, no-rotation, ball-bar, seed-validation (spheres)");
+  simulate->add_option("--scenario", scenario, "seed, seed-noisy-robot, seed-joints, fixed-plate, rich-orientations, no-rotation, ball-bar, seed-validation (spheres), sweeps, sweeps-one-way (moving)");
   simulate->add_option("--seed", seed, "random seed");
   simulate->add_option("--points", points, "points a profile (default: the scenario's)");
   simulate->add_option("--profiles-per-capture", per_capture, "profiles at each still pose (default: the scenario's)");
   simulate->add_option("--pose-noise-mm", noise_mm, "robot pose error per pose and axis, mm (default: the scenario's)");
   simulate->add_option("--pose-noise-deg", noise_deg, "robot pose error per pose and axis, degrees (default: the scenario's)");
+  SweepOptions sweep;
+  simulate->add_option("--speed-mm-s", sweep.speed_mm_s, "sweeps: speed of the constant-velocity phase (default 50)");
+  simulate->add_option("--time-offset-us", sweep.time_offset_us,
+                       "sweeps: the profiler's clock behind the pose feed's, us (default 3000)");
+  simulate->add_option("--pose-rate-hz", sweep.pose_rate_hz, "sweeps: pose feed rate (default 250)");
   simulate->add_option("--out", out_path, "output file ('-': standard output; .gz or .zst compressed)");
   CLI::App* calibrate = app.add_subcommand("calibrate", "calibrate a recorded session");
   calibrate->add_flag("--json", as_json, "print one JSON object");
@@ -225,6 +316,9 @@ int main(int argc, char** argv) {
                         "weak_geometry when a rotation one-sigma exceeds this (degrees; 0: off)");
   calibrate->add_option("--max-std-mm", options.max_std_mm,
                         "weak_geometry when a translation one-sigma exceeds this (mm; 0: off)");
+  calibrate->add_flag("--sweeps", options.sweeps,
+                      "use profiles taken while the robot moved at constant velocity (sweeps) and estimate the time "
+                      "offset between the profiler and the pose feed");
   calibrate->add_option("SESSION_FILE", session_path, "session file")->required();
   CLI::App* verify = app.add_subcommand("verify", "how flat each plate (or round each ball) comes out under a calibration");
   verify->add_option("--calibration", calibration_path, "calibrate --json output")->required();
@@ -272,7 +366,7 @@ int main(int argc, char** argv) {
     const bool wants_json = (calibrate->parsed() && as_json) || verify->parsed() || report->parsed() || plan->parsed();
     return Fail(std::cout, wants_json, kExitBadInput, "bad_input", e.what());
   }
-  if (simulate->parsed()) return Simulate(scenario, seed, points, per_capture, noise_mm, noise_deg, out_path);
+  if (simulate->parsed()) return Simulate(scenario, seed, points, per_capture, noise_mm, noise_deg, sweep, out_path);
   if (import->parsed()) {
     for (int k = 0; k < argc; ++k) import_options.command_line += std::string(k > 0 ? " " : "") + argv[k];
     return Import(import_options, std::cerr);

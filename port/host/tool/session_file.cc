@@ -375,9 +375,10 @@ PointCloudSums CaptureSums(const Capture<double>& c, const Transform<double>& fl
   return out;
 }
 
-double CaptureSquares(const Capture<double>& c, const Transform<double>& flange_T_sensor, const Plane<double>& plane) {
+double CaptureSquares(const Capture<double>& c, const Transform<double>& flange_T_sensor, const Plane<double>& plane,
+                      const Vec3<double>& shift) {
   const PointCloudSums p = CaptureSums(c, flange_T_sensor);
-  const double d = plane.normal.dot(p.mean) + plane.offset;
+  const double d = plane.normal.dot(p.mean + shift) + plane.offset;
   return p.count * d * d + plane.normal.dot(p.scatter * plane.normal);
 }
 

@@ -104,9 +104,10 @@ struct PointCloudSums {
   void Add(const PointCloudSums& other);  // pools two sets
 };
 PointCloudSums CaptureSums(const Capture<double>& capture, const Transform<double>& flange_T_sensor);
-// Sum over the capture's inliers of the squared distance to plane.
+// Sum over the capture's inliers of the squared distance to plane (the
+// points moved by shift in the base frame: a sweep's by its time offset).
 double CaptureSquares(const Capture<double>& capture, const Transform<double>& flange_T_sensor,
-                      const Plane<double>& plane);
+                      const Plane<double>& plane, const Vec3<double>& shift = Vec3<double>::Zero());
 
 // The plane through pooled points and their RMS distance to it.
 struct PlaneFit {

@@ -15,6 +15,13 @@
 #define PLANECAL_MAX_CAPTURES 256  ///< captures (one flange pose at one station); 128 on a Cortex-M
 #endif
 #endif
+#ifndef PLANECAL_MAX_SWEEPS
+#if defined(__ARM_ARCH_PROFILE) && __ARM_ARCH_PROFILE == 'M'
+#define PLANECAL_MAX_SWEEPS 32  ///< of the captures, how many may be sweeps (constant-velocity moves); 64 on a host
+#else
+#define PLANECAL_MAX_SWEEPS 64  ///< of the captures, how many may be sweeps (constant-velocity moves); 32 on a Cortex-M
+#endif
+#endif
 #ifndef PLANECAL_MAX_STATIONS
 #define PLANECAL_MAX_STATIONS 16  ///< plate placements
 #endif
@@ -22,7 +29,11 @@
 #define PLANECAL_MAX_DH_JOINTS 7  ///< joints of a DH pose feed (contract: at most 7)
 #endif
 #ifndef PLANECAL_POSE_HISTORY
-#define PLANECAL_POSE_HISTORY 16  ///< pose samples a session keeps for profiles that arrive late
+#if defined(__ARM_ARCH_PROFILE) && __ARM_ARCH_PROFILE == 'M'
+#define PLANECAL_POSE_HISTORY 16  ///< pose samples a session keeps for profiles that arrive late (64 on a host; sweeps with a 1 kHz feed need 32)
+#else
+#define PLANECAL_POSE_HISTORY 64  ///< pose samples a session keeps for profiles that arrive late (16 on a Cortex-M)
+#endif
 #endif
 #ifndef PLANECAL_C_PENDING_PROFILES
 #define PLANECAL_C_PENDING_PROFILES 32  ///< profiles a C API session holds while they wait for their later pose sample
@@ -35,6 +46,7 @@ namespace planecal {
 
 inline constexpr std::size_t kMaxCaptures = PLANECAL_MAX_CAPTURES;            ///< see PLANECAL_MAX_CAPTURES
 inline constexpr std::size_t kMaxStations = PLANECAL_MAX_STATIONS;            ///< see PLANECAL_MAX_STATIONS
+inline constexpr std::size_t kMaxSweeps = PLANECAL_MAX_SWEEPS;                ///< see PLANECAL_MAX_SWEEPS
 inline constexpr std::size_t kMaxDhJoints = PLANECAL_MAX_DH_JOINTS;           ///< see PLANECAL_MAX_DH_JOINTS
 inline constexpr std::size_t kPoseHistory = PLANECAL_POSE_HISTORY;            ///< see PLANECAL_POSE_HISTORY
 inline constexpr std::size_t kMaxProfilePoints = PLANECAL_MAX_PROFILE_POINTS;  ///< see PLANECAL_MAX_PROFILE_POINTS
@@ -42,6 +54,7 @@ inline constexpr std::size_t kCPendingProfiles = PLANECAL_C_PENDING_PROFILES;  /
 
 static_assert(kMaxCaptures >= 6 && kMaxCaptures <= 65535,
               "PLANECAL_MAX_CAPTURES must be in [6, 65535]: a calibration needs at least six captures");
+static_assert(kMaxSweeps >= 1 && kMaxSweeps <= kMaxCaptures, "PLANECAL_MAX_SWEEPS must be in [1, PLANECAL_MAX_CAPTURES]");
 static_assert(kMaxStations >= 1 && kMaxStations <= 255, "PLANECAL_MAX_STATIONS must be in [1, 255]");
 static_assert(kMaxStations <= kMaxCaptures, "PLANECAL_MAX_STATIONS cannot exceed PLANECAL_MAX_CAPTURES");
 static_assert(kMaxDhJoints >= 1 && kMaxDhJoints <= 7, "PLANECAL_MAX_DH_JOINTS must be in [1, 7]");

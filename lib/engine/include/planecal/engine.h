@@ -15,6 +15,49 @@
 
 namespace planecal {
 
+/// Count, mean and centred scatter of the points of a sweep in (x, z, t):
+/// x, z in the sensor frame (mm), t the profile's time (s, from any origin
+/// the caller keeps for the whole sweep). Always double, whatever the
+/// engine's scalar: the motion spreads z over millimetres while the noise
+/// is micrometres, and the engine takes the small residual from the
+/// difference (it runs once a profile, not once a point).
+struct SweepMoments {
+  std::size_t count = 0;
+  Vec3<double> mean = Vec3<double>::Zero();     ///< x, z (mm), t (s)
+  Mat3<double> scatter = Mat3<double>::Zero();  ///< sum of (p - mean)(p - mean)^T
+  /// Adds one profile's inliers: their 2-D moments, all taken at time t_s.
+  template <typename S>
+  void AddProfile(const Moments<S>& profile, double t_s) {
+    const std::size_t n = profile.count();
+    if (n == 0) return;
+    // Turned from the line's frame in double (in float the small residual
+    // across the line would not survive the turn).
+    const Vec2<double> a = profile.axis().template cast<double>();
+    Mat2<double> r;
+    r << a.x(), -a.y(), a.y(), a.x();
+    const Mat2<double> s2 = r * profile.frame_scatter().template cast<double>() * r.transpose();
+    const Vec3<double> m(static_cast<double>(profile.mean().x()), static_cast<double>(profile.mean().y()), t_s);
+    const double na = static_cast<double>(count);
+    const double nb = static_cast<double>(n);
+    const double total = na + nb;
+    const Vec3<double> d = m - mean;
+    scatter.block<2, 2>(0, 0) += s2;
+    scatter += (na * nb / total) * d * d.transpose();
+    mean += (nb / total) * d;
+    count += n;
+  }
+};
+
+/// What a sweep capture adds to its Capture (Engine::AddSweep): the
+/// flange's constant velocity and how its points spread in time. 24 bytes
+/// in float.
+template <typename S>
+struct SweepPart {
+  S velocity[3];  ///< of the flange origin in the base frame, mm/s
+  S scatter_tt;   ///< sum over the points of (t - mean t)^2, s^2
+  S slope[2];     ///< scatter of (x, z) with t over scatter_tt: (x, z) drift, mm/s
+};
+
 /// One capture: one flange pose at one station, and the moments of its
 /// inlier points, stored compactly (60 bytes in float, 112 in double, where
 /// the pose matrix and the line alone took 84 and 168): the pose's rotation
@@ -64,6 +107,12 @@ class Capture {
     return l;
   }
   std::uint8_t station() const { return station_; }  ///< index into the engine's station table
+  /// A sweep's capture (Engine::AddSweep): the pose is the flange's at the
+  /// points' mean time, the moments those of the line at any one instant.
+  bool is_sweep() const { return sweep_ != kNoSweep; }
+  std::uint16_t sweep() const { return sweep_; }  ///< index into the engine's sweeps (is_sweep())
+
+  static constexpr std::uint16_t kNoSweep = 0xFFFF;  ///< sweep() of a still capture
 
  private:
   template <typename>
@@ -79,6 +128,7 @@ class Capture {
   S across_;  // and across it: the residual scatter
   std::uint32_t count_;
   std::uint8_t station_;
+  std::uint16_t sweep_;  // in the padding after station_: a capture stays 60 bytes in float
 };
 
 /// How the refinement treats the robot's pose error (method.md, "Robot pose
@@ -103,6 +153,12 @@ struct EngineConfig {
   /// kWeakGeometry. 0 turns a test off. Defaults: 0.1 degrees, 0.5 mm.
   S max_rotation_sigma = S(1.7453293e-3);
   S max_translation_sigma = S(0.5);  ///< mm; see max_rotation_sigma
+  /// With sweeps: a solve whose time-offset sigma exceeds this is
+  /// kWeakGeometry (Calibration::time_offset_weak). s; 0 turns it off.
+  /// Default 100 microseconds (10 um of path at 100 mm/s).
+  S max_time_offset_sigma = S(1e-4);
+  /// With sweeps: the time offset the refinement starts from (s).
+  S initial_time_offset = S(0);
   /// Goodness of fit: a solve whose captures' residuals exceed the noise
   /// their line fits measured (with the estimated pose noise, itself held to
   /// max_pose_sigma_*) by more than a chi-square upper tail of probability
@@ -193,6 +249,19 @@ struct Calibration {
   S point_sigma = S(0);                   ///< pooled line-fit noise along z, mm (pose-weighted modes)
   S pose_sigma_translation = S(0);        ///< robot pose noise per axis used, mm (estimated or given)
   S pose_sigma_rotation = S(0);           ///< rad
+  /// Sweeps among the captures used: the solve then estimated the time
+  /// offset tau (s) between the profiler's clock and the pose feed's (a
+  /// profile stamped t was taken when the feed read t + tau) with its
+  /// one-sigma; rotation_sigma, translation_sigma and covariance include
+  /// its uncertainty.
+  std::size_t sweeps = 0;
+  S time_offset = S(0);        ///< s, when sweeps > 0
+  S time_offset_sigma = S(0);  ///< s, when sweeps > 0
+  /// kWeakGeometry because of time_offset_sigma (EngineConfig::
+  /// max_time_offset_sigma): the sweeps do not move towards and away from
+  /// the plates in opposite directions enough to tell the offset from the
+  /// hand-eye translation.
+  bool time_offset_weak = false;
 };
 
 /// The calibration engine: a fixed-capacity store of captures and the
@@ -215,6 +284,24 @@ class Engine {
   /// - kCapacityExceeded: kMaxCaptures captures or kMaxStations stations
   ///   are already held, or the fit has more than 2^32 - 1 inliers.
   Status AddCapture(std::uint32_t station_id, const Transform<S>& base_T_flange, const LineFit<S>& fit);
+
+  /// Adds a sweep: profiles taken while the flange moved at constant
+  /// velocity with a constant orientation, pooled into the moments of
+  /// their inliers in (x, z, t) (method.md, "Sweeps"). base_T_flange is the
+  /// flange pose the pose feed gives at the points' mean time
+  /// (moments.mean t); velocity is the flange origin's, mm/s, base frame.
+  /// The sweep is one capture (capture_count() counts it) plus its
+  /// SweepPart; a solve with sweeps also estimates the time offset. A
+  /// failed call changes nothing.
+  /// @returns
+  /// - kOk: held.
+  /// - kBadInput: a pose or velocity that is not finite, a rotation that is
+  ///   none, moments without spread in time, or whose line at one instant
+  ///   cannot be fitted.
+  /// - kCapacityExceeded: kMaxCaptures captures, kMaxSweeps sweeps or
+  ///   kMaxStations stations are held, or more than 2^32 - 1 points.
+  Status AddSweep(std::uint32_t station_id, const Transform<S>& base_T_flange, const Vec3<S>& velocity,
+                  const SweepMoments& moments);
 
   /// The closed form alone.
   /// @returns
@@ -291,6 +378,9 @@ class Engine {
   Status Refine(Calibration<S>* cal) const { return Refine(cal, nullptr); }
 
   std::size_t capture_count() const { return count_; }          ///< captures held
+  std::size_t sweep_count() const { return sweep_count_; }      ///< of them, sweeps
+  /// The sweep part of capture c (c.is_sweep()).
+  const SweepPart<S>& sweep(const Capture<S>& c) const { return sweeps_[c.sweep()]; }
   std::size_t station_count() const { return station_count_; }  ///< stations seen
   /// The caller's id of station index s (< station_count()).
   std::uint32_t station_id(std::size_t s) const { return station_ids_[s]; }
@@ -300,6 +390,7 @@ class Engine {
   void Reset() {
     count_ = 0;
     station_count_ = 0;
+    sweep_count_ = 0;
   }
   /// The configuration (Session and the C API adjust tolerances through it).
   const EngineConfig<S>& config() const { return config_; }
@@ -337,6 +428,8 @@ class Engine {
   std::uint32_t station_ids_[kMaxStations] = {};
   std::size_t count_ = 0;
   std::size_t station_count_ = 0;
+  SweepPart<S> sweeps_[kMaxSweeps];
+  std::size_t sweep_count_ = 0;
 };
 
 }  // namespace planecal

@@ -46,6 +46,30 @@ struct SessionConfig {
   S max_speed = S(0);                  ///< mm/s
   S max_angular_speed = S(0);          ///< rad/s
   std::int64_t motion_window_us = 0;   ///< half-width, us
+  /// Calibration from motion (method.md, "Sweeps"): profiles taken while
+  /// the flange moved in a straight line at constant velocity without
+  /// turning are pooled into sweep captures instead of being rejected, and
+  /// the solve estimates the time offset. A profile is moving when its
+  /// bracketing samples break the motion thresholds or show at least
+  /// sweep_min_speed (over kSweepStillWindowUs either side). It joins the open sweep when it is at the same
+  /// station, its flange rotation is within motion_rotation of the sweep's
+  /// first, its flange position lies within sweep_path_tolerance of the
+  /// sweep's straight line (fitted to the positions so far, or the first
+  /// profile's bracketing velocity) and its bracketing velocity is the
+  /// line's within sweep_speed_tolerance, it follows the previous profile by no
+  /// more than sweep_max_gap_us, and its line agrees with the sweep's plane
+  /// in (x, z, t) within its band; otherwise the open sweep ends and a new
+  /// one starts. A sweep of fewer than sweep_min_profiles profiles was no
+  /// constant-velocity move (acceleration, deceleration, a curve): its
+  /// profiles are counted as kAccelerating.
+  bool sweeps = false;
+  S sweep_min_speed = S(1);          ///< mm/s
+  S sweep_path_tolerance = S(0.01);  ///< mm
+  /// A profile's bracketing velocity may differ from the sweep's by this
+  /// fraction of its speed, plus a fifth of sweep_min_speed.
+  S sweep_speed_tolerance = S(0.02);
+  std::size_t sweep_min_profiles = 16;  ///< at most kSweepRecall
+  std::int64_t sweep_max_gap_us = 50000;
   RobustFitConfig<S> fit;  ///< the robust line fit of each profile
   EngineConfig<S> engine;  ///< the engine the session feeds
 };
@@ -63,9 +87,19 @@ enum class ProfileOutcome : std::uint8_t {
   kAmbiguous,         ///< two competing lines or a second surface inside the band (the fit's kAmbiguous), and no open capture at its pose whose line decides
   kOutOfOrder,        ///< stamped earlier than the profile before it (since the last Rebase)
   kEngineFull,        ///< its capture did not fit in the engine (kMaxCaptures or kMaxStations)
+  kAccelerating,      ///< sweeps: taken while moving, but not in a constant-velocity move (a ramp, a curve, a sweep too short)
 };
 /// Number of ProfileOutcome values (the size of SessionCounts::by_outcome).
-inline constexpr std::size_t kProfileOutcomeCount = static_cast<std::size_t>(ProfileOutcome::kEngineFull) + 1;
+inline constexpr std::size_t kProfileOutcomeCount = static_cast<std::size_t>(ProfileOutcome::kAccelerating) + 1;
+/// The most profiles a sweep must have (SessionConfig::sweep_min_profiles):
+/// the session remembers this many of an open sweep, to tell the observer
+/// when they turn out to be kAccelerating.
+inline constexpr std::size_t kSweepRecall = 32;
+/// With sweeps, a still profile is one around whose time the flange moved
+/// slower than SessionConfig::sweep_min_speed over at least this half-width
+/// (us; or motion_window_us when larger): a time offset up to it cannot
+/// put a still profile in motion.
+inline constexpr std::int64_t kSweepStillWindowUs = 12000;
 
 /// Counts of the profiles and pose samples so far.
 struct SessionCounts {
@@ -96,7 +130,8 @@ struct PendingProfile {
 
 /// Told about every profile once its outcome is known (host tools use it to
 /// find the points a calibration used). capture is the engine index of the
-/// capture a used profile joined.
+/// capture a used profile joined. With sweeps, a profile told kUsed may be
+/// told again, kAccelerating, when its sweep ends too short.
 template <typename S>
 class SessionObserver {
  public:
@@ -239,22 +274,60 @@ class Session {
     S band = S(0);
     PointCounts counts;
   };
+  /// The open sweep: its profiles' times (s from the first) and flange
+  /// positions summed for their straight line; the moments of their
+  /// inliers in (x, z, d), d the flange's displacement from the first
+  /// profile (mm, base frame), which its close projects onto the line's
+  /// direction (the points' time along the line: a speed ripple is no
+  /// error then); and the first kSweepRecall profiles' numbers.
+  struct OpenSweep {
+    bool open = false;
+    std::uint32_t station = 0;
+    std::int64_t first_t_us = 0;
+    std::int64_t last_t_us = 0;
+    Mat3<S> rotation;           ///< the first profile's flange rotation
+    Vec3<double> first_position;
+    Vec3<double> first_velocity;  ///< of its bracketing samples, mm/s
+    double n = 0, st = 0, stt = 0;
+    Vec3<double> sp = Vec3<double>::Zero(), stp = Vec3<double>::Zero();  ///< positions less first_position
+    std::size_t count = 0;  ///< inlier points
+    Eigen::Matrix<double, 5, 1> mean = Eigen::Matrix<double, 5, 1>::Zero();
+    Eigen::Matrix<double, 5, 5> scatter = Eigen::Matrix<double, 5, 5>::Zero();
+    std::size_t profiles = 0;
+    S band = S(0);
+    std::uint32_t recall[kSweepRecall] = {};
+    /// The position on the line at time t_s (s from the first profile).
+    Vec3<double> Predict(double t_s) const;
+    /// The line's velocity (the first profile's until there are two), mm/s.
+    Vec3<double> Velocity() const;
+    /// Adds a profile's inliers, taken at displacement d.
+    void AddPoints(const Moments<S>& profile, const Vec3<double>& d);
+    /// The (x, z, t) moments with t = w . d (w = v / |v|^2: time along the line).
+    SweepMoments Project(const Vec3<double>& w) const;
+  };
 
   Status ResolvePending(bool final);
   /// True when resolved (*outcome set), false when it must wait for a later sample.
-  bool Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose) const;
+  /// A moving profile's pose and bracketing velocity are set too, when
+  /// sweeps are on.
+  bool Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose,
+               Vec3<S>* velocity = nullptr) const;
   /// True when poses a and b differ by no more than the motion thresholds
   /// (a NaN difference is not within them).
   bool WithinMotion(const Transform<S>& a, const Transform<S>& b) const;
   /// True when the flange moved or turned faster than the limits between
   /// two consecutive history samples i, i + 1 with first <= i < last.
-  bool TooFast(std::size_t first, std::size_t last) const;
+  bool TooFast(std::size_t first, std::size_t last, S max_speed) const;
   const Sample& History(std::size_t i) const { return history_[(history_head_ + i) % kPoseHistory]; }
   /// Reads the next pose sample into lookahead_ unless one is held there.
   /// False when the feed has none ready (*status kOk) or failed (*status).
   bool PeekSample(PoseFeed<S>& feed, Status* status);
   Status Accept(const PendingProfile<S>& p, ProfileOutcome outcome, const Transform<S>& pose);
   Status CloseCapture();
+  /// A moving profile, sweeps on: joins or starts a sweep.
+  Status AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity);
+  /// Ends the open sweep: to the engine, or its profiles kAccelerating.
+  Status CloseSweep();
   void Count(ProfileOutcome outcome);
   /// Counts a resolved profile and tells the observer.
   void Report(const PendingProfile<S>& p, ProfileOutcome outcome);
@@ -277,6 +350,7 @@ class Session {
   DhJoint<S> dh_[kMaxDhJoints];
   std::size_t dh_count_ = 0;
   OpenCapture open_;
+  OpenSweep sweep_;
   SessionCounts counts_;
   SessionObserver<S>* observer_ = nullptr;
   bool finished_ = false;

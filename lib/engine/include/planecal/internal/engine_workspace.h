@@ -31,12 +31,30 @@ using Mat63 = Eigen::Matrix<S, 6, 3>;
 // in its tangent plane: normal + TangentBasis(normal) u renormalised,
 // offset + e, columns [u (2), e (1)]. Tested against finite perturbations
 // (tests/lib/engine_jacobian_test.cc).
+// A sweep's capture adds the time offset tau (s) as a parameter of its
+// three rows (J_r_wrt_tau) and a fourth row r_t, its drift in time, which
+// does not depend on tau; a still capture leaves them unset (sweep false).
 template <typename S>
 struct CaptureTerms {
   Vec3<S> r;
   Eigen::Matrix<S, 3, 6> J_r_wrt_hand_eye_right;
   Eigen::Matrix<S, 3, 3> J_r_wrt_plane_tangent;
   bool ok;
+  bool sweep = false;
+  Vec3<S> J_r_wrt_tau;
+  S r_t;
+  Eigen::Matrix<S, 1, 6> J_rt_wrt_hand_eye_right;
+  Eigen::Matrix<S, 1, 3> J_rt_wrt_plane_tangent;
+  // The squared norm of every row.
+  S SquaredNorm() const { return sweep ? r.squaredNorm() + r_t * r_t : r.squaredNorm(); }
+};
+
+// The time offset's rows and columns of the reduced system (Reduce).
+template <typename T>
+struct TauBlock {
+  Vec6<T> h_ct;  // coupling with the hand eye
+  T h_tt;
+  T g_t;
 };
 
 // The square root of a capture's information about its line b = (b0, b2)
@@ -46,6 +64,7 @@ struct LineWeight {
   S l00 = S(0);
   S l10 = S(0);
   S l11 = S(0);
+  S lt = S(0);  // a sweep's drift row: one over its noise's sigma along z
 };
 
 // The arrowhead normal equations of the refinement: the hand-eye block,
@@ -57,18 +76,24 @@ struct NormalEquations {
     Mat63<T> h_cs;
     Mat3<T> h_ss;
     Vec3<T> g_s;
+    Vec3<T> h_st;  // with the time offset (sweeps)
   };
   Mat6<T> h_cc;
   Vec6<T> g_c;
+  TauBlock<T> tau;  // the time offset's blocks (zero without sweeps)
   Station stations[kMaxStations];
 
   void Clear(std::size_t station_count) {
     h_cc.setZero();
     g_c.setZero();
+    tau.h_ct.setZero();
+    tau.h_tt = T(0);
+    tau.g_t = T(0);
     for (std::size_t s = 0; s < station_count; ++s) {
       stations[s].h_cs.setZero();
       stations[s].h_ss.setZero();
       stations[s].g_s.setZero();
+      stations[s].h_st.setZero();
     }
   }
 
@@ -83,12 +108,29 @@ struct NormalEquations {
     b.h_cs += w * jc.transpose() * js;
     b.h_ss += w * js.transpose() * js;
     b.g_s += w * js.transpose() * r;
+    if (!t.sweep) return;
+    const Vec3<T> jt = t.J_r_wrt_tau.template cast<T>();
+    tau.h_ct += w * jc.transpose() * jt;
+    tau.h_tt += w * jt.squaredNorm();
+    tau.g_t += w * jt.dot(r);
+    b.h_st += w * js.transpose() * jt;
+    // The drift row (no tau term).
+    const Eigen::Matrix<T, 1, 6> jc1 = t.J_rt_wrt_hand_eye_right.template cast<T>();
+    const Eigen::Matrix<T, 1, 3> js1 = t.J_rt_wrt_plane_tangent.template cast<T>();
+    const T r1 = static_cast<T>(t.r_t);
+    h_cc += w * jc1.transpose() * jc1;
+    g_c += (w * r1) * jc1.transpose();
+    b.h_cs += w * jc1.transpose() * js1;
+    b.h_ss += w * js1.transpose() * js1;
+    b.g_s += (w * r1) * js1.transpose();
   }
 
   // The stations eliminated by a Schur complement, with Marquardt damping mu
   // (0: the undamped system). Fills the reduced 6x6 system and each
-  // station's damped inverse block. Defined in engine_refine.cc.
-  void Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red, Mat3<T>* hss_inv) const;
+  // station's damped inverse block, and when tau is not null the time
+  // offset's reduced blocks. Defined in engine_refine.cc.
+  void Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red, Mat3<T>* hss_inv,
+              TauBlock<T>* tau_red = nullptr) const;
 };
 
 // The translation step shared by both initialisers: per station sums from
@@ -157,16 +199,22 @@ struct RefineSteps {
   S sorted[kMaxCaptures];  // the capture costs, reordered by the median's selection
 };
 
-// The covariance after them, always in double.
+// The covariance after them, always in double, of P parameters: the hand
+// eye (6), and the time offset (7) when there are sweeps.
+template <int P>
 struct RefineCovariance {
+  using MatP = Eigen::Matrix<double, P, P>;
   NormalEquations<double> normal;
-  // The 6x6 products of the covariance, here rather than on the stack (the
+  // The products of the covariance, here rather than on the stack (the
   // M4F's budget for Solve in double is 4 KiB).
   Mat6<double> h_red;  // the reduced system, diagonalised in place at the end
-  Mat6<double> h_inv;
-  Mat6<double> m_red;
-  Mat6<double> cov;
+  MatP h_full;         // with the time offset (P = 7)
+  MatP h_inv;
+  MatP m_red;
+  MatP cov;
+  MatP product_full;
   Mat6<double> product;
+  Mat6<double> cov_flange;
   Mat3<double> hss_inv[kMaxStations];
   Vec6<double> reduced_values;
 };
@@ -186,7 +234,7 @@ struct RefineWork {
   }
 
  private:
-  alignas(double) unsigned char phase_[MaxOf(sizeof(RefineSteps<S>), sizeof(RefineCovariance))];
+  alignas(double) unsigned char phase_[MaxOf(sizeof(RefineSteps<S>), sizeof(RefineCovariance<7>))];
 };
 
 // Raw storage for whichever phase runs; Begin constructs it in place.

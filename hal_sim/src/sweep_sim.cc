@@ -1,0 +1,191 @@
+// Simulated sweeps (sweep_sim.h).
+#include "planecal_sim/sweep_sim.h"
+
+#include <cmath>
+
+namespace planecal::sim {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
+
+std::uint64_t SweepMix(std::uint64_t seed, std::uint64_t stream, std::uint64_t index) {
+  return seed * 0x9E3779B97F4A7C15ull ^ (stream << 56) ^ (index * 0xD1B54A32D192ED03ull) ^ 0x5EEDull;
+}
+
+}  // namespace
+
+Status MakeSweepScene(Rng& rng, std::size_t stations, std::size_t orientations, double length_mm,
+                      SweepScene* scene, bool both_ways) {
+  if (stations == 0 || stations > kMaxStations || stations * orientations * 4 > kMaxSimSweeps) {
+    return Status::kCapacityExceeded;
+  }
+  Scene& cell = scene->cell;
+  cell.flange_T_sensor = SeedHandEye();
+  cell.station_count = stations;
+  cell.capture_count = 0;
+  scene->count = 0;
+  const Transform<double> sensor_T_flange = cell.flange_T_sensor.Inverse();
+  for (std::size_t s = 0; s < stations; ++s) {
+    const Vec3<double> n = RandomPlateNormal(rng, stations == 1 ? 10 * kDeg : 35 * kDeg);
+    Vec3<double> c(600, 0, 0);
+    if (stations > 1) {
+      c += Vec3<double>(rng.Uniform(-100, 100), rng.Uniform(-200, 200), rng.Uniform(-50, 50));
+    }
+    cell.planes[s].normal = n;
+    cell.planes[s].offset = -n.dot(c);
+    for (std::size_t o = 0; o < orientations; ++o) {
+      const Vec3<double> shift(rng.Uniform(-20, 20), rng.Uniform(-20, 20), rng.Uniform(-20, 20));
+      const Vec3<double> at = c + shift - n * n.dot(shift);
+      const Transform<double> base_T_sensor = RandomViewingSensor(rng, at, n, rng.Uniform(5, 35) * kDeg);
+      const Transform<double> base_T_flange = base_T_sensor * sensor_T_flange;
+      const Vec3<double> u1 = RandomInPlane(rng, n);
+      const Vec3<double> u2 = n.cross(u1);
+      // Two sweeps away from the plate, two towards it; their midpoints
+      // span three directions.
+      const double back = both_ways ? -0.8 : 0.8;
+      const Vec3<double> directions[4] = {(0.6 * u1 + 0.8 * n), (0.6 * u2 + back * n), (-0.6 * u1 + back * n),
+                                          (-0.6 * u2 + 0.8 * n)};
+      const Vec3<double> midpoints[4] = {Vec3<double>::Zero(), 6.0 * u1, 6.0 * u2, 6.0 * n};
+      for (int k = 0; k < 4; ++k) {
+        SweepPath& p = scene->paths[scene->count++];
+        p.station = static_cast<std::uint32_t>(s);
+        p.direction = directions[k].normalized();
+        p.start = base_T_flange;
+        p.start.translation += midpoints[k] - 0.5 * length_mm * p.direction;
+      }
+    }
+  }
+  return Status::kOk;
+}
+
+SweepCell::SweepCell(const SweepScene& scene, const SweepConfig& config, std::uint64_t seed)
+    : scene_(scene), config_(config), seed_(seed) {
+  const double v = config_.speed_mm_s;
+  const double a = config_.accel_mm_s2;
+  if (!(v > 0.0) || !(a > 0.0) || !(config_.profile_period_us > 0) || !(config_.pose_period_us > 0) ||
+      !(config_.transit_speed_mm_s > 0.0) || scene.count == 0) {
+    status_ = Status::kBadInput;
+    return;
+  }
+  ramp_s_ = v / a;
+  constant_s_ = (config_.length_mm - v * ramp_s_) / v;  // the two ramps cover v^2 / a
+  if (!(constant_s_ > 0.0)) {
+    status_ = Status::kBadInput;
+    return;
+  }
+  sweep_s_ = 2.0 * ramp_s_ + constant_s_;
+  const double period = static_cast<double>(config_.profile_period_us) * 1e-6;
+  const std::size_t per_sweep = static_cast<std::size_t>(std::floor(sweep_s_ / period)) + 1;
+  double t = config_.dwell_s;
+  for (std::size_t k = 0; k < scene.count; ++k) {
+    if (k > 0) {
+      const Transform<double> from = OnSweep(k - 1, sweep_s_);
+      const Transform<double>& to = scene.paths[k].start;
+      const double travel = (to.translation - from.translation).norm() / config_.transit_speed_mm_s;
+      const double turn = RotationAngle<double>(from.rotation, to.rotation);  // at 1 rad/s
+      t += 2.0 * config_.dwell_s + (travel > turn ? travel : turn);
+    }
+    start_s_[k] = t;
+    first_profile_[k] = profile_total_;
+    profile_total_ += per_sweep;
+    t += sweep_s_;
+  }
+  first_profile_[scene.count] = profile_total_;
+  duration_s_ = t + config_.dwell_s;
+}
+
+double SweepCell::Distance(double u) const {
+  const double v = config_.speed_mm_s;
+  const double a = config_.accel_mm_s2;
+  const double ramp = 0.5 * a * ramp_s_ * ramp_s_;
+  const double w_period = config_.ripple_period_s;
+  auto ripple = [&](double w) {
+    return w_period > 0.0 ? v * config_.ripple * w_period / (2.0 * kPi) * (1.0 - std::cos(2.0 * kPi * w / w_period))
+                          : 0.0;
+  };
+  if (u <= 0.0) return 0.0;
+  if (u < ramp_s_) return 0.5 * a * u * u;
+  if (u < ramp_s_ + constant_s_) return ramp + v * (u - ramp_s_) + ripple(u - ramp_s_);
+  const double w = u - ramp_s_ - constant_s_;
+  const double end = w < ramp_s_ ? w : ramp_s_;
+  return ramp + v * constant_s_ + ripple(constant_s_) + v * end - 0.5 * a * end * end;
+}
+
+Transform<double> SweepCell::OnSweep(std::size_t k, double u) const {
+  const SweepPath& p = scene_.paths[k];
+  const double s = Distance(u);
+  Transform<double> pose = p.start;
+  // The bow: sideways, in the plane of the motion and the sensor's view.
+  Vec3<double> side = p.direction.cross(p.start.rotation.col(2));
+  if (side.norm() < 1e-6) side = p.direction.cross(Vec3<double>::UnitX());
+  side.normalize();
+  pose.translation += s * p.direction + config_.path_bow_mm * std::sin(kPi * s / config_.length_mm) * side;
+  return pose;
+}
+
+Transform<double> SweepCell::TruePose(double t_s) const {
+  const std::size_t n = scene_.count;
+  if (t_s <= start_s_[0]) return scene_.paths[0].start;
+  for (std::size_t k = 0; k < n; ++k) {
+    if (t_s < start_s_[k]) {
+      // Between sweep k - 1 and k: dwell, a straight transit, dwell.
+      const Transform<double> from = OnSweep(k - 1, sweep_s_);
+      const Transform<double>& to = scene_.paths[k].start;
+      const double leave = start_s_[k - 1] + sweep_s_ + config_.dwell_s;
+      const double arrive = start_s_[k] - config_.dwell_s;
+      if (t_s <= leave) return from;
+      if (t_s >= arrive) return to;
+      return Interpolate<double>(from, to, (t_s - leave) / (arrive - leave));
+    }
+    if (t_s <= start_s_[k] + sweep_s_) return OnSweep(k, t_s - start_s_[k]);
+  }
+  return OnSweep(n - 1, sweep_s_);
+}
+
+SweepProfileInfo SweepCell::Profile(std::size_t i) const {
+  SweepProfileInfo info;
+  std::size_t k = 0;
+  while (k + 1 < scene_.count && first_profile_[k + 1] <= i) ++k;
+  const double u = static_cast<double>(i - first_profile_[k]) * static_cast<double>(config_.profile_period_us) * 1e-6;
+  info.sweep = k;
+  info.station = scene_.paths[k].station;
+  info.true_time_s = start_s_[k] + u;
+  info.t_us = static_cast<std::int64_t>(std::llround(info.true_time_s * 1e6 - config_.time_offset_us));
+  info.constant_velocity = u >= ramp_s_ && u <= ramp_s_ + constant_s_;
+  return info;
+}
+
+template <typename S>
+Status SweepCell::RenderProfile(std::size_t i, Span<ProfilePoint<S>> out) const {
+  const SweepProfileInfo info = Profile(i);
+  SceneCapture at;
+  at.station = info.station;
+  at.base_T_flange = TruePose(info.true_time_s);
+  Rng rng(SweepMix(seed_, 2, i));
+  return SimulateProfile<S>(scene_.cell, at, config_.noise, rng, out);
+}
+
+std::size_t SweepCell::sample_count() const {
+  return static_cast<std::size_t>(duration_s_ * 1e6 / static_cast<double>(config_.pose_period_us)) + 1;
+}
+
+PoseSample<double> SweepCell::Sample(std::size_t k) const {
+  Rng rng(SweepMix(seed_, 1, k));
+  std::int64_t t_us = static_cast<std::int64_t>(k) * config_.pose_period_us;
+  if (config_.pose_jitter_us > 0) {
+    const double j = rng.Uniform(-1.0, 1.0) * static_cast<double>(config_.pose_jitter_us);
+    t_us += static_cast<std::int64_t>(std::llround(j));
+  }
+  PoseSample<double> s;
+  s.t_us = t_us;
+  s.kind = PoseKind::kCartesian;
+  s.base_T_flange = TruePose(static_cast<double>(t_us) * 1e-6);
+  for (int a = 0; a < 3; ++a) s.base_T_flange.translation(a) += config_.pose_sigma_mm * rng.Gaussian();
+  return s;
+}
+
+template Status SweepCell::RenderProfile<float>(std::size_t, Span<ProfilePoint<float>>) const;
+template Status SweepCell::RenderProfile<double>(std::size_t, Span<ProfilePoint<double>>) const;
+
+}  // namespace planecal::sim

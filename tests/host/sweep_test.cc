@@ -1,0 +1,393 @@
+// Sweeps: constant-velocity moves as captures and the time offset
+// (method.md, "Sweeps"), through the session on the simulated sweep cell.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <memory>
+#include <vector>
+
+#include "planecal/session.h"
+#include "planecal_sim/sweep_sim.h"
+
+namespace planecal {
+namespace {
+
+using sim::SweepCell;
+using sim::SweepConfig;
+using sim::SweepScene;
+
+struct SweepRun {
+  Status fed = Status::kOk;
+  Status solved = Status::kOk;
+  Calibration<double> cal;
+  SessionCounts counts;
+  std::size_t captures = 0;
+  std::size_t sweeps = 0;
+};
+
+// Feeds the cell's samples and profiles in time order into a session.
+void RunSweeps(const SweepCell& cell, const SessionConfig<double>& config, SweepRun* out,
+               SessionObserver<double>* observer = nullptr) {
+  static std::vector<PendingProfile<double>> pending(256);
+  auto session = std::make_unique<Session<double>>(Span<PendingProfile<double>>(pending.data(), pending.size()), config);
+  session->set_observer(observer);
+  std::vector<ProfilePoint<double>> buffer(cell.config().noise.points);
+  std::size_t k = 0, i = 0;
+  std::uint32_t station = 0xFFFFFFFFu;
+  while (k < cell.sample_count() || i < cell.profile_count()) {
+    const bool take_sample =
+        i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us);
+    if (take_sample) {
+      const Status st = session->AddSample(PoseSample<double>(cell.Sample(k++)));
+      if (st != Status::kOk) out->fed = st;
+      continue;
+    }
+    const sim::SweepProfileInfo info = cell.Profile(i);
+    if (info.station != station) {
+      (void)session->SetStation(info.station);
+      station = info.station;
+    }
+    if (cell.RenderProfile<double>(i++, Span<ProfilePoint<double>>(buffer.data(), buffer.size())) != Status::kOk) {
+      out->fed = Status::kBadInput;
+      return;
+    }
+    const Status st = session->AddProfile(info.t_us, Span<const ProfilePoint<double>>(buffer.data(), buffer.size()));
+    if (st != Status::kOk) out->fed = st;
+  }
+  out->solved = session->Solve(&out->cal);
+  out->counts = session->counts();
+  out->captures = session->engine().capture_count();
+  out->sweeps = session->engine().sweep_count();
+}
+
+}  // namespace
+}  // namespace planecal
+
+namespace planecal {
+namespace {
+
+struct Spread {
+  double tau_err2 = 0, tau_z2 = 0, rot_z2[3] = {}, trans_z2[3] = {};
+  int n = 0, ok = 0;
+};
+
+// One seed of the goal's ranges: speed, pose rate, offset drawn per seed.
+bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out) {
+  auto scene = std::make_unique<SweepScene>();
+  sim::Rng rng(seed);
+  SweepConfig config;
+  config.noise.points = points;
+  config.speed_mm_s = rng.Uniform(20, 100);
+  const double rates[3] = {250, 500, 1000};
+  config.pose_period_us = static_cast<std::int64_t>(1e6 / rates[static_cast<int>(rng.Uniform(0, 3))]);
+  config.pose_jitter_us = config.pose_period_us / 10;
+  config.time_offset_us = rng.Uniform(0, 10000);
+  config.ripple = 0.002;
+  config.path_bow_mm = 0.005;
+  if (const char* e = std::getenv("RIPPLE")) config.ripple = std::atof(e);
+  if (const char* e = std::getenv("BOW")) config.path_bow_mm = std::atof(e);
+  if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()) != Status::kOk) return false;
+  SweepCell cell(*scene, config, seed);
+  if (cell.status() != Status::kOk) return false;
+  SessionConfig<double> sc;
+  sc.sweeps = true;
+  SweepRun run;
+  RunSweeps(cell, sc, &run);
+  ++out->n;
+  if (run.solved != Status::kOk) {
+    std::printf("seed %llu: %s  v %.0f feed %lld tau %.0f: captures %zu sweeps %zu used %zu accel %zu incons %zu\n",
+                static_cast<unsigned long long>(seed), StatusName(run.solved), config.speed_mm_s,
+                static_cast<long long>(config.pose_period_us), config.time_offset_us, run.captures, run.sweeps,
+                run.counts.used, run.counts.by_outcome[static_cast<int>(ProfileOutcome::kAccelerating)],
+                run.counts.by_outcome[static_cast<int>(ProfileOutcome::kInconsistent)]);
+    return true;
+  }
+  ++out->ok;
+  const Transform<double>& truth = scene->cell.flange_T_sensor;
+  const double tau_err = run.cal.time_offset * 1e6 - config.time_offset_us;
+  out->tau_err2 += tau_err * tau_err;
+  if (std::getenv("VERBOSE")) {
+    std::printf("seed %llu v %.0f feed %lld tau %.0f: err %.2f sigma %.2f us, sweeps %zu, pose sigma %.4f mm, consistency %.3f\n",
+                static_cast<unsigned long long>(seed), config.speed_mm_s, static_cast<long long>(config.pose_period_us),
+                config.time_offset_us, tau_err, 1e6 * run.cal.time_offset_sigma, run.sweeps,
+                run.cal.pose_sigma_translation, run.cal.consistency);
+  }
+  out->tau_z2 += tau_err * tau_err / (1e12 * run.cal.time_offset_sigma * run.cal.time_offset_sigma);
+  const Vec3<double> rot = LogSO3<double>(truth.rotation.transpose() * run.cal.flange_T_sensor.rotation);
+  const Vec3<double> rot_flange = truth.rotation * rot;
+  const Vec3<double> trans = run.cal.flange_T_sensor.translation - truth.translation;
+  for (int a = 0; a < 3; ++a) {
+    out->rot_z2[a] += rot_flange(a) * rot_flange(a) / (run.cal.rotation_sigma(a) * run.cal.rotation_sigma(a));
+    out->trans_z2[a] += trans(a) * trans(a) / (run.cal.translation_sigma(a) * run.cal.translation_sigma(a));
+  }
+  return true;
+}
+
+// The goal's study (scripts/sweep-study runs it over 100 seeds).
+TEST(Sweeps, DISABLED_Study) {
+  const char* e = std::getenv("SEEDS");
+  const int seeds = e ? std::atoi(e) : 10;
+  Spread s;
+  for (int k = 0; k < seeds; ++k) ASSERT_TRUE(OneSeed(1000 + static_cast<std::uint64_t>(k), 100, &s));
+  const double n = s.ok;
+  std::printf("ok %d/%d tau rms %.2f us, tau err/sigma rms %.3f; rot %.3f %.3f %.3f trans %.3f %.3f %.3f\n", s.ok, s.n,
+              std::sqrt(s.tau_err2 / n), std::sqrt(s.tau_z2 / n), std::sqrt(s.rot_z2[0] / n), std::sqrt(s.rot_z2[1] / n),
+              std::sqrt(s.rot_z2[2] / n), std::sqrt(s.trans_z2[0] / n), std::sqrt(s.trans_z2[1] / n),
+              std::sqrt(s.trans_z2[2] / n));
+}
+
+}  // namespace
+}  // namespace planecal
+
+namespace planecal {
+namespace {
+
+// Over 12 seeds of the goal's ranges (20-100 mm/s, 250 Hz-1 kHz feeds with
+// 10 % jitter, 0-10 ms offsets, 0.2 % speed ripple, a 5 um bow): every
+// solve ok, the offset within 3 us RMS (the goal: 20), and the hand eye's
+// error over its sigma, pooled over the six axes, within [0.75, 1.30]
+// (72 draws: a 15 % error in sigma lies 2.6 standard deviations out).
+TEST(Sweeps, OffsetAndHandEyeOverSeeds) {
+  Spread s;
+  for (std::uint64_t seed = 2000; seed < 2012; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s));
+  EXPECT_EQ(s.ok, s.n);
+  const double n = s.ok;
+  const double tau_rms = std::sqrt(s.tau_err2 / n);
+  double pooled = 0;
+  for (int a = 0; a < 3; ++a) pooled += s.rot_z2[a] + s.trans_z2[a];
+  const double z = std::sqrt(pooled / (6 * n));
+  std::printf("tau rms %.2f us, tau error/sigma %.2f, hand-eye error/sigma %.3f\n", tau_rms, std::sqrt(s.tau_z2 / n), z);
+  EXPECT_LT(tau_rms, 3.0);
+  EXPECT_GT(z, 0.75);
+  EXPECT_LT(z, 1.30);
+}
+
+// Sweeps that all move away from their plates cannot tell the offset from
+// the plates' offsets: weak geometry, named as the time offset's.
+TEST(Sweeps, OneDirectionIsWeakGeometry) {
+  auto scene = std::make_unique<SweepScene>();
+  sim::Rng rng(7);
+  SweepConfig config;
+  config.noise.points = 100;
+  ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), false), Status::kOk);
+  SweepCell cell(*scene, config, 7);
+  SessionConfig<double> sc;
+  sc.sweeps = true;
+  SweepRun run;
+  RunSweeps(cell, sc, &run);
+  EXPECT_EQ(run.sweeps, 36u);
+  EXPECT_EQ(run.solved, Status::kWeakGeometry) << StatusName(run.solved) << " after " << run.cal.iterations
+                                               << " iterations, converged " << run.cal.converged << ", tau sigma "
+                                               << run.cal.time_offset_sigma;
+  EXPECT_TRUE(run.cal.time_offset_weak);
+}
+
+// Which profiles a session used: each used one must be a constant-velocity
+// profile of the simulation (no ramp: the ramps are kAccelerating).
+class UseRecorder final : public SessionObserver<double> {
+ public:
+  void OnProfile(std::uint32_t sequence, ProfileOutcome outcome, const LineFit<double>&, std::size_t) override {
+    if (sequence >= outcome_.size()) outcome_.resize(sequence + 1, ProfileOutcome::kFitFailed);
+    outcome_[sequence] = outcome;
+  }
+  std::vector<ProfileOutcome> outcome_;
+};
+
+TEST(Sweeps, RampsAreAcceleratingAndNeverUsed) {
+  auto scene = std::make_unique<SweepScene>();
+  sim::Rng rng(9);
+  SweepConfig config;
+  config.noise.points = 100;
+  config.time_offset_us = 8000;  // the sweep's last 8 ms stamped in its constant phase were taken in the ramp
+  ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()), Status::kOk);
+  SweepCell cell(*scene, config, 9);
+  SessionConfig<double> sc;
+  sc.sweeps = true;
+  SweepRun run;
+  UseRecorder uses;
+  RunSweeps(cell, sc, &run, &uses);
+  ASSERT_EQ(uses.outcome_.size(), cell.profile_count());
+  std::size_t used = 0, in_ramp_used = 0, accelerating = 0;
+  for (std::size_t i = 0; i < cell.profile_count(); ++i) {
+    const sim::SweepProfileInfo info = cell.Profile(i);
+    if (uses.outcome_[i] == ProfileOutcome::kAccelerating) ++accelerating;
+    if (uses.outcome_[i] != ProfileOutcome::kUsed) continue;
+    ++used;
+    if (!info.constant_velocity) ++in_ramp_used;  // taken (true time) in a ramp
+  }
+  EXPECT_EQ(in_ramp_used, 0u);
+  EXPECT_GT(used, cell.profile_count() / 2);
+  EXPECT_EQ(accelerating, run.counts.by_outcome[static_cast<int>(ProfileOutcome::kAccelerating)]);
+  EXPECT_EQ(used + run.counts.rejected, cell.profile_count());
+  EXPECT_EQ(run.solved, Status::kOk);
+  EXPECT_NEAR(run.cal.time_offset * 1e6, config.time_offset_us, 5.0);
+}
+
+// Without sweeps on, the contract's motion rule holds: every moving profile
+// is rejected as moving, nothing is pooled.
+TEST(Sweeps, WithoutSweepsMovingProfilesAreRejected) {
+  auto scene = std::make_unique<SweepScene>();
+  sim::Rng rng(11);
+  SweepConfig config;
+  config.noise.points = 60;
+  ASSERT_EQ(sim::MakeSweepScene(rng, 1, 1, config.length_mm, scene.get()), Status::kOk);
+  SweepCell cell(*scene, config, 11);
+  SweepRun run;
+  RunSweeps(cell, SessionConfig<double>(), &run);
+  EXPECT_EQ(run.sweeps, 0u);
+  EXPECT_GT(run.counts.by_outcome[static_cast<int>(ProfileOutcome::kRobotMoving)], cell.profile_count() * 9 / 10);
+  EXPECT_EQ(run.counts.by_outcome[static_cast<int>(ProfileOutcome::kAccelerating)], 0u);
+}
+
+// A sweep costs the engine one capture and its sweep part: less than two
+// still captures, in float and double.
+TEST(Sweeps, ASweepCostsLessThanTwoStillCaptures) {
+  EXPECT_LE(sizeof(Capture<float>) + sizeof(SweepPart<float>), 2 * sizeof(Capture<float>));
+  EXPECT_LE(sizeof(Capture<double>) + sizeof(SweepPart<double>), 2 * sizeof(Capture<double>));
+  EXPECT_EQ(sizeof(Capture<float>), 60u);
+}
+
+// AddSweep refuses what it cannot hold and changes nothing then.
+TEST(Sweeps, EngineRefusesBadSweeps) {
+  auto engine = std::make_unique<Engine<double>>();
+  Transform<double> pose;
+  pose.rotation = Mat3<double>::Identity();
+  pose.translation = Vec3<double>(500, 0, 300);
+  SweepMoments m;
+  Moments<double> profile;
+  for (int i = 0; i < 20; ++i) profile.Add(i - 10.0, 100.0 + 0.1 * i + (i % 2 ? 0.01 : -0.01));
+  m.AddProfile(profile, 0.0);
+  EXPECT_EQ(engine->AddSweep(0, pose, Vec3<double>(10, 0, 0), m), Status::kBadInput);  // no spread in time
+  m.AddProfile(profile, 0.01);
+  EXPECT_EQ(engine->AddSweep(0, pose, Vec3<double>(NAN, 0, 0), m), Status::kBadInput);
+  EXPECT_EQ(engine->capture_count(), 0u);
+  for (std::size_t k = 0; k < kMaxSweeps; ++k) ASSERT_EQ(engine->AddSweep(0, pose, Vec3<double>(10, 0, 0), m), Status::kOk);
+  EXPECT_EQ(engine->AddSweep(0, pose, Vec3<double>(10, 0, 0), m), Status::kCapacityExceeded);
+  EXPECT_EQ(engine->capture_count(), kMaxSweeps);
+  EXPECT_EQ(engine->sweep_count(), kMaxSweeps);
+  EXPECT_TRUE(engine->capture(0).is_sweep());
+}
+
+// The float engine estimates the offset as the double one does.
+TEST(Sweeps, FloatMatchesDouble) {
+  auto scene = std::make_unique<SweepScene>();
+  sim::Rng rng(13);
+  SweepConfig config;
+  config.noise.points = 100;
+  ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()), Status::kOk);
+  SweepCell cell(*scene, config, 13);
+  SweepRun run;
+  SessionConfig<double> sc;
+  sc.sweeps = true;
+  RunSweeps(cell, sc, &run);
+  ASSERT_EQ(run.solved, Status::kOk);
+  // The same profiles through a float session.
+  static std::vector<PendingProfile<float>> pending(256);
+  SessionConfig<float> fc;
+  fc.sweeps = true;
+  auto session = std::make_unique<Session<float>>(Span<PendingProfile<float>>(pending.data(), pending.size()), fc);
+  std::vector<ProfilePoint<float>> buffer(config.noise.points);
+  std::size_t k = 0, i = 0;
+  std::uint32_t station = 0xFFFFFFFFu;
+  while (k < cell.sample_count() || i < cell.profile_count()) {
+    if (i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us)) {
+      const PoseSample<double> d = cell.Sample(k++);
+      Transform<float> t;
+      t.rotation = d.base_T_flange.rotation.cast<float>();
+      t.translation = d.base_T_flange.translation.cast<float>();
+      ASSERT_EQ(session->AddPose(d.t_us, t), Status::kOk);
+      continue;
+    }
+    const sim::SweepProfileInfo info = cell.Profile(i);
+    if (info.station != station) {
+      ASSERT_EQ(session->SetStation(info.station), Status::kOk);
+      station = info.station;
+    }
+    ASSERT_EQ(cell.RenderProfile<float>(i++, Span<ProfilePoint<float>>(buffer.data(), buffer.size())), Status::kOk);
+    ASSERT_EQ(session->AddProfile(info.t_us, Span<const ProfilePoint<float>>(buffer.data(), buffer.size())), Status::kOk);
+  }
+  Calibration<float> cal;
+  ASSERT_EQ(session->Solve(&cal), Status::kOk);
+  EXPECT_EQ(session->engine().sweep_count(), run.sweeps);
+  EXPECT_NEAR(cal.time_offset * 1e6, run.cal.time_offset * 1e6, 0.5 * run.cal.time_offset_sigma * 1e6 + 0.2);
+  EXPECT_NEAR(cal.time_offset_sigma / run.cal.time_offset_sigma, 1.0, 0.05);
+  EXPECT_LT(RotationAngle<double>(cal.flange_T_sensor.rotation.cast<double>(), run.cal.flange_T_sensor.rotation),
+            0.5 * run.cal.rotation_sigma.norm());
+  EXPECT_LT((cal.flange_T_sensor.translation.cast<double>() - run.cal.flange_T_sensor.translation).norm(),
+            0.5 * run.cal.translation_sigma.norm());
+}
+
+}  // namespace
+}  // namespace planecal
+
+namespace planecal {
+namespace {
+
+// Robot time for the same sigma (scripts/sweep-study): the seed's
+// stop-and-go protocol (7 plates x 10 still poses, 5 profiles of 640 points
+// a pose) against a sweep protocol (3 plates x 2 orientations x 4 sweeps of
+// 20 mm at 100 mm/s, 400 points a profile at 500 Hz), both timed with the
+// sweep simulation's motion: 200 mm/s or 1 rad/s between poses, 0.1 s still
+// before and after each, profiles at 500 Hz.
+TEST(Sweeps, DISABLED_ProtocolTime) {
+  const int seeds = std::getenv("SEEDS") ? std::atoi(std::getenv("SEEDS")) : 10;
+  double seed_time = 0, sweep_time = 0, seed_rot = 0, seed_trans = 0, sweep_rot = 0, sweep_trans = 0;
+  int n = 0;
+  for (int k = 0; k < seeds; ++k) {
+    sim::Rng rng(500 + static_cast<std::uint64_t>(k));
+    auto still = std::make_unique<sim::Scene>();
+    ASSERT_EQ(sim::MakeSeedProtocolScene(rng, 7, still.get()), Status::kOk);
+    sim::SensorNoise noise;
+    noise.points = 640;
+    std::vector<ProfilePoint<double>> buffer(noise.points);
+    auto engine = std::make_unique<Engine<double>>();
+    ASSERT_EQ(sim::FeedScene<double>(*still, noise, 5, rng, Span<ProfilePoint<double>>(buffer.data(), buffer.size()),
+                                     engine.get()),
+              Status::kOk);
+    Calibration<double> cal;
+    ASSERT_EQ(engine->Solve(&cal), Status::kOk);
+    double t = 0.1;
+    for (std::size_t j = 0; j < still->capture_count; ++j) {
+      if (j > 0) {
+        const Transform<double>& a = still->captures[j - 1].base_T_flange;
+        const Transform<double>& b = still->captures[j].base_T_flange;
+        t += std::max((b.translation - a.translation).norm() / 200.0, RotationAngle<double>(a.rotation, b.rotation)) +
+             0.2;
+      }
+      t += 5 * 0.002;
+    }
+    seed_time += t + 0.1;
+    seed_rot += cal.weakest_rotation_sigma;
+    seed_trans += cal.weakest_translation_sigma;
+
+    auto scene = std::make_unique<SweepScene>();
+    SweepConfig config;
+    config.noise.points = 400;
+    config.speed_mm_s = 100;
+    config.length_mm = 20;
+    config.dwell_s = 0.02;  // a sweep needs no settling: its ramps are the profiler's to reject
+    config.ripple = 0.002;
+    config.path_bow_mm = 0.005;
+    const std::size_t orientations = std::getenv("ORIENTATIONS") ? std::atoi(std::getenv("ORIENTATIONS")) : 3;
+    ASSERT_EQ(sim::MakeSweepScene(rng, 3, orientations, config.length_mm, scene.get()), Status::kOk);
+    SweepCell cell(*scene, config, 500 + static_cast<std::uint64_t>(k));
+    SessionConfig<double> sc;
+    sc.sweeps = true;
+    SweepRun run;
+    RunSweeps(cell, sc, &run);
+    ASSERT_EQ(run.solved, Status::kOk) << StatusName(run.solved) << " sweeps " << run.sweeps;
+    sweep_time += cell.duration_s();
+    sweep_rot += run.cal.weakest_rotation_sigma;
+    sweep_trans += run.cal.weakest_translation_sigma;
+    ++n;
+  }
+  std::printf("stop-and-go: %.1f s robot time, weakest sigma %.5f deg / %.4f mm\n", seed_time / n,
+              57.29578 * seed_rot / n, seed_trans / n);
+  std::printf("sweeps:      %.1f s robot time, weakest sigma %.5f deg / %.4f mm\n", sweep_time / n,
+              57.29578 * sweep_rot / n, sweep_trans / n);
+}
+
+}  // namespace
+}  // namespace planecal
