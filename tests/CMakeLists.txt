@@ -61,7 +61,7 @@ else()
 
   # The demo firmware (session, HAL, engine) on the emulated core.
   add_test(NAME demo_firmware
-    COMMAND ${expect} 0 "^double: error [0-9.]+ deg" ${run} 300 $<TARGET_FILE:planecal_demo>)
+    COMMAND ${expect} 0 "^sweeps: error [0-9.]+ deg" ${run} 300 $<TARGET_FILE:planecal_demo>)
 
   # Worst-case stack of every public entry point from GCC's call graph
   # (scripts/stack_bound.py, docs/reliability.md), held to a budget.

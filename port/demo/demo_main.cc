@@ -1,8 +1,11 @@
 // The demo firmware: hal_sim's cell behind the HAL (laser head, pose feed,
 // clock), the session, the engine; the same source on the host and on the
 // Cortex-M images. It calibrates the scenario `planecal simulate --scenario
-// seed --seed 1` describes, in float and in double, and prints the result
-// beside the truth (and, on target, its static RAM and stack high-water).
+// seed --seed 1` describes, in float and in double, then a sweep session
+// (calibration from motion with the profiler-to-robot time offset) in
+// float, and prints the results beside the truth (and, on target, its
+// static RAM and stack high-water).
+#include <cmath>
 #include <cstdio>
 #include <new>
 
@@ -10,6 +13,7 @@
 #include "planecal/session.h"
 #include "planecal_sim/cell.h"
 #include "planecal_sim/scripted.h"
+#include "planecal_sim/sweep_sim.h"
 
 #if defined(__arm__)
 #include "planecal_port/cortex_m.h"
@@ -29,6 +33,7 @@ planecal::PendingProfile<double> g_pending_d[32];
 alignas(planecal::Session<float>) unsigned char g_session_f[sizeof(planecal::Session<float>)];
 alignas(planecal::Session<double>) unsigned char g_session_d[sizeof(planecal::Session<double>)];
 std::uint8_t g_flash[1024];  // two 512-byte sectors of simulated flash
+planecal::sim::SweepScene g_sweeps;
 
 // Keeps the calibration as firmware would: a record in the A/B store, read
 // back after a simulated reboot (a new RecordStore over the same flash).
@@ -91,6 +96,67 @@ int Calibrate(const char* label, planecal::Session<S>* session, planecal::Span<p
   return Store(label, cal, session->counts());
 }
 
+// The sweep session: 2 plates x 3 wrist orientations x 4 sweeps at
+// 50 mm/s with ramps, a 250 Hz pose feed with jitter, 100-point profiles
+// at 250 Hz whose clock lags the feed by 3 ms; float, samples and profiles
+// fed in time order as they would stream in.
+int CalibrateSweeps(planecal::Session<float>* session, planecal::Span<planecal::ProfilePoint<float>> buffer) {
+  using namespace planecal;
+  sim::Rng rng(kSeed);
+  sim::SweepConfig config;
+  config.noise.points = 100;
+  config.profile_period_us = 4000;
+  config.pose_jitter_us = 400;
+  config.ripple = 0.002;
+  config.path_bow_mm = 0.005;
+  if (sim::MakeSweepScene(rng, 2, 3, config.length_mm, &g_sweeps) != Status::kOk) return 1;
+  const sim::SweepCell cell(g_sweeps, config, kSeed);
+  if (cell.status() != Status::kOk) return 1;
+  const Span<ProfilePoint<float>> points(buffer.data(), config.noise.points);
+  std::size_t k = 0, i = 0;
+  std::uint32_t station = 0xFFFFFFFFu;
+  while (k < cell.sample_count() || i < cell.profile_count()) {
+    if (i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us)) {
+      const PoseSample<double> d = cell.Sample(k++);
+      Transform<float> pose;
+      pose.rotation = d.base_T_flange.rotation.cast<float>();
+      pose.translation = d.base_T_flange.translation.cast<float>();
+      if (session->AddPose(d.t_us, pose) != Status::kOk) return 1;
+      continue;
+    }
+    const sim::SweepProfileInfo info = cell.Profile(i);
+    if (info.station != station && session->SetStation(info.station) == Status::kOk) station = info.station;
+    if (cell.RenderProfile<float>(i++, points) != Status::kOk) return 1;
+    if (session->AddProfile(info.t_us, Span<const ProfilePoint<float>>(points.data(), points.size())) != Status::kOk) {
+      return 1;
+    }
+  }
+  Calibration<float> cal;
+  const Status st = session->Solve(&cal);
+  if (st != Status::kOk) {
+    std::printf("sweeps: calibration failed: %s\n", StatusName(st));
+    return 1;
+  }
+  const Transform<double>& truth = g_sweeps.cell.flange_T_sensor;
+  Mat3<double> r = cal.flange_T_sensor.rotation.cast<double>();
+  const double rot_err = kRadToDeg * RotationAngle<double>(r, truth.rotation);
+  const double trans_err = (cal.flange_T_sensor.translation.cast<double>() - truth.translation).norm();
+  const double tau_us = 1e6 * static_cast<double>(cal.time_offset);
+  std::printf("sweeps: %u sweeps from %u profiles (%u accelerating); time offset %.1f us (1-sigma %.1f us), truth %.1f us\n",
+              static_cast<unsigned>(cal.sweeps), static_cast<unsigned>(session->counts().used),
+              static_cast<unsigned>(session->counts().by_outcome[static_cast<int>(ProfileOutcome::kAccelerating)]),
+              tau_us, 1e6 * static_cast<double>(cal.time_offset_sigma), config.time_offset_us);
+  std::printf("sweeps: error %.5f deg / %.5f mm (1-sigma %.5f deg / %.5f mm)\n", rot_err, trans_err,
+              kRadToDeg * static_cast<double>(cal.rotation_sigma.norm()),
+              static_cast<double>(cal.translation_sigma.norm()));
+  // The demo is also a test: the offset within 20 us, the hand eye as the still demo's bound.
+  if (!(std::abs(tau_us - config.time_offset_us) < 20.0 && rot_err < 0.02 && trans_err < 0.05)) {
+    std::printf("sweeps: error above the demo's bound (20 us, 0.02 deg / 0.05 mm)\n");
+    return 1;
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main() {
@@ -105,6 +171,12 @@ int main() {
   auto* session_d = new (g_session_d) Session<double>(Span<PendingProfile<double>>(g_pending_d));
   int failures = Calibrate<float>("float ", session_f, Span<ProfilePoint<float>>(g_buf_f));
   failures += Calibrate<double>("double", session_d, Span<ProfilePoint<double>>(g_buf_d));
+  // The float session's storage again, for the sweeps.
+  SessionConfig<float> sweeps;
+  sweeps.sweeps = true;
+  session_f->~Session<float>();
+  session_f = new (g_session_f) Session<float>(Span<PendingProfile<float>>(g_pending_f), sweeps);
+  failures += CalibrateSweeps(session_f, Span<ProfilePoint<float>>(g_buf_f));
   std::printf("session object: %u bytes (float), %u bytes (double)\n", static_cast<unsigned>(sizeof(Session<float>)),
               static_cast<unsigned>(sizeof(Session<double>)));
 #if defined(__arm__)

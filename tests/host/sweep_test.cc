@@ -93,6 +93,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out) {
   if (cell.status() != Status::kOk) return false;
   SessionConfig<double> sc;
   sc.sweeps = true;
+  if (const char* e = std::getenv("TOL")) sc.sweep_path_tolerance = std::atof(e);
   SweepRun run;
   RunSweeps(cell, sc, &run);
   ++out->n;

@@ -251,10 +251,12 @@ double SweepError(const LineWeight<S>* weight) {
   if (weight != nullptr) wd.lt = static_cast<double>(weight->lt);
   const LineWeight<double>* weight_d = weight != nullptr ? &wd : nullptr;
   const CaptureTerms<S> at = detail::EvaluateCapture(s.capture, s.flange_T_sensor, s.plane, weight, &part, S(tau));
-  if (!at.ok || !at.sweep) return 1e9;
-  auto rows = [](const CaptureTerms<double>& t) {
+  const detail::DriftTerms<S> drift = detail::EvaluateDrift(s.capture, s.flange_T_sensor, s.plane, part, weight);
+  if (!at.ok || !at.sweep || !drift.ok) return 1e9;
+  auto rows = [&](const Transform<double>& x, const Plane<double>& p, double t) {
+    const CaptureTerms<double> c = detail::EvaluateCapture(sd.capture, x, p, weight_d, &part_d, t);
     Eigen::Matrix<double, 4, 1> r;
-    r << t.r, t.r_t;
+    r << c.r, detail::EvaluateDrift(sd.capture, x, p, part_d, weight_d).r_t;
     return r;
   };
   double worst = 0.0;
@@ -280,18 +282,16 @@ double SweepError(const LineWeight<S>* weight) {
       tp += h;
       tm -= h;
     }
-    const CaptureTerms<double> p = detail::EvaluateCapture(sd.capture, xp, pp, weight_d, &part_d, tp);
-    const CaptureTerms<double> m = detail::EvaluateCapture(sd.capture, xm, pm, weight_d, &part_d, tm);
-    const Eigen::Matrix<double, 4, 1> fd = (rows(p) - rows(m)) / (2 * h);
+    const Eigen::Matrix<double, 4, 1> fd = (rows(xp, pp, tp) - rows(xm, pm, tm)) / (2 * h);
     Eigen::Matrix<double, 4, 1> analytic;
     if (k < 6) {
       analytic << at.J_r_wrt_hand_eye_right.col(k).template cast<double>(),
-          static_cast<double>(at.J_rt_wrt_hand_eye_right(k));
+          static_cast<double>(drift.J_rt_wrt_hand_eye_right(k));
     } else if (k < 9) {
       analytic << at.J_r_wrt_plane_tangent.col(k - 6).template cast<double>(),
-          static_cast<double>(at.J_rt_wrt_plane_tangent(k - 6));
+          static_cast<double>(drift.J_rt_wrt_plane_tangent(k - 6));
     } else {
-      analytic << at.J_r_wrt_tau.template cast<double>(), 0.0;
+      analytic << at.J_r_wrt_tau().template cast<double>(), 0.0;
     }
     worst = std::max(worst, ColumnError<4>(fd, analytic));
   }

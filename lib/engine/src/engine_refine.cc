@@ -46,6 +46,28 @@ void detail::NormalEquations<T>::Reduce(T mu, std::size_t station_count, Mat6<T>
   }
 }
 
+namespace {
+
+// The damped step of the hand eye and the time offset together (7 x 7),
+// out of line so that its frame is not part of the refinement's.
+template <typename S>
+[[gnu::noinline]] void StepWithTimeOffset(const Mat6<S>& h_red, const Vec6<S>& g_red, const TauBlock<S>& tau,
+                                          Vec6<S>* dc, S* dtau) {
+  Eigen::Matrix<S, 7, 7> h7;
+  h7.template topLeftCorner<6, 6>() = h_red;
+  h7.template block<6, 1>(0, 6) = tau.h_ct;
+  h7.template block<1, 6>(6, 0) = tau.h_ct.transpose();
+  h7(6, 6) = tau.h_tt;
+  Eigen::Matrix<S, 7, 1> g7;
+  g7.template head<6>() = g_red;
+  g7(6) = tau.g_t;
+  const Eigen::Matrix<S, 7, 1> d7 = -SolveSpd(h7, g7);
+  *dc = d7.template head<6>();
+  *dtau = d7(6);
+}
+
+}  // namespace
+
 template <typename S>
 Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   detail::RefineWork<S>& work = *ws_.template Begin<detail::RefineWork<S>>();
@@ -75,6 +97,18 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   const bool pose_weighted = config_.pose_noise != PoseNoise::kIgnore;
   LineWeight<S>* line_weight = work.line_weight;
   auto weight_of = [&](std::size_t j) -> const LineWeight<S>* { return pose_weighted ? &line_weight[j] : nullptr; };
+  // A capture's squared residual at a state: its rows, and a sweep's drift
+  // row (infinite when either cannot be evaluated).
+  auto squares = [&](const Capture<S>& c, const CaptureTerms<S>& t, const Transform<S>& x, const Plane<S>& p,
+                     const LineWeight<S>* w) -> S {
+    if (!t.ok) return std::numeric_limits<S>::infinity();
+    S sum = t.r.squaredNorm();
+    if (c.is_sweep()) {
+      const DriftTerms<S> d = EvaluateDrift(c, x, p, sweeps_[c.sweep()], w);
+      sum = d.ok ? sum + d.r_t * d.r_t : std::numeric_limits<S>::infinity();
+    }
+    return sum;
+  };
   // The pooled point noise (the point-weighted cost's unit, and a floor for
   // captures whose own estimate rests on few points).
   S point_var = S(0);
@@ -116,7 +150,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   // Sigma_pose by a variance-component (REML-like fixed-point) estimate from
   // the between-capture residuals, held to the configured maxima; then each
   // capture's weight. Returns the largest relative change of a level.
-  auto update_line_weights = [&]() -> S {
+  auto update_line_weights = [&]() __attribute__((noinline)) -> S {
     if (!pose_weighted) return S(0);
     const S dof_factor = dof > S(0) ? observations / dof : S(1);
     const S old_t = var_t, old_r = var_r;
@@ -158,14 +192,18 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     return std::max(change(var_t, old_t, max_var_t), change(var_r, old_r, max_var_r));
   };
 
+  // The iteration's steps are out of line (noinline), as the covariance
+  // below: each frame is on the stack only while it runs, which keeps
+  // Solve in double within the M4F's 4 KiB.
   // Weighted cost at a trial state (the weights stay those of the current one).
-  auto cost_at = [&](const Transform<S>& x, const Plane<S>* p, S tau_at, const S* w) -> S {
+  auto cost_at = [&](const Transform<S>& x, const Plane<S>* p, S tau_at, const S* w) __attribute__((noinline)) -> S {
     S total = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = EvaluateCapture(c, x, p[c.station()], weight_of(j), sweep_of(c), tau_at);
-      if (!t.ok) return std::numeric_limits<S>::infinity();
-      total += w[j] * t.SquaredNorm();
+      const S sq = squares(c, t, x, p[c.station()], weight_of(j));
+      if (!std::isfinite(sq)) return std::numeric_limits<S>::infinity();
+      total += w[j] * sq;
     }
     return total;
   };
@@ -173,13 +211,13 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   // (per point, or per capture when pose-weighted), against the median.
   // Returns the largest change of a weight.
   for (std::size_t j = 0; j < count_; ++j) weights[j] = S(1);
-  auto update_weights = [&]() -> S {
+  auto update_weights = [&]() __attribute__((noinline)) -> S {
     S change = update_line_weights();
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
       const S per = pose_weighted ? S(1) : static_cast<S>(c.count());
-      scratch[j] = t.ok ? t.SquaredNorm() / per : S(0);
+      scratch[j] = t.ok ? squares(c, t, flange_T_sensor, planes[c.station()], weight_of(j)) / per : S(0);
       // NaN ranks last for the median (the selection needs ordered values).
       if (!(scratch[j] <= std::numeric_limits<S>::max())) scratch[j] = std::numeric_limits<S>::infinity();
     }
@@ -201,15 +239,21 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   };
   // Normal equations and the weighted cost at the current state, from one
   // evaluation of each capture; infinite when a capture cannot be evaluated.
-  auto build = [&]() -> S {
+  auto build = [&]() __attribute__((noinline)) -> S {
     S total = S(0);
     normal.Clear(station_count_);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
       if (!t.ok) return std::numeric_limits<S>::infinity();
-      total += weights[j] * t.SquaredNorm();
+      total += weights[j] * t.r.squaredNorm();
       normal.Add(t, c.station(), weights[j]);
+      if (c.is_sweep()) {
+        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], weight_of(j));
+        if (!d.ok) return std::numeric_limits<S>::infinity();
+        total += weights[j] * d.r_t * d.r_t;
+        normal.AddDrift(d, c.station(), weights[j]);
+      }
     }
     return total;
   };
@@ -227,72 +271,67 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   std::size_t iter = 0;
   bool converged = false;
   bool frozen = false;
-  for (; iter < config_.max_iterations && !converged; ++iter) {
-    const S weights_moved = frozen ? S(0) : update_weights();
-    const bool weights_settled = frozen || weights_moved < S(1e-3);
-    if (iter + 1 >= kWeightIterations) frozen = true;
-    const S cost = build();
-    if (!std::isfinite(cost)) return Status::kNotConverged;
-    bool accepted = false;
-    for (int attempt = 0; attempt < 12 && !accepted; ++attempt) {
-      // Damped, Schur-reduced system.
-      Mat6<S> h_red;
-      Vec6<S> g_red;
-      Mat3<S>* hss_inv = steps.hss_inv;
-      TauBlock<S> tau_red;
-      normal.Reduce(mu, station_count_, &h_red, &g_red, hss_inv, has_tau ? &tau_red : nullptr);
-      Vec6<S> dc;
-      S dtau = S(0);
-      if (has_tau) {
-        // The hand eye and the time offset together.
-        Eigen::Matrix<S, 7, 7> h7;
-        h7.template topLeftCorner<6, 6>() = h_red;
-        h7.template block<6, 1>(0, 6) = tau_red.h_ct;
-        h7.template block<1, 6>(6, 0) = tau_red.h_ct.transpose();
-        h7(6, 6) = tau_red.h_tt;
-        Eigen::Matrix<S, 7, 1> g7;
-        g7.template head<6>() = g_red;
-        g7(6) = tau_red.g_t;
-        const Eigen::Matrix<S, 7, 1> d7 = -SolveSpd(h7, g7);
-        dc = d7.template head<6>();
-        dtau = d7(6);
-      } else {
-        dc = -SolveSpd(h_red, g_red);
+  // The iterations, out of line: their frame is not on the stack while the
+  // covariance below runs. False when a state cannot be evaluated.
+  auto iterate = [&]() __attribute__((noinline)) -> bool {
+    for (; iter < config_.max_iterations && !converged; ++iter) {
+      const S weights_moved = frozen ? S(0) : update_weights();
+      const bool weights_settled = frozen || weights_moved < S(1e-3);
+      if (iter + 1 >= kWeightIterations) frozen = true;
+      const S cost = build();
+      if (!std::isfinite(cost)) return false;
+      bool accepted = false;
+      for (int attempt = 0; attempt < 12 && !accepted; ++attempt) {
+        // Damped, Schur-reduced system.
+        Mat6<S> h_red;
+        Vec6<S> g_red;
+        Mat3<S>* hss_inv = steps.hss_inv;
+        TauBlock<S> tau_red;
+        normal.Reduce(mu, station_count_, &h_red, &g_red, hss_inv, has_tau ? &tau_red : nullptr);
+        Vec6<S> dc;
+        S dtau = S(0);
+        if (has_tau) {
+          StepWithTimeOffset(h_red, g_red, tau_red, &dc, &dtau);
+        } else {
+          dc = -SolveSpd(h_red, g_red);
+        }
+        if (!AllFinite(dc) || !std::isfinite(dtau)) {
+          mu *= S(10);
+          continue;
+        }
+        Transform<S> flange_T_sensor_new = flange_T_sensor;
+        flange_T_sensor_new.rotation = flange_T_sensor.rotation * ExpSO3<S>(dc.template head<3>());
+        flange_T_sensor_new.translation = flange_T_sensor.translation + dc.template tail<3>();
+        Plane<S>* planes_new = steps.planes_new;
+        for (std::size_t s = 0; s < station_count_; ++s) {
+          Vec3<S> rhs = normal.stations[s].g_s + normal.stations[s].h_cs.transpose() * dc;
+          if (has_tau) rhs += normal.stations[s].h_st * dtau;
+          const Vec3<S> ds = -hss_inv[s] * rhs;
+          planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
+          planes_new[s].offset = planes[s].offset + ds(2);
+        }
+        const S new_cost = cost_at(flange_T_sensor_new, planes_new, tau + dtau, weights);
+        if (std::isfinite(new_cost) && new_cost <= cost) {
+          const S decrease = cost - new_cost;
+          flange_T_sensor = flange_T_sensor_new;
+          tau += dtau;
+          for (std::size_t s = 0; s < station_count_; ++s) planes[s] = planes_new[s];
+          mu = std::max(mu / S(3), S(1e-12));
+          accepted = true;
+          const bool short_step = decrease <= step_tolerance * cost_unit ||
+                                  decrease <= ScalarTraits<S>::kEpsilon * S(1e-2) * cost ||
+                                  dc.norm() < ScalarTraits<S>::kEpsilon * S(1e-3);
+          if (short_step && weights_settled) converged = true;
+        } else {
+          mu *= S(4);
+        }
       }
-      if (!AllFinite(dc) || !std::isfinite(dtau)) {
-        mu *= S(10);
-        continue;
-      }
-      Transform<S> flange_T_sensor_new = flange_T_sensor;
-      flange_T_sensor_new.rotation = flange_T_sensor.rotation * ExpSO3<S>(dc.template head<3>());
-      flange_T_sensor_new.translation = flange_T_sensor.translation + dc.template tail<3>();
-      Plane<S>* planes_new = steps.planes_new;
-      for (std::size_t s = 0; s < station_count_; ++s) {
-        Vec3<S> rhs = normal.stations[s].g_s + normal.stations[s].h_cs.transpose() * dc;
-        if (has_tau) rhs += normal.stations[s].h_st * dtau;
-        const Vec3<S> ds = -hss_inv[s] * rhs;
-        planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
-        planes_new[s].offset = planes[s].offset + ds(2);
-      }
-      const S new_cost = cost_at(flange_T_sensor_new, planes_new, tau + dtau, weights);
-      if (std::isfinite(new_cost) && new_cost <= cost) {
-        const S decrease = cost - new_cost;
-        flange_T_sensor = flange_T_sensor_new;
-        tau += dtau;
-        for (std::size_t s = 0; s < station_count_; ++s) planes[s] = planes_new[s];
-        mu = std::max(mu / S(3), S(1e-12));
-        accepted = true;
-        const bool short_step = decrease <= step_tolerance * cost_unit ||
-                                decrease <= ScalarTraits<S>::kEpsilon * S(1e-2) * cost ||
-                                dc.norm() < ScalarTraits<S>::kEpsilon * S(1e-3);
-        if (short_step && weights_settled) converged = true;
-      } else {
-        mu *= S(4);
-      }
+      // No step improves: at the minimum to rounding, once the weights rest.
+      if (!accepted && weights_settled) converged = true;
     }
-    // No step improves: at the minimum to rounding, once the weights rest.
-    if (!accepted && weights_settled) converged = true;
-  }
+    return true;
+  };
+  if (!iterate()) return Status::kNotConverged;
 
   // Uncertainty from the reduced information at the solution, accumulated
   // in double whatever S is (each capture's reduced gradient is a
@@ -301,7 +340,9 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   // The iterations' terms are dead from here: `normal` and `steps` must not be used below.
   // Fills cal's uncertainty, goodness of fit and residual; false when the
   // covariance or its eigenvalues are not finite.
-  auto covariance_of = [&](auto parameters_tag) -> bool {
+  // Not inlined: each instance's frame is on the stack only while it runs
+  // (inlined, both added to the refinement's, past the M4F's 4 KiB budget).
+  auto covariance_of = [&](auto parameters_tag) __attribute__((noinline)) -> bool {
     constexpr int P = decltype(parameters_tag)::value;
     using MatP = Eigen::Matrix<double, P, P>;
     constexpr bool with_tau = P == 7;
@@ -317,13 +358,18 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       if (!t.ok) continue;
       const double w = static_cast<double>(weights[j]);
       normal_d.Add(t, c.station(), w);
-      const double r2 = static_cast<double>(t.SquaredNorm());
+      double r2 = static_cast<double>(t.r.squaredNorm());
+      if (c.is_sweep()) {
+        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], weight_of(j));
+        normal_d.AddDrift(d, c.station(), w);
+        r2 += static_cast<double>(d.r_t) * static_cast<double>(d.r_t);
+      }
       // Each capture's misfit in units of its noise, for the consistency test.
       double misfit = 0.0;
       if (pose_weighted) {
         misfit = r2;
-        point_cost += static_cast<double>(
-            EvaluateCapture<S>(c, flange_T_sensor, planes[c.station()], nullptr, sweep_of(c), tau).SquaredNorm());
+        const CaptureTerms<S> pt = EvaluateCapture<S>(c, flange_T_sensor, planes[c.station()], nullptr, sweep_of(c), tau);
+        point_cost += static_cast<double>(squares(c, pt, flange_T_sensor, planes[c.station()], nullptr));
       } else {
         const double rss = static_cast<double>(ObserveLine(c).rss);
         misfit = (r2 - rss) / static_cast<double>(cost_unit);
@@ -354,7 +400,15 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     }
     // Not positive definite (an undetermined direction): NaN, caught below.
     MatP& h_inv = covariance.h_inv;
-    h_inv = SolveSpd(*h_reduced, MatP::Identity().eval());
+    if constexpr (P == 7) {
+      // In place in the workspace (h_full is not needed after): no 7 x 7
+      // copies on the stack.
+      h_inv.setIdentity();
+      if (!CholeskySolve<double>(h_full.data(), 7, h_inv.data(), 7)) h_inv.setConstant(std::numeric_limits<double>::quiet_NaN());
+      (void)h_reduced;
+    } else {
+      h_inv = SolveSpd(*h_reduced, MatP::Identity().eval());
+    }
     // Scaled by the goodness of fit where it exceeds 1 (the noise levels hit
     // their caps or the point noise is not what the lines showed), never
     // below the model.
@@ -392,26 +446,37 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
           m_red.noalias() += (w * w) * (reduced.transpose() * reduced);
         }
       } else {
-        Eigen::Matrix<double, 7, 3> coupling;
-        coupling.template topRows<6>() = st.h_cs;
-        coupling.row(6) = st.h_st.transpose();
-        const Eigen::Matrix<double, 7, 3> k = coupling * hss_inv[c.station()];
-        Eigen::Matrix<double, 3, 7> jc;
-        jc.template leftCols<6>() = t.J_r_wrt_hand_eye_right.template cast<double>();
-        jc.col(6) = t.sweep ? Vec3<double>(t.J_r_wrt_tau.template cast<double>()) : Vec3<double>::Zero();
-        const Eigen::Matrix<double, 3, 7> reduced = jc - t.J_r_wrt_plane_tangent.template cast<double>() * k.transpose();
-        Eigen::Matrix<double, 1, 7> reduced_t = Eigen::Matrix<double, 1, 7>::Zero();
-        if (t.sweep) {
-          reduced_t.template leftCols<6>() = t.J_rt_wrt_hand_eye_right.template cast<double>();
-          reduced_t -= t.J_rt_wrt_plane_tangent.template cast<double>() * k.transpose();
+        // The time offset's column and the drift row join the hand eye's
+        // (in the workspace: the M4F's stack budget).
+        const Mat63<double> k = st.h_cs * hss_inv[c.station()];
+        const Vec3<double> k_t = hss_inv[c.station()] * st.h_st;
+        Eigen::Matrix<double, 3, 7>& reduced = covariance.reduced;
+        Eigen::Matrix<double, 1, 7>& reduced_t = covariance.reduced_t;
+        const Eigen::Matrix<double, 3, 3> js = t.J_r_wrt_plane_tangent.template cast<double>();
+        reduced.template leftCols<6>() = t.J_r_wrt_hand_eye_right.template cast<double>();
+        reduced.template leftCols<6>().noalias() -= js * k.transpose();
+        reduced.col(6) = t.sweep ? Vec3<double>(t.J_r_wrt_tau().template cast<double>()) : Vec3<double>::Zero();
+        reduced.col(6).noalias() -= js * k_t;
+        reduced_t.setZero();
+        double r_t = 0.0;
+        if (c.is_sweep()) {
+          const DriftTerms<S> d =
+              EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], weight_of(j));
+          const Eigen::Matrix<double, 1, 3> js1 = d.J_rt_wrt_plane_tangent.template cast<double>();
+          reduced_t.template leftCols<6>() = d.J_rt_wrt_hand_eye_right.template cast<double>();
+          reduced_t.template leftCols<6>().noalias() -= js1 * k.transpose();
+          reduced_t(6) = -js1.dot(k_t.transpose());
+          r_t = static_cast<double>(d.r_t);
         }
-        const double r_t = t.sweep ? static_cast<double>(t.r_t) : 0.0;
         if (empirical) {
-          const Eigen::Matrix<double, 7, 1> g =
-              w * (reduced.transpose() * t.r.template cast<double>() + reduced_t.transpose() * r_t);
+          Eigen::Matrix<double, 7, 1>& g = covariance.g;
+          g.noalias() = reduced.transpose() * t.r.template cast<double>();
+          g.noalias() += reduced_t.transpose() * r_t;
+          g *= w;
           m_red.noalias() += g * g.transpose();
         } else {
-          m_red.noalias() += (w * w) * (reduced.transpose() * reduced + reduced_t.transpose() * reduced_t);
+          m_red.noalias() += (w * w) * reduced.transpose() * reduced;
+          m_red.noalias() += (w * w) * reduced_t.transpose() * reduced_t;
         }
       }
     }

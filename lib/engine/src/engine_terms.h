@@ -141,10 +141,8 @@ ObservedLine<S> ObserveLine(const Capture<S>& c) {
 // the deepest chain of Solve.
 //
 // A sweep (sweep not null) moves the flange by velocity (tau + t) at time t
-// from its points' mean: a2 gains (n . v) tau, and the drift row r_t =
-// sqrt(S_tt) (b3 + b0 slope_x + slope_z) with b3 = (n . v) / a1 compares the
-// line's drift in time with the one the plate and the motion predict
-// (method.md, "Sweeps").
+// from its points' mean: a2 gains (n . v) tau (its drift row:
+// EvaluateDrift; method.md, "Sweeps").
 template <typename S>
 [[gnu::noinline]] CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& flange_T_sensor,
                                                   const Plane<S>& plane, const LineWeight<S>* weight = nullptr,
@@ -186,20 +184,10 @@ template <typename S>
   J_a_wrt_plane_tangent(1, 2) = S(0);
   J_a_wrt_plane_tangent(2, 2) = S(1);
   if (sweep != nullptr) J_a_wrt_plane_tangent.template block<1, 2>(2, 0) += tau * (velocity.transpose() * tb);
-  // The drift row of a sweep, scaled by k (its point noise's in the
-  // pose-weighted form).
-  auto add_drift = [&](const Eigen::Matrix<S, 3, 3>& J_r_wrt_a, S k) {
+  if (sweep != nullptr) {
     out.sweep = true;
-    out.J_r_wrt_tau = J_r_wrt_a.col(2) * nv;
-    const S slope_x = sweep->slope[0];
-    const S slope_z = sweep->slope[1];
-    out.r_t = k * (nv / a1 + b0 * slope_x + slope_z);
-    Eigen::Matrix<S, 1, 3> J_rt_wrt_a;
-    J_rt_wrt_a << k * slope_x / a1, -k * (nv + slope_x * a0) / (a1 * a1), S(0);
-    out.J_rt_wrt_hand_eye_right = J_rt_wrt_a * J_a_wrt_hand_eye_right;
-    out.J_rt_wrt_plane_tangent = J_rt_wrt_a * J_a_wrt_plane_tangent;
-    out.J_rt_wrt_plane_tangent.template head<2>() += (k / a1) * (velocity.transpose() * tb);
-  };
+    out.nv = nv;
+  }
   if (weight != nullptr) {
     // Pose-weighted form: r = L^T (b - b_hat), one zero row to keep the shape.
     const ObservedLine<S> seen = ObserveLine(c);
@@ -209,7 +197,6 @@ template <typename S>
     const Eigen::Matrix<S, 3, 3> J_r_wrt_a = lt * J_b_wrt_a;
     out.J_r_wrt_hand_eye_right = J_r_wrt_a * J_a_wrt_hand_eye_right;
     out.J_r_wrt_plane_tangent = J_r_wrt_a * J_a_wrt_plane_tangent;
-    if (sweep != nullptr) add_drift(J_r_wrt_a, weight->lt * std::sqrt(std::max(sweep->scatter_tt, S(0))));
     return out;
   }
   // Moments in the capture's line frame, where the scatter is diagonal:
@@ -229,7 +216,44 @@ template <typename S>
   const Eigen::Matrix<S, 3, 3> J_r_wrt_a = J_r_wrt_b * J_b_wrt_a;
   out.J_r_wrt_hand_eye_right = J_r_wrt_a * J_a_wrt_hand_eye_right;
   out.J_r_wrt_plane_tangent = J_r_wrt_a * J_a_wrt_plane_tangent;
-  if (sweep != nullptr) add_drift(J_r_wrt_a, std::sqrt(std::max(sweep->scatter_tt, S(0))));
+  return out;
+}
+
+// A sweep's drift row r_t = k (b3 + b0 slope_x + slope_z), b3 = (n . v) / a1,
+// k = sqrt(S_tt) (over the capture's point sigma when weight is given:
+// the pose-weighted form), and its Jacobians; not ok when the line is
+// edge-on.
+template <typename S>
+[[gnu::noinline]] DriftTerms<S> EvaluateDrift(const Capture<S>& c, const Transform<S>& flange_T_sensor,
+                                              const Plane<S>& plane, const SweepPart<S>& sweep,
+                                              const LineWeight<S>* weight = nullptr) {
+  DriftTerms<S> out;
+  const Mat3<S> base_R_flange = c.rotation();
+  const Vec3<S>& n_base = plane.normal;
+  const Vec3<S> x_base = base_R_flange * flange_T_sensor.rotation.col(0);
+  const Vec3<S> z_base = base_R_flange * flange_T_sensor.rotation.col(2);
+  const S a0 = n_base.dot(x_base);
+  const S a1 = n_base.dot(z_base);
+  out.ok = std::abs(a1) > S(1e-3);
+  if (!out.ok) return out;
+  const Vec3<S> velocity(sweep.velocity[0], sweep.velocity[1], sweep.velocity[2]);
+  const S nv = n_base.dot(velocity);
+  const S k = (weight != nullptr ? weight->lt : S(1)) * std::sqrt(std::max(sweep.scatter_tt, S(0)));
+  const S slope_x = sweep.slope[0];
+  const S slope_z = sweep.slope[1];
+  out.r_t = k * (nv / a1 + (a0 / a1) * slope_x + slope_z);
+  // d r_t / d (a0, a1), then (a0, a1) by the hand eye and the plate, as in
+  // EvaluateCapture; and d r_t / d (n . v) = k / a1 by the plate.
+  const S d0 = k * slope_x / a1;
+  const S d1 = -k * (nv + slope_x * a0) / (a1 * a1);
+  const Vec3<S> n_sensor = flange_T_sensor.rotation.transpose() * (base_R_flange.transpose() * n_base);
+  out.J_rt_wrt_hand_eye_right.template head<3>() =
+      d0 * Vec3<S>::UnitX().cross(n_sensor).transpose() + d1 * Vec3<S>::UnitZ().cross(n_sensor).transpose();
+  out.J_rt_wrt_hand_eye_right.template tail<3>().setZero();
+  const Eigen::Matrix<S, 3, 2> tb = TangentBasis(n_base);
+  out.J_rt_wrt_plane_tangent.template head<2>() =
+      d0 * (x_base.transpose() * tb) + d1 * (z_base.transpose() * tb) + (k / a1) * (velocity.transpose() * tb);
+  out.J_rt_wrt_plane_tangent(2) = S(0);
   return out;
 }
 

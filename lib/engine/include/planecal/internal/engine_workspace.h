@@ -32,8 +32,8 @@ using Mat63 = Eigen::Matrix<S, 6, 3>;
 // offset + e, columns [u (2), e (1)]. Tested against finite perturbations
 // (tests/lib/engine_jacobian_test.cc).
 // A sweep's capture adds the time offset tau (s) as a parameter of its
-// three rows (J_r_wrt_tau) and a fourth row r_t, its drift in time, which
-// does not depend on tau; a still capture leaves them unset (sweep false).
+// three rows: their derivative is the plate offset's times n . v (a_2 has
+// (n . v) tau beside the offset); a still capture leaves sweep false.
 template <typename S>
 struct CaptureTerms {
   Vec3<S> r;
@@ -41,12 +41,19 @@ struct CaptureTerms {
   Eigen::Matrix<S, 3, 3> J_r_wrt_plane_tangent;
   bool ok;
   bool sweep = false;
-  Vec3<S> J_r_wrt_tau;
+  S nv = S(0);  // a sweep's n . v, mm/s
+  Vec3<S> J_r_wrt_tau() const { return J_r_wrt_plane_tangent.col(2) * nv; }
+};
+
+// A sweep's fourth row, its drift in time (no tau term), and its
+// Jacobians: a separate evaluation, so that a still capture's terms (and
+// every frame that holds them) stay as small as before sweeps.
+template <typename S>
+struct DriftTerms {
   S r_t;
   Eigen::Matrix<S, 1, 6> J_rt_wrt_hand_eye_right;
   Eigen::Matrix<S, 1, 3> J_rt_wrt_plane_tangent;
-  // The squared norm of every row.
-  S SquaredNorm() const { return sweep ? r.squaredNorm() + r_t * r_t : r.squaredNorm(); }
+  bool ok;
 };
 
 // The time offset's rows and columns of the reduced system (Reduce).
@@ -109,15 +116,20 @@ struct NormalEquations {
     b.h_ss += w * js.transpose() * js;
     b.g_s += w * js.transpose() * r;
     if (!t.sweep) return;
-    const Vec3<T> jt = t.J_r_wrt_tau.template cast<T>();
+    const Vec3<T> jt = t.J_r_wrt_tau().template cast<T>();
     tau.h_ct += w * jc.transpose() * jt;
     tau.h_tt += w * jt.squaredNorm();
     tau.g_t += w * jt.dot(r);
     b.h_st += w * js.transpose() * jt;
-    // The drift row (no tau term).
-    const Eigen::Matrix<T, 1, 6> jc1 = t.J_rt_wrt_hand_eye_right.template cast<T>();
-    const Eigen::Matrix<T, 1, 3> js1 = t.J_rt_wrt_plane_tangent.template cast<T>();
-    const T r1 = static_cast<T>(t.r_t);
+  }
+
+  // A sweep's drift row (no tau term).
+  template <typename S>
+  void AddDrift(const DriftTerms<S>& d, std::size_t station, T w) {
+    const Eigen::Matrix<T, 1, 6> jc1 = d.J_rt_wrt_hand_eye_right.template cast<T>();
+    const Eigen::Matrix<T, 1, 3> js1 = d.J_rt_wrt_plane_tangent.template cast<T>();
+    const T r1 = static_cast<T>(d.r_t);
+    Station& b = stations[station];
     h_cc += w * jc1.transpose() * jc1;
     g_c += (w * r1) * jc1.transpose();
     b.h_cs += w * jc1.transpose() * js1;
@@ -217,6 +229,10 @@ struct RefineCovariance {
   Mat6<double> cov_flange;
   Mat3<double> hss_inv[kMaxStations];
   Vec6<double> reduced_values;
+  // A capture's reduced Jacobian with the time offset (P = 7).
+  Eigen::Matrix<double, 3, 7> reduced;
+  Eigen::Matrix<double, 1, 7> reduced_t;
+  Eigen::Matrix<double, 7, 1> g;
 };
 
 template <typename S>
