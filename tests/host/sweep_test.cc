@@ -94,6 +94,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out) {
   SessionConfig<double> sc;
   sc.sweeps = true;
   if (const char* e = std::getenv("TOL")) sc.sweep_path_tolerance = std::atof(e);
+  if (std::getenv("IGNORE")) sc.engine.pose_noise = PoseNoise::kIgnore;
   SweepRun run;
   RunSweeps(cell, sc, &run);
   ++out->n;
