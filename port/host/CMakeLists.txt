@@ -16,7 +16,7 @@ find_package(zstd REQUIRED)
 add_library(planecal_tool_core STATIC tool/byte_stream.cc tool/session_file.cc tool/commands.cc tool/pose_formats.cc tool/import.cc
   tool/report.cc tool/spheres.cc tool/plan_command.cc)
 target_include_directories(planecal_tool_core PUBLIC tool)
-target_link_libraries(planecal_tool_core PUBLIC planecal PRIVATE nlohmann_json::nlohmann_json yaml-cpp ZLIB::ZLIB zstd::libzstd_shared
+target_link_libraries(planecal_tool_core PUBLIC planecal PRIVATE planecal_sim nlohmann_json::nlohmann_json yaml-cpp ZLIB::ZLIB zstd::libzstd_shared
   planecal_test_warnings)
 add_executable(planecal_tool tool/planecal_main.cc)
 set_target_properties(planecal_tool PROPERTIES OUTPUT_NAME planecal RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -1234,3 +1234,113 @@ TEST(ToolSweeps, BadSweepOptionsExitTwo) {
 }
 
 }  // namespace
+
+namespace {
+
+// simulate --plan records the plan in its cell (the nominal hand eye as the
+// truth); calibrating 8 recordings: their reported std over the plan's
+// predicted_std, averaged over recordings and the 6 axes, in [0.9, 1.2],
+// and their errors over the predicted sigma, pooled, RMS in [0.7, 1.35].
+TEST(ToolPlan, SimulatedPlanMeetsItsPrediction) {
+  const json cell = ThreePlateCell();
+  const std::string cell_path = TempPath("cell.json"), plan_path = TempPath("plan.json");
+  Write(cell_path, cell.dump());
+  const ToolRun run = Tool("plan --cell " + cell_path + " --poses 24 --out " + plan_path);
+  ASSERT_EQ(run.exit_code, 0) << run.out;
+  const json plan = json::parse(run.out);
+  ASSERT_TRUE(plan.contains("cell"));
+  double z2 = 0, ratio = 0;
+  int n = 0;
+  for (int seed = 1; seed <= 8; ++seed) {
+    const std::string session = TempPath("rec" + std::to_string(seed) + ".txt");
+    ASSERT_EQ(Tool("simulate --plan " + plan_path + " --seed " + std::to_string(seed) + " --out " + session).exit_code,
+              0);
+    const ToolRun cal = Tool("calibrate --json " + session);
+    ASSERT_EQ(cal.exit_code, 0) << cal.out;
+    const json j = json::parse(cal.out);
+    const Truth truth = ReadTruth(session);
+    const Mat3<double> r = RotationOf(j.at("hand_eye").at("rotation"));
+    Eigen::AngleAxisd aa(truth.rotation.transpose() * r);
+    const Vec3<double> rot_err = truth.rotation * (aa.angle() * aa.axis()) * 57.29577951308232;  // flange axes, deg
+    const Vec3<double> t_err = VectorOf(j.at("hand_eye").at("translation_mm")) - truth.translation;
+    for (int a = 0; a < 3; ++a) {
+      const double pr = plan["predicted_std"]["rotation_deg"][a].get<double>();
+      const double pt = plan["predicted_std"]["translation_mm"][a].get<double>();
+      ratio += j["std"]["rotation_deg"][a].get<double>() / pr + j["std"]["translation_mm"][a].get<double>() / pt;
+      z2 += rot_err(a) * rot_err(a) / (pr * pr) + t_err(a) * t_err(a) / (pt * pt);
+      n += 2;
+    }
+  }
+  const double z = std::sqrt(z2 / n);
+  ratio /= n;
+  std::printf("reported over predicted sigma %.3f, error over predicted sigma %.3f\n", ratio, z);
+  // The solve scales its sigma by its own goodness of fit where that
+  // exceeds 1 (about 0.2 spread at this redundancy): a mean ratio a little
+  // above 1.
+  EXPECT_GT(ratio, 0.9);
+  EXPECT_LT(ratio, 1.2);
+  EXPECT_GT(z, 0.7);
+  EXPECT_LT(z, 1.35);
+}
+
+TEST(ToolPlan, SimulatePlanRefusesBadPlans) {
+  const std::string bad = TempPath("bad.json");
+  Write(bad, "{\"status\": \"ok\", \"poses\": []}");
+  EXPECT_EQ(Tool("simulate --plan " + bad + " --out -").exit_code, 2);
+  EXPECT_EQ(Tool("simulate --plan " + TempPath("missing.json") + " --out -").exit_code, 2);
+  EXPECT_EQ(Tool("simulate --plan " + bad + " --scenario seed --out -").exit_code, 2);
+}
+
+}  // namespace
+
+namespace {
+
+// plan --next: a session of a plan's first 8 poses is refused (too few
+// equations); the 3 poses plan --next proposes make it calibrate, with
+// about the sigma it predicted.
+TEST(ToolPlan, NextRepairsARefusedSession) {
+  const json cell = ThreePlateCell();
+  const std::string cell_path = TempPath("cell.json"), full = TempPath("full.json"), part = TempPath("part.json"),
+                    session = TempPath("part.txt"), next = TempPath("next.json"), joined = TempPath("joined.json"),
+                    repaired = TempPath("joined.txt");
+  Write(cell_path, cell.dump());
+  ASSERT_EQ(Tool("plan --cell " + cell_path + " --poses 24 --out " + full).exit_code, 0);
+  json plan;
+  {
+    std::ifstream in(full);
+    plan = json::parse(in);
+  }
+  json first = plan;
+  first["poses"] = json::array();
+  for (int k = 0; k < 8; ++k) first["poses"].push_back(plan["poses"][k]);
+  Write(part, first.dump());
+  ASSERT_EQ(Tool("simulate --plan " + part + " --seed 2 --out " + session).exit_code, 0);
+  const ToolRun refused = Tool("calibrate --json " + session);
+  ASSERT_EQ(refused.exit_code, 3) << refused.out;
+
+  const ToolRun proposed = Tool("plan --next " + session + " --cell " + cell_path + " --poses 3 --out " + next);
+  ASSERT_EQ(proposed.exit_code, 0) << proposed.out;
+  const json added = json::parse(proposed.out);
+  ASSERT_EQ(added.at("poses").size(), 3u);
+  EXPECT_EQ(added.at("session").at("captures"), 8);
+  EXPECT_NE(added.at("session").at("status"), "ok");
+  ExpectPosesFitTheCell(cell, added);
+
+  json both = first;
+  for (const json& p : added["poses"]) both["poses"].push_back(p);
+  Write(joined, both.dump());
+  ASSERT_EQ(Tool("simulate --plan " + joined + " --seed 2 --out " + repaired).exit_code, 0);
+  const ToolRun cal = Tool("calibrate --json " + repaired);
+  ASSERT_EQ(cal.exit_code, 0) << cal.out;
+  const json j = json::parse(cal.out);
+  for (int a = 0; a < 3; ++a) {
+    EXPECT_LT(j["std"]["rotation_deg"][a].get<double>(), 2.0 * added["predicted_std"]["rotation_deg"][a].get<double>());
+    EXPECT_LT(j["std"]["translation_mm"][a].get<double>(), 2.0 * added["predicted_std"]["translation_mm"][a].get<double>());
+  }
+  // Without a cell: exit 2, saying what is missing.
+  const ToolRun no_cell = Tool("plan --next " + session + " --out " + next);
+  EXPECT_EQ(no_cell.exit_code, 2);
+  EXPECT_NE(json::parse(no_cell.out).at("message").get<std::string>().find("--cell"), std::string::npos);
+}
+
+}  // namespace

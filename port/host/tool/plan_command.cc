@@ -6,6 +6,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <iostream>
 #include <fstream>
 #include <iomanip>
 #include <memory>
@@ -15,7 +17,10 @@
 #include <stdexcept>
 #include <vector>
 
+#include "byte_stream.h"
 #include "commands.h"
+#include "session_file.h"
+#include "planecal_sim/scene.h"
 #include "planecal/plan.h"
 
 namespace planecal::tool {
@@ -66,11 +71,17 @@ Vec3<double> Vector3(const json& j, const char* field) {
   return v;
 }
 
-Cell ReadCell(const std::string& path) {
+json ReadJsonFile(const std::string& path, const char* what) {
   std::ifstream in(path);
-  if (!in) throw std::runtime_error("cannot open cell file '" + path + "'");
-  const json j = json::parse(in, nullptr, false);
-  if (j.is_discarded() || !j.is_object()) throw std::runtime_error("cell file '" + path + "' is not a JSON object");
+  if (!in) throw std::runtime_error(std::string("cannot open ") + what + " file '" + path + "'");
+  json j = json::parse(in, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) {
+    throw std::runtime_error(std::string(what) + " file '" + path + "' is not a JSON object");
+  }
+  return j;
+}
+
+Cell CellFromJson(const json& j) {
   Cell c;
   if (!j.contains("plates") || !j["plates"].is_array() || j["plates"].empty()) {
     throw std::runtime_error("plates: one or more plates are needed");
@@ -189,6 +200,12 @@ Cell ReadCell(const std::string& path) {
     if (c.pose_mm < 0.0 || c.pose_rad < 0.0) throw std::runtime_error("pose_noise must be >= 0");
   }
   return c;
+}
+
+Cell ReadCell(const std::string& path, json* raw = nullptr) {
+  const json j = ReadJsonFile(path, "cell");
+  if (raw != nullptr) *raw = j;
+  return CellFromJson(j);
 }
 
 struct Candidate {
@@ -316,9 +333,17 @@ struct Prediction {
 }  // namespace
 
 int Plan(const PlanOptions& o, std::ostream& out) {
+  if (o.cell_path.empty()) {
+    return Fail(out, true, kExitBadInput, "bad_input",
+                o.next_session.empty()
+                    ? "plan needs --cell CELL.json"
+                    : "plan --next needs --cell CELL.json: the plates' extents and the robot's reach decide which "
+                      "poses can be added");
+  }
   Cell cell;
+  json cell_json;
   try {
-    cell = ReadCell(o.cell_path);
+    cell = ReadCell(o.cell_path, &cell_json);
   } catch (const std::exception& e) {
     return Fail(out, true, kExitBadInput, "bad_input", std::string("cell: ") + e.what());
   }
@@ -326,7 +351,8 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     return Fail(out, true, kExitBadInput, "bad_input", "--target-std-deg and --target-std-mm must be 0 or more");
   }
   const bool targets = o.target_std_deg > 0.0 || o.target_std_mm > 0.0;
-  const std::size_t most = o.poses > 0 ? o.poses : (targets ? 120 : 30);
+  const bool next = !o.next_session.empty();
+  std::size_t most = o.poses > 0 ? o.poses : (next ? 3 : (targets ? 120 : 30));
   if (most > kMaxCaptures) {
     return Fail(out, true, kExitBadInput, "bad_input", "--poses is more than " + std::to_string(kMaxCaptures));
   }
@@ -351,7 +377,10 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   const double unit_rot = (o.target_std_deg > 0.0 ? o.target_std_deg : 0.01) * kPi / 180.0;
   const double unit_t = o.target_std_mm > 0.0 ? o.target_std_mm : 0.02;
   auto score = [&](const Prediction& p) {
-    if (p.status != Status::kOk) return 1e300;
+    // A solve that does not stand ranks below every one that does, the
+    // better determined (its reduced information's smallest eigenvalue)
+    // first: what --next needs to repair a refused session.
+    if (p.status != Status::kOk) return 1e200 / (1.0 + 1e6 * p.cal.weakest_direction_eigenvalue);
     return std::max(p.cal.weakest_rotation_sigma / unit_rot, p.cal.weakest_translation_sigma / unit_t);
   };
   auto planned = [&](const Candidate& c) {
@@ -387,12 +416,48 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   std::vector<std::size_t> chosen;
   std::vector<bool> used(candidates.size(), false);
   std::mt19937_64 rng(o.seed);
-  // Start: candidates in random order until the solve stands.
   std::vector<std::size_t> order(candidates.size());
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::shuffle(order.begin(), order.end(), rng);
   Prediction current;
+  // --next: the session's own captures come first (real lines, their
+  // noise), then up to `most` new poses.
+  Prediction before;
+  std::size_t recorded = 0;
+  Transform<double> last_recorded;
+  if (next) {
+    SessionRun run;
+    ReadError error;
+    std::string message;
+    const std::unique_ptr<ByteSource> in = OpenByteFile(o.next_session, &message);
+    if (in == nullptr) return Fail(out, true, kExitBadInput, "bad_input", "cannot open session file '" + o.next_session + "'");
+    if (!RunSession(*in, &run, &error, SessionConfig<double>())) return FailRead(out, true, error);
+    if (run.status != Status::kOk && run.status != Status::kCapacityExceeded) return FailRun(out, true, run);
+    const Engine<double>& recording = run.session->engine();
+    for (std::size_t j = 0; j < recording.capture_count(); ++j) {
+      const Capture<double>& c = recording.capture(j);
+      const std::uint32_t id = recording.station_id(c.station());
+      bool known = false;
+      for (const CellPlate& plate : cell.plates) known = known || plate.id == id;
+      if (!known) {
+        return Fail(out, true, kExitBadInput, "bad_input",
+                    "the session's station " + std::to_string(id) + " is no plate of the cell: give each plate its station's id");
+      }
+      LineFit<double> fit;
+      fit.moments = c.moments();
+      if (engine->AddCapture(id, c.base_T_flange(), fit) != Status::kOk) {
+        return Fail(out, true, kExitBadInput, "capacity_exceeded", "the session holds more captures than planecal plans with");
+      }
+      last_recorded = c.base_T_flange();
+    }
+    recorded = engine->capture_count();
+    if (recorded == 0) return Fail(out, true, kExitUndetermined, "too_few_profiles", "the session formed no capture");
+    before.status = engine->Solve(&before.cal);
+    current = predict(engine.get());
+  }
+  // Start: candidates in random order until the solve stands.
   for (const std::size_t i : order) {
+    if (next) break;
     if (chosen.size() >= most) break;
     if (!Reach(cell, i, &candidates[i])) {
       used[i] = true;
@@ -418,7 +483,7 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     full.status = engine->Solve(&full.cal);
     return score(full) <= 1.0;
   };
-  while (chosen.size() < most && current.status == Status::kOk && !met()) {
+  while (chosen.size() < most && (next || current.status == Status::kOk) && !met()) {
     double best = score(current);
     std::size_t best_i = candidates.size();
     std::shuffle(order.begin(), order.end(), rng);
@@ -456,12 +521,19 @@ int Plan(const PlanOptions& o, std::ostream& out) {
                 "the candidate poses do not determine the hand-eye transform: add plates at other tilts or widen "
                 "max_tilt_deg and the workspace");
   }
-  // Travel: nearest neighbour from the first, 1 rad of wrist turn as 200 mm.
-  std::vector<std::size_t> tour = {chosen.front()};
+  if (chosen.empty()) {
+    return Fail(out, true, kExitUndetermined, "weak_geometry", "no candidate pose improves the session");
+  }
+  // Travel: nearest neighbour from the first (--next: from the session's
+  // last pose), 1 rad of wrist turn as 200 mm.
+  std::vector<std::size_t> tour;
   std::vector<bool> placed(chosen.size(), false);
-  placed[0] = true;
-  for (std::size_t step = 1; step < chosen.size(); ++step) {
-    const Transform<double>& from = candidates[tour.back()].base_T_flange;
+  if (!next) {
+    tour.push_back(chosen.front());
+    placed[0] = true;
+  }
+  for (std::size_t step = tour.size(); step < chosen.size(); ++step) {
+    const Transform<double>& from = tour.empty() ? last_recorded : candidates[tour.back()].base_T_flange;
     double best = 1e300;
     std::size_t best_k = 0;
     for (std::size_t k = 0; k < chosen.size(); ++k) {
@@ -502,7 +574,18 @@ int Plan(const PlanOptions& o, std::ostream& out) {
                  {"translation", {{"axis_flange", {cal.weakest_translation_axis.x(), cal.weakest_translation_axis.y(),
                                                    cal.weakest_translation_axis.z()}},
                                   {"std_mm", cal.weakest_translation_sigma}}}}},
-               {"candidates", candidates.size()}};
+               {"candidates", candidates.size()},
+               // The cell itself, so that `simulate --plan` can record the plan.
+               {"cell", cell_json}};
+  if (next) {
+    // What the session says without the new poses.
+    json session = {{"captures", recorded}, {"status", before.status == Status::kOk ? "ok" : StatusName(before.status)}};
+    if (before.status == Status::kOk || before.status == Status::kWeakGeometry) {
+      session["weakest"] = {{"rotation_std_deg", before.cal.weakest_rotation_sigma * 180.0 / kPi},
+                            {"translation_std_mm", before.cal.weakest_translation_sigma}};
+    }
+    plan["session"] = session;
+  }
   if (targets && score(current) > 1.0) {
     json extra = {{"predicted_std", plan["predicted_std"]}, {"weakest", plan["weakest"]}};
     std::ostringstream m;
@@ -562,6 +645,122 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     if (!svg) return Fail(out, true, kExitBadInput, "bad_input", "cannot write '" + o.svg_path + "'");
   }
   out << text << "\n";
+  return kExitOk;
+}
+
+int SimulatePlan(const std::string& plan_path, std::uint64_t seed, std::size_t profiles, const std::string& out_path) {
+  Cell cell;
+  std::vector<std::pair<std::uint32_t, Transform<double>>> poses;
+  try {
+    const json plan = ReadJsonFile(plan_path, "plan");
+    if (!plan.contains("cell") || !plan["cell"].is_object()) {
+      throw std::runtime_error("it has no \"cell\" (written by planecal plan, which records its cell there)");
+    }
+    cell = CellFromJson(plan["cell"]);
+    if (!plan.contains("poses") || !plan["poses"].is_array() || plan["poses"].empty()) {
+      throw std::runtime_error("poses: one or more poses are needed");
+    }
+    for (const json& p : plan["poses"]) {
+      if (!p.contains("station") || !p["station"].is_number_unsigned()) {
+        throw std::runtime_error("poses[].station is not an integer >= 0");
+      }
+      Transform<double> f;
+      f.translation = Vector3(p, "translation_mm");
+      if (!p.contains("quaternion_wxyz") || !p["quaternion_wxyz"].is_array() || p["quaternion_wxyz"].size() != 4) {
+        throw std::runtime_error("poses[].quaternion_wxyz is not an array of 4 numbers");
+      }
+      double q[4];
+      for (int k = 0; k < 4; ++k) {
+        if (!p["quaternion_wxyz"][k].is_number()) throw std::runtime_error("poses[].quaternion_wxyz is not numeric");
+        q[k] = p["quaternion_wxyz"][k].get<double>();
+      }
+      const double norm = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+      if (!(std::abs(norm - 1.0) <= 1e-3)) throw std::runtime_error("poses[].quaternion_wxyz is not a unit quaternion");
+      f.rotation = Quat<double>(q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm).toRotationMatrix();
+      poses.emplace_back(p["station"].get<std::uint32_t>(), f);
+    }
+  } catch (const std::exception& e) {
+    return Fail(std::cerr, false, kExitBadInput, "bad_input", std::string("plan: ") + e.what());
+  }
+  // The truth is the cell's nominal hand eye: the plan was made for it.
+  auto scene = std::make_unique<sim::Scene>();
+  scene->flange_T_sensor = cell.flange_T_sensor;
+  scene->station_count = cell.plates.size();
+  if (scene->station_count > kMaxStations || poses.size() > kMaxCaptures) {
+    return Fail(std::cerr, false, kExitBadInput, "bad_input", "plan: more plates or poses than planecal holds");
+  }
+  for (std::size_t k = 0; k < cell.plates.size(); ++k) scene->planes[k] = cell.plates[k].plane;
+  scene->capture_count = 0;
+  for (const auto& [id, f] : poses) {
+    std::size_t k = 0;
+    while (k < cell.plates.size() && cell.plates[k].id != id) ++k;
+    if (k == cell.plates.size()) {
+      return Fail(std::cerr, false, kExitBadInput, "bad_input", "plan: a pose names station " + std::to_string(id) +
+                                                                     ", which is no plate of its cell");
+    }
+    sim::SceneCapture& c = scene->captures[scene->capture_count++];
+    c.station = static_cast<std::uint32_t>(k);
+    c.base_T_flange = f;
+  }
+  // sensor.points are a capture's (the plan's prediction): spread over its
+  // profiles.
+  sim::SensorNoise noise;
+  noise.points = std::max<std::size_t>(cell.points / profiles, 2);
+  noise.x_min = -0.5 * cell.line_length;
+  noise.x_max = 0.5 * cell.line_length;
+  noise.sigma_z = cell.noise_z;
+  noise.sigma_x = cell.noise_x;
+  std::string message;
+  const std::unique_ptr<ByteSink> out = CreateByteFile(out_path, &message);
+  if (out == nullptr) return Fail(std::cerr, false, kExitBadInput, "bad_input", message);
+  const Transform<double>& he = scene->flange_T_sensor;
+  const Quat<double> hq(he.rotation);
+  out->Printf("# planecal simulate --plan %s --seed %llu\n", plan_path.c_str(), static_cast<unsigned long long>(seed));
+  out->Printf("# truth hand_eye quaternion_wxyz %.12f %.12f %.12f %.12f translation_mm %.6f %.6f %.6f\n", hq.w(),
+              hq.x(), hq.y(), hq.z(), he.translation.x(), he.translation.y(), he.translation.z());
+  out->Printf("# truth hand_eye rotation");
+  for (int i = 0; i < 3; ++i) {
+    for (int k = 0; k < 3; ++k) out->Printf(" %.12f", he.rotation(i, k));
+  }
+  out->Printf("\n");
+  for (const CellPlate& p : cell.plates) {
+    out->Printf("# truth station %u normal %.12f %.12f %.12f offset_mm %.6f\n", p.id, p.plane.normal.x(),
+                p.plane.normal.y(), p.plane.normal.z(), p.plane.offset);
+  }
+  out->Printf("# truth pose_noise_mm %g pose_noise_deg %g\n", cell.pose_mm, cell.pose_rad * 180.0 / kPi);
+  out->Printf("planecal-session 1\n");
+  sim::Rng rng(seed);
+  std::vector<ProfilePoint<double>> buffer(noise.points);
+  std::int64_t t = 100000;
+  std::uint32_t station = 0xFFFFFFFFu;
+  for (std::size_t j = 0; j < scene->capture_count; ++j) {
+    const sim::SceneCapture& c = scene->captures[j];
+    const std::uint32_t id = cell.plates[c.station].id;
+    if (id != station) {
+      out->Printf("station %u\n", id);
+      station = id;
+    }
+    // The robot reports its pose with the cell's pose noise, once a pose.
+    Transform<double> reported = c.base_T_flange;
+    sim::PerturbPose(rng, cell.pose_mm, cell.pose_rad, &reported);
+    const Quat<double> pq(reported.rotation);
+    char pose[200];
+    std::snprintf(pose, sizeof pose, "%.6f %.6f %.6f %.12f %.12f %.12f %.12f", reported.translation.x(),
+                  reported.translation.y(), reported.translation.z(), pq.w(), pq.x(), pq.y(), pq.z());
+    out->Printf("pose %lld %s\n", static_cast<long long>(t - 1000), pose);
+    for (std::size_t k = 0; k < profiles; ++k) {
+      if (sim::SimulateProfile<double>(*scene, c, noise, rng, Span<ProfilePoint<double>>(buffer.data(), buffer.size())) !=
+          Status::kOk) {
+        return Fail(std::cerr, false, 1, "simulation", "pose " + std::to_string(j) + " of the plan misses its plate");
+      }
+      out->Printf("profile %lld %zu", static_cast<long long>(t + 1000 * static_cast<std::int64_t>(k)), buffer.size());
+      for (const ProfilePoint<double>& pt : buffer) out->Printf(" %.4f %.4f", pt.x, pt.z);
+      out->Printf("\n");
+    }
+    out->Printf("pose %lld %s\n", static_cast<long long>(t + 1000 * static_cast<std::int64_t>(profiles)), pose);
+    t += 200000;
+  }
+  if (!out->Close()) return Fail(std::cerr, false, kExitBadInput, "bad_input", "cannot write '" + out_path + "'");
   return kExitOk;
 }
 

@@ -300,6 +300,8 @@ int main(int argc, char** argv) {
   CLI::App* simulate = app.add_subcommand("simulate", "write a simulated session with its truth");
   simulate->add_option("--scenario", scenario, "seed, seed-noisy-robot, seed-joints, fixed-plate, rich-orientations, no-rotation, ball-bar, seed-validation (spheres), sweeps, sweeps-one-way (moving)");
   simulate->add_option("--seed", seed, "random seed");
+  std::string plan_path;
+  simulate->add_option("--plan", plan_path, "record a plan's poses in its cell (PLAN.json from planecal plan)");
   simulate->add_option("--points", points, "points a profile (default: the scenario's)");
   simulate->add_option("--profiles-per-capture", per_capture, "profiles at each still pose (default: the scenario's)");
   simulate->add_option("--pose-noise-mm", noise_mm, "robot pose error per pose and axis, mm (default: the scenario's)");
@@ -345,8 +347,10 @@ int main(int argc, char** argv) {
   import->add_option("--out", import_options.out, "session file to write ('-': standard output)");
   PlanOptions plan_options;
   CLI::App* plan = app.add_subcommand("plan", "a pose set for a cell, with the one-sigma it will give");
-  plan->add_option("--cell", plan_options.cell_path, "CELL.json (docs/planning.md)")->required();
-  plan->add_option("--poses", plan_options.poses, "how many poses (default 30; with targets, at most 120)");
+  plan->add_option("--cell", plan_options.cell_path, "CELL.json (docs/planning.md)");
+  plan->add_option("--next", plan_options.next_session,
+                   "SESSION_FILE: propose --poses (default 3) poses to add to a recorded session");
+  plan->add_option("--poses", plan_options.poses, "how many poses (default 30; with targets, at most 120; --next: 3)");
   plan->add_option("--target-std-deg", plan_options.target_std_deg, "stop when the weakest rotation one-sigma is this (degrees)");
   plan->add_option("--target-std-mm", plan_options.target_std_mm, "stop when the weakest translation one-sigma is this (mm)");
   plan->add_option("--seed", plan_options.seed, "the candidate subsets' random order");
@@ -365,6 +369,12 @@ int main(int argc, char** argv) {
     app.exit(e);
     const bool wants_json = (calibrate->parsed() && as_json) || verify->parsed() || report->parsed() || plan->parsed();
     return Fail(std::cout, wants_json, kExitBadInput, "bad_input", e.what());
+  }
+  if (simulate->parsed() && !plan_path.empty()) {
+    if (simulate->count("--scenario") > 0) {
+      return Fail(std::cerr, false, kExitBadInput, "bad_input", "--plan and --scenario exclude each other");
+    }
+    return SimulatePlan(plan_path, seed, per_capture > 0 ? per_capture : 1, out_path);
   }
   if (simulate->parsed()) return Simulate(scenario, seed, points, per_capture, noise_mm, noise_deg, sweep, out_path);
   if (import->parsed()) {
