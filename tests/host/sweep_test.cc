@@ -88,6 +88,8 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out) {
   config.path_bow_mm = 0.005;
   if (const char* e = std::getenv("RIPPLE")) config.ripple = std::atof(e);
   if (const char* e = std::getenv("BOW")) config.path_bow_mm = std::atof(e);
+  if (const char* e = std::getenv("ACCEL")) config.accel_mm_s2 = std::atof(e);
+  if (const char* e = std::getenv("JITTER")) config.pose_jitter_us = std::atoi(e);
   if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()) != Status::kOk) return false;
   SweepCell cell(*scene, config, seed);
   if (cell.status() != Status::kOk) return false;
