@@ -80,8 +80,12 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out) {
   SweepConfig config;
   config.noise.points = points;
   config.speed_mm_s = rng.Uniform(20, 100);
+  // 1 kHz only where the pose history spans the sweeps' still window (12 ms
+  // either side): PLANECAL_POSE_HISTORY 64, the host default; a build
+  // configured with 16 keeps to 250 and 500 Hz.
   const double rates[3] = {250, 500, 1000};
-  config.pose_period_us = static_cast<std::int64_t>(1e6 / rates[static_cast<int>(rng.Uniform(0, 3))]);
+  const int choices = static_cast<std::int64_t>(kPoseHistory) * 1000 >= 2 * kSweepStillWindowUs + 4000 ? 3 : 2;
+  config.pose_period_us = static_cast<std::int64_t>(1e6 / rates[static_cast<int>(rng.Uniform(0, choices))]);
   config.pose_jitter_us = config.pose_period_us / 10;
   config.time_offset_us = rng.Uniform(0, 10000);
   config.ripple = 0.002;
