@@ -22,7 +22,7 @@ namespace planecal {
 /// is micrometres, and the engine takes the small residual from the
 /// difference (it runs once a profile, not once a point).
 struct SweepMoments {
-  std::size_t count = 0;
+  std::size_t count = 0;  ///< points
   Vec3<double> mean = Vec3<double>::Zero();     ///< x, z (mm), t (s)
   Mat3<double> scatter = Mat3<double>::Zero();  ///< sum of (p - mean)(p - mean)^T
   /// Adds one profile's inliers: their 2-D moments, all taken at time t_s.

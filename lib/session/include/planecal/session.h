@@ -69,7 +69,7 @@ struct SessionConfig {
   /// fraction of its speed, plus a fifth of sweep_min_speed.
   S sweep_speed_tolerance = S(0.02);
   std::size_t sweep_min_profiles = 16;  ///< at most kSweepRecall
-  std::int64_t sweep_max_gap_us = 50000;
+  std::int64_t sweep_max_gap_us = 50000;  ///< us
   RobustFitConfig<S> fit;  ///< the robust line fit of each profile
   EngineConfig<S> engine;  ///< the engine the session feeds
 };
