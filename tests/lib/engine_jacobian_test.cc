@@ -248,15 +248,16 @@ double SweepError(const LineWeight<S>* weight) {
   part_d.slope[1] = -1.2;
   const double tau = 0.004;
   LineWeight<double> wd = weight != nullptr ? ToDouble(*weight) : LineWeight<double>();
-  if (weight != nullptr) wd.lt = static_cast<double>(weight->lt);
+  const double scale = weight != nullptr ? 25.0 : 1.0;  // the drift row's 1 / sigma when pose-weighted
   const LineWeight<double>* weight_d = weight != nullptr ? &wd : nullptr;
   const CaptureTerms<S> at = detail::EvaluateCapture(s.capture, s.flange_T_sensor, s.plane, weight, &part, S(tau));
-  const detail::DriftTerms<S> drift = detail::EvaluateDrift(s.capture, s.flange_T_sensor, s.plane, part, weight);
+  const detail::DriftTerms<S> drift =
+      detail::EvaluateDrift(s.capture, s.flange_T_sensor, s.plane, part, static_cast<S>(scale));
   if (!at.ok || !at.sweep || !drift.ok) return 1e9;
   auto rows = [&](const Transform<double>& x, const Plane<double>& p, double t) {
     const CaptureTerms<double> c = detail::EvaluateCapture(sd.capture, x, p, weight_d, &part_d, t);
     Eigen::Matrix<double, 4, 1> r;
-    r << c.r, detail::EvaluateDrift(sd.capture, x, p, part_d, weight_d).r_t;
+    r << c.r, detail::EvaluateDrift(sd.capture, x, p, part_d, scale).r_t;
     return r;
   };
   double worst = 0.0;
@@ -300,14 +301,12 @@ double SweepError(const LineWeight<S>* weight) {
 
 PTEST(EngineJacobian, SweepTermsDouble) {
   PEXPECT_LT(SweepError<double>(nullptr), Tolerance<double>());
-  LineWeight<double> w = SomeWeight<double>();
-  w.lt = 25.0;
+  const LineWeight<double> w = SomeWeight<double>();
   PEXPECT_LT(SweepError<double>(&w), Tolerance<double>());
 }
 PTEST(EngineJacobian, SweepTermsFloat) {
   PEXPECT_LT(SweepError<float>(nullptr), Tolerance<float>());
-  LineWeight<float> w = SomeWeight<float>();
-  w.lt = 25.0f;
+  const LineWeight<float> w = SomeWeight<float>();
   PEXPECT_LT(SweepError<float>(&w), Tolerance<float>());
 }
 

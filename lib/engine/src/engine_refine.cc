@@ -97,14 +97,20 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   const bool pose_weighted = config_.pose_noise != PoseNoise::kIgnore;
   LineWeight<S>* line_weight = work.line_weight;
   auto weight_of = [&](std::size_t j) -> const LineWeight<S>* { return pose_weighted ? &line_weight[j] : nullptr; };
+  // A sweep's drift row over its point sigma when pose-weighted (1 otherwise).
+  S* sweep_lt = work.sweep_lt;
+  auto drift_of = [&](std::size_t j) -> S {
+    const Capture<S>& c = captures_[j];
+    return pose_weighted && c.is_sweep() ? sweep_lt[c.sweep()] : S(1);
+  };
   // A capture's squared residual at a state: its rows, and a sweep's drift
   // row (infinite when either cannot be evaluated).
   auto squares = [&](const Capture<S>& c, const CaptureTerms<S>& t, const Transform<S>& x, const Plane<S>& p,
-                     const LineWeight<S>* w) -> S {
+                     S drift_scale) -> S {
     if (!t.ok) return std::numeric_limits<S>::infinity();
     S sum = t.r.squaredNorm();
     if (c.is_sweep()) {
-      const DriftTerms<S> d = EvaluateDrift(c, x, p, sweeps_[c.sweep()], w);
+      const DriftTerms<S> d = EvaluateDrift(c, x, p, sweeps_[c.sweep()], drift_scale);
       sum = d.ok ? sum + d.r_t * d.r_t : std::numeric_limits<S>::infinity();
     }
     return sum;
@@ -180,7 +186,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       S var_z = S(0);
       if (!line_cov(j, &c0, &a_t, &a_r, &e, &var_z)) continue;
       const Mat2<S> w = (c0 + var_t * a_t + var_r * a_r).inverse();
-      lw.lt = var_z > S(0) ? S(1) / std::sqrt(var_z) : S(0);
+      if (captures_[j].is_sweep()) sweep_lt[captures_[j].sweep()] = var_z > S(0) ? S(1) / std::sqrt(var_z) : S(0);
       lw.l00 = std::sqrt(std::max(w(0, 0), S(0)));
       lw.l10 = lw.l00 > S(0) ? w(1, 0) / lw.l00 : S(0);
       lw.l11 = std::sqrt(std::max(w(1, 1) - lw.l10 * lw.l10, S(0)));
@@ -201,7 +207,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = EvaluateCapture(c, x, p[c.station()], weight_of(j), sweep_of(c), tau_at);
-      const S sq = squares(c, t, x, p[c.station()], weight_of(j));
+      const S sq = squares(c, t, x, p[c.station()], drift_of(j));
       if (!std::isfinite(sq)) return std::numeric_limits<S>::infinity();
       total += w[j] * sq;
     }
@@ -217,7 +223,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
       const S per = pose_weighted ? S(1) : static_cast<S>(c.count());
-      scratch[j] = t.ok ? squares(c, t, flange_T_sensor, planes[c.station()], weight_of(j)) / per : S(0);
+      scratch[j] = t.ok ? squares(c, t, flange_T_sensor, planes[c.station()], drift_of(j)) / per : S(0);
       // NaN ranks last for the median (the selection needs ordered values).
       if (!(scratch[j] <= std::numeric_limits<S>::max())) scratch[j] = std::numeric_limits<S>::infinity();
     }
@@ -249,7 +255,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       total += weights[j] * t.r.squaredNorm();
       normal.Add(t, c.station(), weights[j]);
       if (c.is_sweep()) {
-        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], weight_of(j));
+        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j));
         if (!d.ok) return std::numeric_limits<S>::infinity();
         total += weights[j] * d.r_t * d.r_t;
         normal.AddDrift(d, c.station(), weights[j]);
@@ -360,7 +366,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       normal_d.Add(t, c.station(), w);
       double r2 = static_cast<double>(t.r.squaredNorm());
       if (c.is_sweep()) {
-        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], weight_of(j));
+        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j));
         normal_d.AddDrift(d, c.station(), w);
         r2 += static_cast<double>(d.r_t) * static_cast<double>(d.r_t);
       }
@@ -369,7 +375,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       if (pose_weighted) {
         misfit = r2;
         const CaptureTerms<S> pt = EvaluateCapture<S>(c, flange_T_sensor, planes[c.station()], nullptr, sweep_of(c), tau);
-        point_cost += static_cast<double>(squares(c, pt, flange_T_sensor, planes[c.station()], nullptr));
+        point_cost += static_cast<double>(squares(c, pt, flange_T_sensor, planes[c.station()], S(1)));
       } else {
         const double rss = static_cast<double>(ObserveLine(c).rss);
         misfit = (r2 - rss) / static_cast<double>(cost_unit);
@@ -461,7 +467,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
         double r_t = 0.0;
         if (c.is_sweep()) {
           const DriftTerms<S> d =
-              EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], weight_of(j));
+              EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j));
           const Eigen::Matrix<double, 1, 3> js1 = d.J_rt_wrt_plane_tangent.template cast<double>();
           reduced_t.template leftCols<6>() = d.J_rt_wrt_hand_eye_right.template cast<double>();
           reduced_t.template leftCols<6>().noalias() -= js1 * k.transpose();
@@ -482,15 +488,17 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     }
     const double scale = empirical ? clusters / (clusters - parameter_count) : unit;
     MatP& cov = covariance.cov;
-    MatP& product_full = covariance.product_full;
+    // The products reuse dead storage (the workspace is RAM the firmware
+    // pays for): h_full's after its factorisation, then h_inv's and m_red's.
+    MatP& product_full = h_full;
     product_full.noalias() = m_red * h_inv;
     cov.noalias() = h_inv * product_full;
     cov *= scale;
     // Symmetric, and the rotation perturbation (about the sensor axes)
     // reported about the flange axes.
-    Mat6<double>& product = covariance.product;
+    Eigen::Map<Mat6<double>> product(h_inv.data());
     product = 0.5 * (cov.template topLeftCorner<6, 6>() + cov.template topLeftCorner<6, 6>().transpose());
-    Mat6<double>& cov_flange = covariance.cov_flange;
+    Eigen::Map<Mat6<double>> cov_flange(m_red.data());
     const Mat3<double> flange_R_sensor = flange_T_sensor.rotation.template cast<double>();
     cov_flange.template block<3, 3>(0, 0) =
         flange_R_sensor * product.template block<3, 3>(0, 0) * flange_R_sensor.transpose();

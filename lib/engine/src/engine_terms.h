@@ -220,13 +220,12 @@ template <typename S>
 }
 
 // A sweep's drift row r_t = k (b3 + b0 slope_x + slope_z), b3 = (n . v) / a1,
-// k = sqrt(S_tt) (over the capture's point sigma when weight is given:
-// the pose-weighted form), and its Jacobians; not ok when the line is
+// k = scale sqrt(S_tt) (scale: one over the capture's point sigma in the
+// pose-weighted form, else 1), and its Jacobians; not ok when the line is
 // edge-on.
 template <typename S>
 [[gnu::noinline]] DriftTerms<S> EvaluateDrift(const Capture<S>& c, const Transform<S>& flange_T_sensor,
-                                              const Plane<S>& plane, const SweepPart<S>& sweep,
-                                              const LineWeight<S>* weight = nullptr) {
+                                              const Plane<S>& plane, const SweepPart<S>& sweep, S scale = S(1)) {
   DriftTerms<S> out;
   const Mat3<S> base_R_flange = c.rotation();
   const Vec3<S>& n_base = plane.normal;
@@ -238,7 +237,7 @@ template <typename S>
   if (!out.ok) return out;
   const Vec3<S> velocity(sweep.velocity[0], sweep.velocity[1], sweep.velocity[2]);
   const S nv = n_base.dot(velocity);
-  const S k = (weight != nullptr ? weight->lt : S(1)) * std::sqrt(std::max(sweep.scatter_tt, S(0)));
+  const S k = scale * std::sqrt(std::max(sweep.scatter_tt, S(0)));
   const S slope_x = sweep.slope[0];
   const S slope_z = sweep.slope[1];
   out.r_t = k * (nv / a1 + (a0 / a1) * slope_x + slope_z);

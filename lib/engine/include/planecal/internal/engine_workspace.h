@@ -71,7 +71,6 @@ struct LineWeight {
   S l00 = S(0);
   S l10 = S(0);
   S l11 = S(0);
-  S lt = S(0);  // a sweep's drift row: one over its noise's sigma along z
 };
 
 // The arrowhead normal equations of the refinement: the hand-eye block,
@@ -220,13 +219,10 @@ struct RefineCovariance {
   // The products of the covariance, here rather than on the stack (the
   // M4F's budget for Solve in double is 4 KiB).
   Mat6<double> h_red;  // the reduced system, diagonalised in place at the end
-  MatP h_full;         // with the time offset (P = 7)
-  MatP h_inv;
-  MatP m_red;
+  MatP h_full;         // with the time offset (P = 7); then the sandwich's first product
+  MatP h_inv;          // then the covariance's symmetric part
+  MatP m_red;          // then the covariance about the flange axes
   MatP cov;
-  MatP product_full;
-  Mat6<double> product;
-  Mat6<double> cov_flange;
   Mat3<double> hss_inv[kMaxStations];
   Vec6<double> reduced_values;
   // A capture's reduced Jacobian with the time offset (P = 7).
@@ -241,6 +237,7 @@ struct RefineWork {
   S weights[kMaxCaptures];
   S scratch[kMaxCaptures];
   LineWeight<S> line_weight[kMaxCaptures];
+  S sweep_lt[kMaxSweeps];  // a sweep's drift row: one over its point sigma along z (pose-weighted)
 
   // The iterations' terms, then the covariance's in the same bytes.
   template <typename Phase>
