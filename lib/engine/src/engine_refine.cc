@@ -398,12 +398,6 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       h_full.template block<1, 6>(6, 0) = tau_red.h_ct.transpose();
       h_full(6, 6) = tau_red.h_tt;
     }
-    const MatP* h_reduced = nullptr;
-    if constexpr (P == 7) {
-      h_reduced = &h_full;
-    } else {
-      h_reduced = &h_red;
-    }
     // Not positive definite (an undetermined direction): NaN, caught below.
     MatP& h_inv = covariance.h_inv;
     if constexpr (P == 7) {
@@ -411,9 +405,8 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       // copies on the stack.
       h_inv.setIdentity();
       if (!CholeskySolve<double>(h_full.data(), 7, h_inv.data(), 7)) h_inv.setConstant(std::numeric_limits<double>::quiet_NaN());
-      (void)h_reduced;
     } else {
-      h_inv = SolveSpd(*h_reduced, MatP::Identity().eval());
+      h_inv = SolveSpd(h_red, MatP::Identity().eval());
     }
     // Scaled by the goodness of fit where it exceeds 1 (the noise levels hit
     // their caps or the point noise is not what the lines showed), never

@@ -383,15 +383,17 @@ Status Session<S>::CloseCapture() {
   } else {
     added = estimate.status();
   }
-  if (added != Status::kOk) {
-    // Its profiles were counted as used when they joined it: they are not.
-    const ProfileOutcome lost = LostCaptureOutcome(added);
-    counts_.used -= open_.profiles;
-    counts_.by_outcome[static_cast<std::size_t>(ProfileOutcome::kUsed)] -= open_.profiles;
-    counts_.rejected += open_.profiles;
-    counts_.by_outcome[static_cast<std::size_t>(lost)] += open_.profiles;
-  }
+  if (added != Status::kOk) Recount(open_.profiles, LostCaptureOutcome(added));
   return added;
+}
+
+template <typename S>
+void Session<S>::Recount(std::size_t profiles, ProfileOutcome lost) {
+  // They were counted as used when they joined their capture: they are not.
+  counts_.used -= profiles;
+  counts_.by_outcome[static_cast<std::size_t>(ProfileOutcome::kUsed)] -= profiles;
+  counts_.rejected += profiles;
+  counts_.by_outcome[static_cast<std::size_t>(lost)] += profiles;
 }
 
 template <typename S>
@@ -417,12 +419,7 @@ void Session<S>::OpenSweep::AddPoints(const Moments<S>& profile, const Vec3<doub
   const double nb = static_cast<double>(k);
   const double total = na + nb;
   const Eigen::Matrix<double, 5, 1> delta = m - mean;
-  // The profile's scatter turned from its line's frame in double: in float
-  // the small residual across the line would not survive the turn.
-  const Vec2<double> a = profile.axis().template cast<double>();
-  Mat2<double> r;
-  r << a.x(), -a.y(), a.y(), a.x();
-  scatter.template topLeftCorner<2, 2>() += r * profile.frame_scatter().template cast<double>() * r.transpose();
+  scatter.template topLeftCorner<2, 2>() += SensorScatter(profile);
   scatter += (na * nb / total) * delta * delta.transpose();
   mean += (nb / total) * delta;
   count += k;
@@ -559,11 +556,7 @@ Status Session<S>::CloseSweep() {
     if (added != Status::kOk) lost = LostCaptureOutcome(added);
   }
   if (added == Status::kOk) return Status::kOk;
-  // Its profiles were counted as used when they joined it: they are not.
-  counts_.used -= w.profiles;
-  counts_.by_outcome[static_cast<std::size_t>(ProfileOutcome::kUsed)] -= w.profiles;
-  counts_.rejected += w.profiles;
-  counts_.by_outcome[static_cast<std::size_t>(lost)] += w.profiles;
+  Recount(w.profiles, lost);
   if (observer_ != nullptr) {
     const std::size_t told = w.profiles < kSweepRecall ? w.profiles : kSweepRecall;
     for (std::size_t i = 0; i < told; ++i) observer_->OnProfile(w.recall[i], lost, LineFit<S>(), engine_.capture_count());

@@ -15,6 +15,17 @@
 
 namespace planecal {
 
+/// The centred scatter of moments in the sensor (x, z) frame, turned from
+/// their line-aligned frame in double: in float the small residual across
+/// the line would not survive the turn (Moments::Scatter does it in S).
+template <typename S>
+Mat2<double> SensorScatter(const Moments<S>& m) {
+  const Vec2<double> a = m.axis().template cast<double>();
+  Mat2<double> r;
+  r << a.x(), -a.y(), a.y(), a.x();
+  return r * m.frame_scatter().template cast<double>() * r.transpose();
+}
+
 /// Count, mean and centred scatter of the points of a sweep in (x, z, t):
 /// x, z in the sensor frame (mm), t the profile's time (s, from any origin
 /// the caller keeps for the whole sweep). Always double, whatever the
@@ -30,12 +41,7 @@ struct SweepMoments {
   void AddProfile(const Moments<S>& profile, double t_s) {
     const std::size_t n = profile.count();
     if (n == 0) return;
-    // Turned from the line's frame in double (in float the small residual
-    // across the line would not survive the turn).
-    const Vec2<double> a = profile.axis().template cast<double>();
-    Mat2<double> r;
-    r << a.x(), -a.y(), a.y(), a.x();
-    const Mat2<double> s2 = r * profile.frame_scatter().template cast<double>() * r.transpose();
+    const Mat2<double> s2 = SensorScatter(profile);
     const Vec3<double> m(static_cast<double>(profile.mean().x()), static_cast<double>(profile.mean().y()), t_s);
     const double na = static_cast<double>(count);
     const double nb = static_cast<double>(n);

@@ -324,6 +324,9 @@ class Session {
   bool PeekSample(PoseFeed<S>& feed, Status* status);
   Status Accept(const PendingProfile<S>& p, ProfileOutcome outcome, const Transform<S>& pose);
   Status CloseCapture();
+  /// profiles counted as used move to the outcome lost (a capture or sweep
+  /// the engine refused, a sweep too short).
+  void Recount(std::size_t profiles, ProfileOutcome lost);
   /// A moving profile, sweeps on: joins or starts a sweep.
   Status AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity);
   /// Ends the open sweep: to the engine, or its profiles kAccelerating.
