@@ -185,6 +185,38 @@ PoseSample<double> SweepCell::Sample(std::size_t k) const {
   return s;
 }
 
+template <typename S>
+Status FeedSweeps(const SweepCell& cell, Session<S>* session, Span<ProfilePoint<S>> buffer) {
+  const std::size_t points = cell.config().noise.points;
+  if (buffer.size() < points) return Status::kCapacityExceeded;
+  const Span<ProfilePoint<S>> profile(buffer.data(), points);
+  std::size_t k = 0, i = 0;
+  std::uint32_t station = 0xFFFFFFFFu;
+  while (k < cell.sample_count() || i < cell.profile_count()) {
+    if (i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us)) {
+      const PoseSample<double> d = cell.Sample(k++);
+      Transform<S> pose;
+      pose.rotation = d.base_T_flange.rotation.template cast<S>();
+      pose.translation = d.base_T_flange.translation.template cast<S>();
+      const Status added = session->AddPose(d.t_us, pose);
+      if (added != Status::kOk) return added;
+      continue;
+    }
+    const SweepProfileInfo info = cell.Profile(i);
+    if (info.station != station) {
+      const Status set = session->SetStation(info.station);
+      if (set != Status::kOk) return set;
+      station = info.station;
+    }
+    if (cell.RenderProfile<S>(i++, profile) != Status::kOk) return Status::kBadInput;
+    const Status added = session->AddProfile(info.t_us, Span<const ProfilePoint<S>>(profile.data(), profile.size()));
+    if (added != Status::kOk) return added;
+  }
+  return Status::kOk;
+}
+
+template Status FeedSweeps<float>(const SweepCell&, Session<float>*, Span<ProfilePoint<float>>);
+template Status FeedSweeps<double>(const SweepCell&, Session<double>*, Span<ProfilePoint<double>>);
 template Status SweepCell::RenderProfile<float>(std::size_t, Span<ProfilePoint<float>>) const;
 template Status SweepCell::RenderProfile<double>(std::size_t, Span<ProfilePoint<double>>) const;
 

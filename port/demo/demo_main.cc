@@ -112,24 +112,10 @@ int CalibrateSweeps(planecal::Session<float>* session, planecal::Span<planecal::
   if (sim::MakeSweepScene(rng, 2, 3, config.length_mm, &g_sweeps) != Status::kOk) return 1;
   const sim::SweepCell cell(g_sweeps, config, kSeed);
   if (cell.status() != Status::kOk) return 1;
-  const Span<ProfilePoint<float>> points(buffer.data(), config.noise.points);
-  std::size_t k = 0, i = 0;
-  std::uint32_t station = 0xFFFFFFFFu;
-  while (k < cell.sample_count() || i < cell.profile_count()) {
-    if (i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us)) {
-      const PoseSample<double> d = cell.Sample(k++);
-      Transform<float> pose;
-      pose.rotation = d.base_T_flange.rotation.cast<float>();
-      pose.translation = d.base_T_flange.translation.cast<float>();
-      if (session->AddPose(d.t_us, pose) != Status::kOk) return 1;
-      continue;
-    }
-    const sim::SweepProfileInfo info = cell.Profile(i);
-    if (info.station != station && session->SetStation(info.station) == Status::kOk) station = info.station;
-    if (cell.RenderProfile<float>(i++, points) != Status::kOk) return 1;
-    if (session->AddProfile(info.t_us, Span<const ProfilePoint<float>>(points.data(), points.size())) != Status::kOk) {
-      return 1;
-    }
+  const Status fed = sim::FeedSweeps<float>(cell, session, buffer);
+  if (fed != Status::kOk) {
+    std::printf("sweeps: session failed: %s\n", StatusName(fed));
+    return 1;
   }
   Calibration<float> cal;
   const Status st = session->Solve(&cal);

@@ -34,28 +34,7 @@ void RunSweeps(const SweepCell& cell, const SessionConfig<double>& config, Sweep
   auto session = std::make_unique<Session<double>>(Span<PendingProfile<double>>(pending.data(), pending.size()), config);
   session->set_observer(observer);
   std::vector<ProfilePoint<double>> buffer(cell.config().noise.points);
-  std::size_t k = 0, i = 0;
-  std::uint32_t station = 0xFFFFFFFFu;
-  while (k < cell.sample_count() || i < cell.profile_count()) {
-    const bool take_sample =
-        i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us);
-    if (take_sample) {
-      const Status st = session->AddSample(PoseSample<double>(cell.Sample(k++)));
-      if (st != Status::kOk) out->fed = st;
-      continue;
-    }
-    const sim::SweepProfileInfo info = cell.Profile(i);
-    if (info.station != station) {
-      (void)session->SetStation(info.station);
-      station = info.station;
-    }
-    if (cell.RenderProfile<double>(i++, Span<ProfilePoint<double>>(buffer.data(), buffer.size())) != Status::kOk) {
-      out->fed = Status::kBadInput;
-      return;
-    }
-    const Status st = session->AddProfile(info.t_us, Span<const ProfilePoint<double>>(buffer.data(), buffer.size()));
-    if (st != Status::kOk) out->fed = st;
-  }
+  out->fed = sim::FeedSweeps<double>(cell, session.get(), Span<ProfilePoint<double>>(buffer.data(), buffer.size()));
   out->solved = session->Solve(&out->cal);
   out->counts = session->counts();
   out->captures = session->engine().capture_count();
@@ -297,25 +276,8 @@ TEST(Sweeps, FloatMatchesDouble) {
   fc.sweeps = true;
   auto session = std::make_unique<Session<float>>(Span<PendingProfile<float>>(pending.data(), pending.size()), fc);
   std::vector<ProfilePoint<float>> buffer(config.noise.points);
-  std::size_t k = 0, i = 0;
-  std::uint32_t station = 0xFFFFFFFFu;
-  while (k < cell.sample_count() || i < cell.profile_count()) {
-    if (i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us)) {
-      const PoseSample<double> d = cell.Sample(k++);
-      Transform<float> t;
-      t.rotation = d.base_T_flange.rotation.cast<float>();
-      t.translation = d.base_T_flange.translation.cast<float>();
-      ASSERT_EQ(session->AddPose(d.t_us, t), Status::kOk);
-      continue;
-    }
-    const sim::SweepProfileInfo info = cell.Profile(i);
-    if (info.station != station) {
-      ASSERT_EQ(session->SetStation(info.station), Status::kOk);
-      station = info.station;
-    }
-    ASSERT_EQ(cell.RenderProfile<float>(i++, Span<ProfilePoint<float>>(buffer.data(), buffer.size())), Status::kOk);
-    ASSERT_EQ(session->AddProfile(info.t_us, Span<const ProfilePoint<float>>(buffer.data(), buffer.size())), Status::kOk);
-  }
+  ASSERT_EQ(sim::FeedSweeps<float>(cell, session.get(), Span<ProfilePoint<float>>(buffer.data(), buffer.size())),
+            Status::kOk);
   Calibration<float> cal;
   ASSERT_EQ(session->Solve(&cal), Status::kOk);
   EXPECT_EQ(session->engine().sweep_count(), run.sweeps);

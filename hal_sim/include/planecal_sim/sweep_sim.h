@@ -10,6 +10,7 @@
 #include <cstdint>
 
 #include "planecal/hal.h"
+#include "planecal/session.h"
 #include "planecal_sim/scene.h"
 
 namespace planecal::sim {
@@ -107,5 +108,14 @@ class SweepCell {
   std::size_t profile_total_ = 0;
   double duration_s_ = 0.0;
 };
+
+// Feeds the cell's pose samples and profiles to a session in time order (a
+// sample first when it is stamped at or before the profile), setting the
+// station before each plate's profiles, as firmware would see them stream
+// in; buffer holds at least the profiles' points. Returns the first failing
+// status of the session, or kBadInput for a profile the simulation cannot
+// render; the caller solves.
+template <typename S>
+Status FeedSweeps(const SweepCell& cell, Session<S>* session, Span<ProfilePoint<S>> buffer);
 
 }  // namespace planecal::sim

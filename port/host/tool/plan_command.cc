@@ -58,6 +58,23 @@ double Number(const json& j, const char* field) {
   if (!std::isfinite(v)) throw std::runtime_error(std::string(field) + " is not finite");
   return v;
 }
+// The rotation of object j's "quaternion_wxyz" (unit norm to 1e-3); where
+// names the object in the messages.
+Mat3<double> Rotation(const json& j, const std::string& where) {
+  const std::string field = where + ".quaternion_wxyz";
+  if (!j.contains("quaternion_wxyz") || !j["quaternion_wxyz"].is_array() || j["quaternion_wxyz"].size() != 4) {
+    throw std::runtime_error(field + " is not four numbers");
+  }
+  double q[4];
+  for (int i = 0; i < 4; ++i) {
+    if (!j["quaternion_wxyz"][i].is_number()) throw std::runtime_error(field + " is not four numbers");
+    q[i] = j["quaternion_wxyz"][i].get<double>();
+  }
+  const Result<Quat<double>> quat = QuaternionFromWxyz<double>(q[0], q[1], q[2], q[3]);
+  if (!quat.ok()) throw std::runtime_error(field + " is not of unit norm (to 1e-3)");
+  return quat->toRotationMatrix();
+}
+
 Vec3<double> Vector3(const json& j, const char* field) {
   if (!j.contains(field) || !j[field].is_array() || j[field].size() != 3) {
     throw std::runtime_error(std::string(field) + " is not three numbers");
@@ -135,17 +152,7 @@ Cell CellFromJson(const json& j) {
     throw std::runtime_error("hand_eye_nominal is missing");
   }
   const json& he = j["hand_eye_nominal"];
-  if (!he.contains("quaternion_wxyz") || !he["quaternion_wxyz"].is_array() || he["quaternion_wxyz"].size() != 4) {
-    throw std::runtime_error("hand_eye_nominal.quaternion_wxyz is not four numbers");
-  }
-  double q[4];
-  for (int i = 0; i < 4; ++i) {
-    if (!he["quaternion_wxyz"][i].is_number()) throw std::runtime_error("hand_eye_nominal.quaternion_wxyz is not four numbers");
-    q[i] = he["quaternion_wxyz"][i].get<double>();
-  }
-  const Result<Quat<double>> quat = QuaternionFromWxyz<double>(q[0], q[1], q[2], q[3]);
-  if (!quat.ok()) throw std::runtime_error("hand_eye_nominal.quaternion_wxyz is not of unit norm (to 1e-3)");
-  c.flange_T_sensor.rotation = quat->toRotationMatrix();
+  c.flange_T_sensor.rotation = Rotation(he, "hand_eye_nominal");
   c.flange_T_sensor.translation = Vector3(he, "translation_mm");
   if (!j.contains("robot") || !j["robot"].is_object()) throw std::runtime_error("robot is missing");
   const json& r = j["robot"];
@@ -666,17 +673,7 @@ int SimulatePlan(const std::string& plan_path, std::uint64_t seed, std::size_t p
       }
       Transform<double> f;
       f.translation = Vector3(p, "translation_mm");
-      if (!p.contains("quaternion_wxyz") || !p["quaternion_wxyz"].is_array() || p["quaternion_wxyz"].size() != 4) {
-        throw std::runtime_error("poses[].quaternion_wxyz is not an array of 4 numbers");
-      }
-      double q[4];
-      for (int k = 0; k < 4; ++k) {
-        if (!p["quaternion_wxyz"][k].is_number()) throw std::runtime_error("poses[].quaternion_wxyz is not numeric");
-        q[k] = p["quaternion_wxyz"][k].get<double>();
-      }
-      const double norm = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-      if (!(std::abs(norm - 1.0) <= 1e-3)) throw std::runtime_error("poses[].quaternion_wxyz is not a unit quaternion");
-      f.rotation = Quat<double>(q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm).toRotationMatrix();
+      f.rotation = Rotation(p, "poses[]");
       poses.emplace_back(p["station"].get<std::uint32_t>(), f);
     }
   } catch (const std::exception& e) {
@@ -713,20 +710,9 @@ int SimulatePlan(const std::string& plan_path, std::uint64_t seed, std::size_t p
   std::string message;
   const std::unique_ptr<ByteSink> out = CreateByteFile(out_path, &message);
   if (out == nullptr) return Fail(std::cerr, false, kExitBadInput, "bad_input", message);
-  const Transform<double>& he = scene->flange_T_sensor;
-  const Quat<double> hq(he.rotation);
   out->Printf("# planecal simulate --plan %s --seed %llu\n", plan_path.c_str(), static_cast<unsigned long long>(seed));
-  out->Printf("# truth hand_eye quaternion_wxyz %.12f %.12f %.12f %.12f translation_mm %.6f %.6f %.6f\n", hq.w(),
-              hq.x(), hq.y(), hq.z(), he.translation.x(), he.translation.y(), he.translation.z());
-  out->Printf("# truth hand_eye rotation");
-  for (int i = 0; i < 3; ++i) {
-    for (int k = 0; k < 3; ++k) out->Printf(" %.12f", he.rotation(i, k));
-  }
-  out->Printf("\n");
-  for (const CellPlate& p : cell.plates) {
-    out->Printf("# truth station %u normal %.12f %.12f %.12f offset_mm %.6f\n", p.id, p.plane.normal.x(),
-                p.plane.normal.y(), p.plane.normal.z(), p.plane.offset);
-  }
+  WriteTruthHandEye(out.get(), scene->flange_T_sensor);
+  for (const CellPlate& p : cell.plates) WriteTruthStation(out.get(), p.id, p.plane);
   out->Printf("# truth pose_noise_mm %g pose_noise_deg %g\n", cell.pose_mm, cell.pose_rad * 180.0 / kPi);
   out->Printf("planecal-session 1\n");
   sim::Rng rng(seed);
@@ -743,21 +729,15 @@ int SimulatePlan(const std::string& plan_path, std::uint64_t seed, std::size_t p
     // The robot reports its pose with the cell's pose noise, once a pose.
     Transform<double> reported = c.base_T_flange;
     sim::PerturbPose(rng, cell.pose_mm, cell.pose_rad, &reported);
-    const Quat<double> pq(reported.rotation);
-    char pose[200];
-    std::snprintf(pose, sizeof pose, "%.6f %.6f %.6f %.12f %.12f %.12f %.12f", reported.translation.x(),
-                  reported.translation.y(), reported.translation.z(), pq.w(), pq.x(), pq.y(), pq.z());
-    out->Printf("pose %lld %s\n", static_cast<long long>(t - 1000), pose);
+    WritePose(out.get(), t - 1000, reported);
     for (std::size_t k = 0; k < profiles; ++k) {
       if (sim::SimulateProfile<double>(*scene, c, noise, rng, Span<ProfilePoint<double>>(buffer.data(), buffer.size())) !=
           Status::kOk) {
         return Fail(std::cerr, false, 1, "simulation", "pose " + std::to_string(j) + " of the plan misses its plate");
       }
-      out->Printf("profile %lld %zu", static_cast<long long>(t + 1000 * static_cast<std::int64_t>(k)), buffer.size());
-      for (const ProfilePoint<double>& pt : buffer) out->Printf(" %.4f %.4f", pt.x, pt.z);
-      out->Printf("\n");
+      WriteProfile(out.get(), t + 1000 * static_cast<std::int64_t>(k), buffer);
     }
-    out->Printf("pose %lld %s\n", static_cast<long long>(t + 1000 * static_cast<std::int64_t>(profiles)), pose);
+    WritePose(out.get(), t + 1000 * static_cast<std::int64_t>(profiles), reported);
     t += 200000;
   }
   if (!out->Close()) return Fail(std::cerr, false, kExitBadInput, "bad_input", "cannot write '" + out_path + "'");

@@ -27,19 +27,6 @@
 namespace planecal::tool {
 namespace {
 
-// One profile record as simulate writes it (0.1 um; nan nan for no return).
-void WriteProfile(ByteSink* out, std::int64_t t_us, const std::vector<ProfilePoint<double>>& points) {
-  out->Printf("profile %lld %zu", static_cast<long long>(t_us), points.size());
-  for (const ProfilePoint<double>& p : points) {
-    if (std::isfinite(p.x) && std::isfinite(p.z)) {
-      out->Printf(" %.4f %.4f", p.x, p.z);
-    } else {
-      out->Printf(" nan nan");
-    }
-  }
-  out->Printf("\n");
-}
-
 // The sphere scenes (docs/validation.md): balls seen from still poses,
 // with the seed scenarios' hand-eye transform and an HP3-class robot
 // (0.01 mm / 0.001 degrees a pose).
@@ -140,19 +127,10 @@ int SimulateSweeps(const std::string& scenario, std::uint64_t seed, std::size_t 
   const std::unique_ptr<ByteSink> out = CreateByteFile(out_path, &message);
   if (out == nullptr) return Fail(std::cerr, false, kExitBadInput, "bad_input", message);
   const Transform<double>& he = scene->cell.flange_T_sensor;
-  const Quat<double> q(he.rotation);
   out->Printf("# planecal simulate --scenario %s --seed %llu\n", scenario.c_str(), static_cast<unsigned long long>(seed));
-  out->Printf("# truth hand_eye quaternion_wxyz %.12f %.12f %.12f %.12f translation_mm %.6f %.6f %.6f\n", q.w(), q.x(),
-              q.y(), q.z(), he.translation.x(), he.translation.y(), he.translation.z());
-  out->Printf("# truth hand_eye rotation");
-  for (int i = 0; i < 3; ++i) {
-    for (int k = 0; k < 3; ++k) out->Printf(" %.12f", he.rotation(i, k));
-  }
-  out->Printf("\n");
+  WriteTruthHandEye(out.get(), he);
   for (std::size_t s = 0; s < scene->cell.station_count; ++s) {
-    const Plane<double>& p = scene->cell.planes[s];
-    out->Printf("# truth station %zu normal %.12f %.12f %.12f offset_mm %.6f\n", s, p.normal.x(), p.normal.y(),
-                p.normal.z(), p.offset);
+    WriteTruthStation(out.get(), static_cast<std::uint32_t>(s), scene->cell.planes[s]);
   }
   out->Printf("# truth time_offset_us %.3f\n", config.time_offset_us);
   out->Printf("# truth sweeps %zu speed_mm_s %g pose_rate_hz %g robot_time_s %.3f\n", scene->count, config.speed_mm_s,
@@ -166,10 +144,7 @@ int SimulateSweeps(const std::string& scenario, std::uint64_t seed, std::size_t 
         i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us);
     if (take_sample) {
       const PoseSample<double> s = cell.Sample(k++);
-      const Quat<double> sq(s.base_T_flange.rotation);
-      const Vec3<double>& t = s.base_T_flange.translation;
-      out->Printf("pose %lld %.6f %.6f %.6f %.12f %.12f %.12f %.12f\n", static_cast<long long>(s.t_us), t.x(), t.y(),
-                  t.z(), sq.w(), sq.x(), sq.y(), sq.z());
+      WritePose(out.get(), s.t_us, s.base_T_flange);
       continue;
     }
     const sim::SweepProfileInfo info = cell.Profile(i);
@@ -220,21 +195,11 @@ int Simulate(const std::string& scenario, std::uint64_t seed, std::size_t points
   std::string message;
   const std::unique_ptr<ByteSink> out = CreateByteFile(out_path, &message);
   if (out == nullptr) return Fail(std::cerr, false, kExitBadInput, "bad_input", message);
-  const Transform<double>& he = scene->flange_T_sensor;
-  const Quat<double> q(he.rotation);
   out->Printf("# planecal simulate --scenario %s --seed %llu\n", scenario.c_str(),
                static_cast<unsigned long long>(seed));
-  out->Printf("# truth hand_eye quaternion_wxyz %.12f %.12f %.12f %.12f translation_mm %.6f %.6f %.6f\n", q.w(),
-               q.x(), q.y(), q.z(), he.translation.x(), he.translation.y(), he.translation.z());
-  out->Printf("# truth hand_eye rotation");
-  for (int i = 0; i < 3; ++i) {
-    for (int k = 0; k < 3; ++k) out->Printf(" %.12f", he.rotation(i, k));
-  }
-  out->Printf("\n");
+  WriteTruthHandEye(out.get(), scene->flange_T_sensor);
   for (std::size_t s = 0; s < scene->station_count; ++s) {
-    const Plane<double>& p = scene->planes[s];
-    out->Printf("# truth station %zu normal %.12f %.12f %.12f offset_mm %.6f\n", s, p.normal.x(), p.normal.y(),
-                 p.normal.z(), p.offset);
+    WriteTruthStation(out.get(), static_cast<std::uint32_t>(s), scene->planes[s]);
   }
   out->Printf("# truth pose_noise_mm %g pose_noise_deg %g\n", config.pose_sigma_mm,
                config.pose_sigma_rad * kRadToDeg);
@@ -261,10 +226,7 @@ int Simulate(const std::string& scenario, std::uint64_t seed, std::size_t points
         for (std::size_t a = 0; a < s.joint_count; ++a) out->Printf(" %.12f", s.joints[a]);
         out->Printf("\n");
       } else {
-        const Quat<double> sq(s.base_T_flange.rotation);
-        const Vec3<double>& t = s.base_T_flange.translation;
-        out->Printf("pose %lld %.6f %.6f %.6f %.12f %.12f %.12f %.12f\n", static_cast<long long>(s.t_us), t.x(),
-                     t.y(), t.z(), sq.w(), sq.x(), sq.y(), sq.z());
+        WritePose(out.get(), s.t_us, s.base_T_flange);
       }
       continue;
     }

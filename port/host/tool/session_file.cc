@@ -375,6 +375,41 @@ PointCloudSums CaptureSums(const Capture<double>& c, const Transform<double>& fl
   return out;
 }
 
+void WriteTruthHandEye(ByteSink* out, const Transform<double>& he) {
+  const Quat<double> q(he.rotation);
+  out->Printf("# truth hand_eye quaternion_wxyz %.12f %.12f %.12f %.12f translation_mm %.6f %.6f %.6f\n", q.w(), q.x(),
+              q.y(), q.z(), he.translation.x(), he.translation.y(), he.translation.z());
+  out->Printf("# truth hand_eye rotation");
+  for (int i = 0; i < 3; ++i) {
+    for (int k = 0; k < 3; ++k) out->Printf(" %.12f", he.rotation(i, k));
+  }
+  out->Printf("\n");
+}
+
+void WriteTruthStation(ByteSink* out, std::uint32_t id, const Plane<double>& p) {
+  out->Printf("# truth station %u normal %.12f %.12f %.12f offset_mm %.6f\n", id, p.normal.x(), p.normal.y(),
+              p.normal.z(), p.offset);
+}
+
+void WritePose(ByteSink* out, std::int64_t t_us, const Transform<double>& pose) {
+  const Quat<double> q(pose.rotation);
+  const Vec3<double>& t = pose.translation;
+  out->Printf("pose %lld %.6f %.6f %.6f %.12f %.12f %.12f %.12f\n", static_cast<long long>(t_us), t.x(), t.y(), t.z(),
+              q.w(), q.x(), q.y(), q.z());
+}
+
+void WriteProfile(ByteSink* out, std::int64_t t_us, const std::vector<ProfilePoint<double>>& points) {
+  out->Printf("profile %lld %zu", static_cast<long long>(t_us), points.size());
+  for (const ProfilePoint<double>& p : points) {
+    if (std::isfinite(p.x) && std::isfinite(p.z)) {
+      out->Printf(" %.4f %.4f", p.x, p.z);
+    } else {
+      out->Printf(" nan nan");
+    }
+  }
+  out->Printf("\n");
+}
+
 double CaptureSquares(const Capture<double>& c, const Transform<double>& flange_T_sensor, const Plane<double>& plane,
                       const Vec3<double>& shift) {
   const PointCloudSums p = CaptureSums(c, flange_T_sensor);

@@ -104,6 +104,15 @@ struct PointCloudSums {
   void Add(const PointCloudSums& other);  // pools two sets
 };
 PointCloudSums CaptureSums(const Capture<double>& capture, const Transform<double>& flange_T_sensor);
+// Records as `simulate` writes them: the truth's hand eye (its
+// quaternion and translation, then its rotation matrix) and a station's
+// plate as `# truth` comments; a pose (6 decimals of mm, 12 of the
+// quaternion) and a profile (0.1 um; nan nan for no return).
+void WriteTruthHandEye(ByteSink* out, const Transform<double>& flange_T_sensor);
+void WriteTruthStation(ByteSink* out, std::uint32_t id, const Plane<double>& plate);
+void WritePose(ByteSink* out, std::int64_t t_us, const Transform<double>& base_T_flange);
+void WriteProfile(ByteSink* out, std::int64_t t_us, const std::vector<ProfilePoint<double>>& points);
+
 // Sum over the capture's inliers of the squared distance to plane (the
 // points moved by shift in the base frame: a sweep's by its time offset).
 double CaptureSquares(const Capture<double>& capture, const Transform<double>& flange_T_sensor,
