@@ -29,13 +29,17 @@ include(CMakePackageConfigHelpers)
 if(PLANECAL_TARGET_BUILD)
   set(planecal_default_captures 128)
   set(planecal_default_history 16)
+  set(planecal_default_sweeps 32)
 else()
   set(planecal_default_captures 256)
   # A host session may see a 1 kHz feed with sweeps, whose still test looks
   # 12 ms either side of a profile.
   set(planecal_default_history 64)
+  set(planecal_default_sweeps 64)
 endif()
 set(PLANECAL_MAX_CAPTURES ${planecal_default_captures} CACHE STRING "Captures an engine holds")
+set(PLANECAL_MAX_SWEEPS ${planecal_default_sweeps} CACHE STRING
+  "Of the captures, how many may be sweeps (calibration from motion); 0 compiles it out")
 set(PLANECAL_MAX_STATIONS 16 CACHE STRING "Plate placements an engine holds")
 set(PLANECAL_MAX_DH_JOINTS 7 CACHE STRING "Joints of a DH pose feed")
 set(PLANECAL_MAX_PROFILE_POINTS 4096 CACHE STRING "Points in one profile")
@@ -44,6 +48,7 @@ set(PLANECAL_ROBUST_SUBSAMPLE 128 CACHE STRING "Points the robust line fit's con
 set(PLANECAL_ROBUST_HYPOTHESES 32 CACHE STRING "Line hypotheses the robust fit tries")
 set(PLANECAL_CONFIG_DEFINITIONS
   PLANECAL_MAX_CAPTURES=${PLANECAL_MAX_CAPTURES}
+  PLANECAL_MAX_SWEEPS=${PLANECAL_MAX_SWEEPS}
   PLANECAL_MAX_STATIONS=${PLANECAL_MAX_STATIONS}
   PLANECAL_MAX_DH_JOINTS=${PLANECAL_MAX_DH_JOINTS}
   PLANECAL_MAX_PROFILE_POINTS=${PLANECAL_MAX_PROFILE_POINTS}

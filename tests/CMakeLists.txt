@@ -59,9 +59,15 @@ else()
       --core ${PLANECAL_BENCH_CORE} --machine ${PLANECAL_QEMU_MACHINE} --cpu ${PLANECAL_TARGET_CPU}
       --image $<TARGET_FILE:target_bench> --budgets ${PROJECT_SOURCE_DIR}/scripts/target-bench-budgets.json)
 
-  # The demo firmware (session, HAL, engine) on the emulated core.
+  # The demo firmware (session, HAL, engine) on the emulated core; its sweep
+  # session calibrates, or is refused where sweeps are compiled out.
+  if(PLANECAL_MAX_SWEEPS EQUAL 0)
+    set(demo_sweep_line "^sweeps: compiled out .* refused: capacity_exceeded")
+  else()
+    set(demo_sweep_line "^sweeps: error [0-9.]+ deg")
+  endif()
   add_test(NAME demo_firmware
-    COMMAND ${expect} 0 "^sweeps: error [0-9.]+ deg" ${run} 300 $<TARGET_FILE:planecal_demo>)
+    COMMAND ${expect} 0 "${demo_sweep_line}" ${run} 300 $<TARGET_FILE:planecal_demo>)
 
   # Worst-case stack of every public entry point from GCC's call graph
   # (scripts/stack_bound.py, docs/reliability.md), held to a budget.
@@ -124,7 +130,8 @@ set(config_cases
   "eight_dh_joints|-DPLANECAL_MAX_DH_JOINTS=8|PLANECAL_MAX_DH_JOINTS must be in"
   "tiny_profiles|-DPLANECAL_MAX_PROFILE_POINTS=4|PLANECAL_MAX_PROFILE_POINTS must be in"
   "tiny_subsample|-DPLANECAL_ROBUST_SUBSAMPLE=8|PLANECAL_ROBUST_SUBSAMPLE must be in"
-  "one_pose_in_history|-DPLANECAL_POSE_HISTORY=1|PLANECAL_POSE_HISTORY must be in")
+  "one_pose_in_history|-DPLANECAL_POSE_HISTORY=1|PLANECAL_POSE_HISTORY must be in"
+  "sweeps_beyond_captures|-DPLANECAL_MAX_CAPTURES=8 -DPLANECAL_MAX_STATIONS=4 -DPLANECAL_MAX_SWEEPS=9|PLANECAL_MAX_SWEEPS must be in")
 foreach(c IN LISTS config_cases)
   string(REPLACE "|" ";" parts "${c}")
   list(GET parts 0 name)

@@ -101,6 +101,14 @@ int Calibrate(const char* label, planecal::Session<S>* session, planecal::Span<p
 // at 250 Hz whose clock lags the feed by 3 ms; float, samples and profiles
 // fed in time order as they would stream in.
 int CalibrateSweeps(planecal::Session<float>* session, planecal::Span<planecal::ProfilePoint<float>> buffer) {
+  if constexpr (!planecal::kSweepsCompiled) {
+    // Calibration from motion compiled out: the session must refuse it.
+    const planecal::ProfilePoint<float> point[1] = {{0.0f, 100.0f}};
+    const planecal::Status st = session->AddProfile(0, planecal::Span<const planecal::ProfilePoint<float>>(point));
+    std::printf("sweeps: compiled out (PLANECAL_MAX_SWEEPS 0), a sweep session's profile is refused: %s\n",
+                planecal::StatusName(st));
+    return st == planecal::Status::kCapacityExceeded ? 0 : 1;
+  }
   using namespace planecal;
   sim::Rng rng(kSeed);
   sim::SweepConfig config;

@@ -73,6 +73,7 @@ Status Engine<S>::AddCapture(std::uint32_t station_id, const Transform<S>& base_
 template <typename S>
 Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_flange, const Vec3<S>& velocity,
                            const SweepMoments& moments) {
+  if constexpr (!kSweepsCompiled) return Status::kCapacityExceeded;
   if (!AllFinite(velocity) || !AllFinite(moments.mean) || !AllFinite(moments.scatter)) return Status::kBadInput;
   const double tt = moments.scatter(2, 2);
   if (!(tt > 0.0)) return Status::kBadInput;

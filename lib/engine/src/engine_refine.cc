@@ -81,7 +81,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   // Sweeps among the captures: the time offset is a parameter.
   std::size_t sweeps = 0;
   for (std::size_t j = 0; j < count_; ++j) sweeps += captures_[j].is_sweep() ? 1 : 0;
-  const bool has_tau = sweeps > 0;
+  const bool has_tau = kSweepsCompiled && sweeps > 0;
   S tau = has_tau ? config_.initial_time_offset : S(0);
   auto sweep_of = [&](const Capture<S>& c) -> const SweepPart<S>* {
     return c.is_sweep() ? &sweeps_[c.sweep()] : nullptr;
@@ -536,7 +536,9 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   cal->sweeps = sweeps;
   cal->time_offset = tau;
   cal->time_offset_weak = false;
-  if (has_tau) {
+  if constexpr (!kSweepsCompiled) {
+    covariance_ok = covariance_of(std::integral_constant<int, 6>());
+  } else if (has_tau) {
     covariance_ok = covariance_of(std::integral_constant<int, 7>());
     if (!covariance_ok) {
       // The time offset undetermined (sweeps that never move towards and

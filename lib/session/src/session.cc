@@ -87,6 +87,7 @@ Status Session<S>::AddSample(const PoseSample<S>& sample) {
 template <typename S>
 Status Session<S>::AddProfile(std::int64_t t_us, Span<const ProfilePoint<S>> points) {
   if (pending_count_ == pending_.size()) return Status::kCapacityExceeded;
+  if (!kSweepsCompiled && config_.sweeps) return Status::kCapacityExceeded;  // PLANECAL_MAX_SWEEPS 0
   if (any_profile_ && t_us < last_profile_t_us_) {
     PendingProfile<S> late;
     late.t_us = t_us;
@@ -189,10 +190,10 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
   // With sweeps, still means still over a window that covers any time
   // offset: a profile stamped t was taken at t + tau, when the robot may
   // already (or still) move.
-  const S max_speed = config_.sweeps && !(config_.max_speed > S(0) && config_.max_speed < config_.sweep_min_speed)
+  const S max_speed = SweepsOn() && !(config_.max_speed > S(0) && config_.max_speed < config_.sweep_min_speed)
                           ? config_.sweep_min_speed
                           : config_.max_speed;
-  const std::int64_t window_us = config_.sweeps && config_.motion_window_us < kSweepStillWindowUs
+  const std::int64_t window_us = SweepsOn() && config_.motion_window_us < kSweepStillWindowUs
                                      ? kSweepStillWindowUs
                                      : config_.motion_window_us;
   const bool velocity = max_speed > S(0) || config_.max_angular_speed > S(0);
@@ -217,10 +218,10 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
   const S fraction = static_cast<S>(static_cast<double>(t_us - before.t_us) / static_cast<double>(span_us));
   const Vec3<S> bracket_velocity =
       (after.pose.translation - before.pose.translation) / static_cast<S>(static_cast<double>(span_us) * 1e-6);
-  const bool sweeping = config_.sweeps && !(bracket_velocity.norm() < config_.sweep_min_speed);
+  const bool sweeping = SweepsOn() && !(bracket_velocity.norm() < config_.sweep_min_speed);
   if (!WithinMotion(before.pose, after.pose) || (velocity && TooFast(window_first, window_last, max_speed)) || sweeping) {
     *outcome = ProfileOutcome::kRobotMoving;
-    if (config_.sweeps && velocity_out != nullptr) {
+    if (SweepsOn() && velocity_out != nullptr) {
       *pose = Interpolate<S>(before.pose, after.pose, fraction);
       *velocity_out = bracket_velocity;
       // A sweep's profile: the flange on one straight line at one velocity
@@ -254,7 +255,7 @@ Status Session<S>::ResolvePending(bool final) {
     Transform<S> pose;
     Vec3<S> velocity = Vec3<S>::Constant(std::numeric_limits<S>::quiet_NaN());
     if (!Bracket(p.t_us, final, &outcome, &pose, &velocity)) return Status::kOk;  // FIFO: later ones wait too
-    const bool sweep = config_.sweeps && outcome == ProfileOutcome::kRobotMoving && AllFinite(velocity) &&
+    const bool sweep = SweepsOn() && outcome == ProfileOutcome::kRobotMoving && AllFinite(velocity) &&
                        p.fit_status == Status::kOk && !p.decided_by_capture;
     if (outcome == ProfileOutcome::kUsed && p.fit_status != Status::kOk) {
       outcome = p.fit_status == Status::kAmbiguous ? ProfileOutcome::kAmbiguous : ProfileOutcome::kFitFailed;
@@ -440,6 +441,9 @@ SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& w) const {
 
 template <typename S>
 Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity) {
+  if constexpr (!kSweepsCompiled) {
+    return Status::kCapacityExceeded;  // AddProfile refuses before a profile gets here
+  } else {
   if (open_.open) {
     const Status st = CloseCapture();
     if (st != Status::kOk) {
@@ -532,10 +536,14 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
   counts_.invalid_points += p.fit.counts.invalid;
   Report(p, ProfileOutcome::kUsed);
   return Status::kOk;
+  }
 }
 
 template <typename S>
 Status Session<S>::CloseSweep() {
+  if constexpr (!kSweepsCompiled) {
+    return Status::kOk;
+  } else {
   OpenSweep& w = sweep_;
   if (!w.open) return Status::kOk;
   w.open = false;
@@ -562,6 +570,7 @@ Status Session<S>::CloseSweep() {
     for (std::size_t i = 0; i < told; ++i) observer_->OnProfile(w.recall[i], lost, LineFit<S>(), engine_.capture_count());
   }
   return added == Status::kNotFound ? Status::kOk : added;
+  }
 }
 
 template <typename S>

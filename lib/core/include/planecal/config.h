@@ -17,9 +17,9 @@
 #endif
 #ifndef PLANECAL_MAX_SWEEPS
 #if defined(__ARM_ARCH_PROFILE) && __ARM_ARCH_PROFILE == 'M'
-#define PLANECAL_MAX_SWEEPS 32  ///< of the captures, how many may be sweeps (constant-velocity moves); 64 on a host
+#define PLANECAL_MAX_SWEEPS 32  ///< of the captures, how many may be sweeps (constant-velocity moves); 64 on a host; 0 compiles calibration from motion out
 #else
-#define PLANECAL_MAX_SWEEPS 64  ///< of the captures, how many may be sweeps (constant-velocity moves); 32 on a Cortex-M
+#define PLANECAL_MAX_SWEEPS 64  ///< of the captures, how many may be sweeps (constant-velocity moves); 32 on a Cortex-M; 0 compiles calibration from motion out
 #endif
 #endif
 #ifndef PLANECAL_MAX_STATIONS
@@ -54,7 +54,14 @@ inline constexpr std::size_t kCPendingProfiles = PLANECAL_C_PENDING_PROFILES;  /
 
 static_assert(kMaxCaptures >= 6 && kMaxCaptures <= 65535,
               "PLANECAL_MAX_CAPTURES must be in [6, 65535]: a calibration needs at least six captures");
-static_assert(kMaxSweeps >= 1 && kMaxSweeps <= kMaxCaptures, "PLANECAL_MAX_SWEEPS must be in [1, PLANECAL_MAX_CAPTURES]");
+static_assert(kMaxSweeps <= kMaxCaptures, "PLANECAL_MAX_SWEEPS must be in [0, PLANECAL_MAX_CAPTURES]");
+/// Calibration from motion compiled in (PLANECAL_MAX_SWEEPS > 0). Without
+/// it, Engine::AddSweep and a session configured with sweeps return
+/// Status::kCapacityExceeded, and the time offset's code and storage are
+/// left out of the image.
+inline constexpr bool kSweepsCompiled = kMaxSweeps > 0;
+/// Length of the arrays kept per sweep (one unused slot when compiled out).
+inline constexpr std::size_t kSweepSlots = kSweepsCompiled ? kMaxSweeps : 1;
 static_assert(kMaxStations >= 1 && kMaxStations <= 255, "PLANECAL_MAX_STATIONS must be in [1, 255]");
 static_assert(kMaxStations <= kMaxCaptures, "PLANECAL_MAX_STATIONS cannot exceed PLANECAL_MAX_CAPTURES");
 static_assert(kMaxDhJoints >= 1 && kMaxDhJoints <= 7, "PLANECAL_MAX_DH_JOINTS must be in [1, 7]");

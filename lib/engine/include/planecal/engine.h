@@ -115,7 +115,7 @@ class Capture {
   std::uint8_t station() const { return station_; }  ///< index into the engine's station table
   /// A sweep's capture (Engine::AddSweep): the pose is the flange's at the
   /// points' mean time, the moments those of the line at any one instant.
-  bool is_sweep() const { return sweep_ != kNoSweep; }
+  bool is_sweep() const { return kSweepsCompiled && sweep_ != kNoSweep; }
   std::uint16_t sweep() const { return sweep_; }  ///< index into the engine's sweeps (is_sweep())
 
   static constexpr std::uint16_t kNoSweep = 0xFFFF;  ///< sweep() of a still capture
@@ -305,7 +305,8 @@ class Engine {
   ///   none, moments without spread in time, or whose line at one instant
   ///   cannot be fitted.
   /// - kCapacityExceeded: kMaxCaptures captures, kMaxSweeps sweeps or
-  ///   kMaxStations stations are held, or more than 2^32 - 1 points.
+  ///   kMaxStations stations are held, or more than 2^32 - 1 points; always
+  ///   when sweeps are compiled out (PLANECAL_MAX_SWEEPS 0).
   Status AddSweep(std::uint32_t station_id, const Transform<S>& base_T_flange, const Vec3<S>& velocity,
                   const SweepMoments& moments);
 
@@ -434,7 +435,7 @@ class Engine {
   std::uint32_t station_ids_[kMaxStations] = {};
   std::size_t count_ = 0;
   std::size_t station_count_ = 0;
-  SweepPart<S> sweeps_[kMaxSweeps];
+  SweepPart<S> sweeps_[kSweepSlots];
   std::size_t sweep_count_ = 0;
 };
 

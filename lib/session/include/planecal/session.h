@@ -13,6 +13,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <type_traits>
 
 #include "planecal/config.h"
 #include "planecal/engine.h"
@@ -61,7 +62,9 @@ struct SessionConfig {
   /// in (x, z, t) within its band; otherwise the open sweep ends and a new
   /// one starts. A sweep of fewer than sweep_min_profiles profiles was no
   /// constant-velocity move (acceleration, deceleration, a curve): its
-  /// profiles are counted as kAccelerating.
+  /// profiles are counted as kAccelerating. Needs PLANECAL_MAX_SWEEPS > 0:
+  /// with sweeps compiled out, AddProfile refuses every profile
+  /// (kCapacityExceeded).
   bool sweeps = false;
   S sweep_min_speed = S(1);          ///< mm/s
   S sweep_path_tolerance = S(0.01);  ///< mm
@@ -195,7 +198,8 @@ class Session {
   /// @returns
   /// - kOk: taken (used, waiting for its later sample, or counted as
   ///   rejected).
-  /// - kCapacityExceeded: the pending storage is full (the profile is not
+  /// - kCapacityExceeded: SessionConfig::sweeps set while sweeps are
+  ///   compiled out (PLANECAL_MAX_SWEEPS 0), or the pending storage is full (the profile is not
   ///   taken, not counted); or its earlier sample has already left the
   ///   history (counted as kPoseHistoryLost: PLANECAL_POSE_HISTORY is too
   ///   short for the laser head's lag behind the pose feed); or a capture
@@ -353,7 +357,12 @@ class Session {
   DhJoint<S> dh_[kMaxDhJoints];
   std::size_t dh_count_ = 0;
   OpenCapture open_;
-  OpenSweep sweep_;
+  /// Without sweeps compiled in, only the flag the still path reads.
+  struct NoSweep {
+    bool open = false;
+  };
+  std::conditional_t<kSweepsCompiled, OpenSweep, NoSweep> sweep_;
+  bool SweepsOn() const { return kSweepsCompiled && config_.sweeps; }
   SessionCounts counts_;
   SessionObserver<S>* observer_ = nullptr;
   bool finished_ = false;

@@ -237,7 +237,7 @@ struct RefineWork {
   S weights[kMaxCaptures];
   S scratch[kMaxCaptures];
   LineWeight<S> line_weight[kMaxCaptures];
-  S sweep_lt[kMaxSweeps];  // a sweep's drift row: one over its point sigma along z (pose-weighted)
+  S sweep_lt[kSweepSlots];  // a sweep's drift row: one over its point sigma along z (pose-weighted)
 
   // The iterations' terms, then the covariance's in the same bytes.
   template <typename Phase>
