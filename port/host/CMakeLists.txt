@@ -13,10 +13,15 @@ find_package(CLI11 REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(zstd REQUIRED)
-add_library(planecal_tool_core STATIC tool/byte_stream.cc tool/session_file.cc tool/commands.cc tool/pose_formats.cc tool/import.cc
-  tool/report.cc tool/spheres.cc tool/plan_command.cc)
-target_include_directories(planecal_tool_core PUBLIC tool)
-target_link_libraries(planecal_tool_core PUBLIC planecal PRIVATE planecal_sim nlohmann_json::nlohmann_json yaml-cpp ZLIB::ZLIB zstd::libzstd_shared
+# The tool in two libraries: reading, importing and calibrating (what the
+# fuzz targets link, so their build compiles no more), and the commands on
+# top of a calibration (report, spheres, plan).
+add_library(planecal_tool_io STATIC tool/byte_stream.cc tool/session_file.cc tool/commands.cc tool/pose_formats.cc tool/import.cc)
+target_include_directories(planecal_tool_io PUBLIC tool)
+target_link_libraries(planecal_tool_io PUBLIC planecal PRIVATE planecal_sim nlohmann_json::nlohmann_json yaml-cpp ZLIB::ZLIB zstd::libzstd_shared
+  planecal_test_warnings)
+add_library(planecal_tool_core STATIC tool/report.cc tool/spheres.cc tool/plan_command.cc)
+target_link_libraries(planecal_tool_core PUBLIC planecal_tool_io PRIVATE planecal_sim nlohmann_json::nlohmann_json
   planecal_test_warnings)
 add_executable(planecal_tool tool/planecal_main.cc)
 set_target_properties(planecal_tool PROPERTIES OUTPUT_NAME planecal RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

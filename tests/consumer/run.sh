@@ -27,7 +27,11 @@ else
   cmake -S "$here" -B "$work/package" -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$work/prefix"
   cmake --build "$work/package"
   run "$work/package/consumer"
-  cmake -S "$here" -B "$work/vendored" -G Ninja -DCMAKE_BUILD_TYPE=Release -DPLANECAL_SOURCE_DIR="$source_dir"
+  # The vendored build proves add_subdirectory works; it compiles the whole
+  # library once more, so unoptimised (-O0 compiles the engine in a third of
+  # the time).
+  cmake -S "$here" -B "$work/vendored" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DCMAKE_CXX_FLAGS_DEBUG=-O0 \
+    -DPLANECAL_SOURCE_DIR="$source_dir"
   cmake --build "$work/vendored" --target consumer
   run "$work/vendored/consumer"
 fi
