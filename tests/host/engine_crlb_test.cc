@@ -114,6 +114,8 @@ Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<doub
 
 struct Tally {
   double err_rot = 0, err_t = 0, cf_rot = 0, cf_t = 0, crlb_rot = 0, crlb_t = 0;
+  double cov_rot = 0, cov_t = 0;  // the reported covariance's traces, summed
+  std::vector<double> cov_over_crlb;  // per seed, rotation and translation traces together
   double z[6] = {};
   double pose_t = 0, pose_r = 0;  // sums of the engine's pose-noise estimates
   int seeds = 0;       // results ok (the statistics are over these)
@@ -221,6 +223,10 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
     tally.cf_t += (cal.closed_form.translation - truth.translation).squaredNorm();
     tally.crlb_rot += bound.topLeftCorner<3, 3>().trace();
     tally.crlb_t += bound.bottomRightCorner<3, 3>().trace();
+    tally.cov_rot += cal.covariance.topLeftCorner<3, 3>().trace();
+    tally.cov_t += cal.covariance.bottomRightCorner<3, 3>().trace();
+    tally.cov_over_crlb.push_back(std::sqrt(cal.covariance.bottomRightCorner<3, 3>().trace() /
+                                            bound.bottomRightCorner<3, 3>().trace()));
     double worst = 0;
     for (int i = 0; i < 3; ++i) {
       tally.z[i] += std::pow(e_rot(i) / cal.rotation_sigma(i), 2);
@@ -394,6 +400,43 @@ TEST(EngineScenarios, RandomPoses3OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); Run
 TEST(EngineScenarios, RandomPoses4OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); RunRandomPoses(4, kTightBand, 0); }
 TEST(EngineScenarios, RandomPoses5OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); RunRandomPoses(5, kTightBand, 0); }
 TEST(EngineScenarios, RandomPoses20OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); RunRandomPoses(20, kTightBand, 100); }
+
+// A study, not a check (run with --gtest_also_run_disabled_tests and
+// PLANECAL_MC_SEEDS=400): 5 random poses on each of 3 plates at the point
+// noise scaled by 1, 1/3 and 1/10. The bound scales with the noise; if the
+// error over the bound falls towards 1 as the noise shrinks, the excess at
+// full noise is the problem's nonlinearity at 15 captures, not information
+// the solve throws away.
+TEST(EngineScenarios, DISABLED_RandomPoses5NoiseScaling) {
+  const auto make = [](sim::Rng& rng, sim::Scene* scene) { return sim::MakeRichOrientationScene(rng, 5, scene, 3); };
+  for (const double scale : {1.0, 1.0 / 3.0, 0.1}) {
+    Noise noise = kPointNoise;
+    noise.sigma_z *= scale;
+    noise.sigma_x *= scale;
+    const Tally t = RunMonteCarlo(make, noise, EngineConfig<double>(), false);
+    const std::string label = "5 random poses on each of 3 plates, point noise x " + std::to_string(scale);
+    t.Print(label.c_str());
+    std::vector<double> r = t.cov_over_crlb;
+    std::sort(r.begin(), r.end());
+    if (!r.empty()) {
+      std::printf("  reported sigma over the bound: rot %.3f trans %.3f (RMS); translation per seed min %.3f median %.3f "
+                  "90 %% %.3f max %.3f\n",
+                  std::sqrt(t.cov_rot / t.crlb_rot), std::sqrt(t.cov_t / t.crlb_t), r.front(), r[r.size() / 2],
+                  r[r.size() * 9 / 10], r.back());
+    }
+    if (scale == 1.0) {
+      for (const PoseNoise mode : {PoseNoise::kIgnore, PoseNoise::kGiven}) {
+        EngineConfig<double> config;
+        config.pose_noise = mode;
+        const Tally tm = RunMonteCarlo(make, noise, config, false);
+        tm.Print(mode == PoseNoise::kIgnore ? "  pose noise kIgnore" : "  pose noise kGiven 0");
+      }
+      EngineConfig<double> flat;
+      flat.capture_outlier_scale = 1e30;  // no capture down-weighted
+      RunMonteCarlo(make, noise, flat, false).Print("  capture weights off");
+    }
+  }
+}
 
 // Long lines (200 mm of field of view) at the random poses' slopes, 0.5 mm
 // of noise on x and on z: a steep line's z residual carries b0^2 sigma_x^2.
