@@ -83,6 +83,28 @@ int main(void) {
   config.pose_noise = 7;
   CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_BAD_INPUT);
   config.pose_noise = PLANECAL_POSE_NOISE_ESTIMATE;
+  /* Sweeps: off by default, the session's tolerances; out of range refused;
+   * on, a session where the library has them (PLANECAL_MAX_SWEEPS > 0). */
+  CHECK(config.sweeps == 0 && config.sweep_min_profiles == 16 && config.sweep_max_gap_us == 50000);
+  CHECK(fabs(config.sweep_min_speed_mm_s - 1) < 1e-9 && fabs(config.sweep_path_tolerance_mm - 0.01) < 1e-9 &&
+        fabs(config.sweep_speed_tolerance - 0.02) < 1e-9 && fabs(config.max_time_offset_sigma_us - 100) < 1e-6);
+  config.sweeps = 2;
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_BAD_INPUT);
+  config.sweeps = 1;
+  config.sweep_min_profiles = 33;
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_BAD_INPUT);
+  config.sweep_min_profiles = 1;
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_BAD_INPUT);
+  config.sweep_min_profiles = 16;
+  config.sweep_path_tolerance_mm = -0.01;
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_BAD_INPUT);
+  config.sweep_path_tolerance_mm = 0.01;
+#if PLANECAL_MAX_SWEEPS > 0
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_OK);
+#else
+  CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_CAPACITY_EXCEEDED);
+#endif
+  config.sweeps = 0;
   CHECK(planecal_session_init_config(storage, sizeof storage, NULL, &s) == PLANECAL_BAD_INPUT);
   CHECK(planecal_session_init_config(storage, sizeof storage, &config, &s) == PLANECAL_OK);
   CHECK(planecal_rebase(NULL) == PLANECAL_BAD_INPUT);
@@ -136,6 +158,7 @@ int main(void) {
   if (st == PLANECAL_OK) {
     CHECK(result.captures == 30 && result.stations == 1);
     CHECK(result.converged == 1 && result.iterations >= 1 && result.stations_unused == 0);
+    CHECK(result.sweeps == 0 && result.time_offset_us == 0 && result.time_offset_weak == 0);
     CHECK(fabs(result.weakest_translation_axis[0] * result.weakest_translation_axis[0] +
                result.weakest_translation_axis[1] * result.weakest_translation_axis[1] +
                result.weakest_translation_axis[2] * result.weakest_translation_axis[2] - 1.0) < 1e-6);

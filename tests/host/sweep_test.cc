@@ -8,6 +8,7 @@
 #include <memory>
 #include <vector>
 
+#include "planecal/planecal_c.h"
 #include "planecal/session.h"
 #include "planecal_sim/sweep_sim.h"
 
@@ -357,6 +358,72 @@ TEST(Sweeps, DISABLED_ProtocolTime) {
               57.29578 * seed_rot / n, seed_trans / n);
   std::printf("sweeps:      %.1f s robot time, weakest sigma %.5f deg / %.4f mm\n", sweep_time / n,
               57.29578 * sweep_rot / n, sweep_trans / n);
+}
+
+}  // namespace
+}  // namespace planecal
+
+namespace planecal {
+namespace {
+
+// The C interface calibrates from sweeps too: the demo's kind of scene (2
+// plates x 3 wrist orientations x 4 sweeps at 50 mm/s with ramps, 250 Hz
+// poses with jitter, 100-point profiles at 250 Hz 3 ms behind the feed),
+// fed sample by sample and profile by profile as firmware would.
+TEST(Sweeps, CApiEstimatesTheTimeOffset) {
+  auto scene = std::make_unique<SweepScene>();
+  sim::Rng rng(11);
+  SweepConfig config;
+  config.noise.points = 100;
+  config.profile_period_us = 4000;
+  config.pose_jitter_us = 400;
+  config.ripple = 0.002;
+  ASSERT_EQ(sim::MakeSweepScene(rng, 2, 3, config.length_mm, scene.get()), Status::kOk);
+  const SweepCell cell(*scene, config, 11);
+  ASSERT_EQ(cell.status(), Status::kOk);
+
+  planecal_config c;
+  ASSERT_EQ(planecal_default_config(&c), PLANECAL_OK);
+  c.sweeps = 1;
+  std::vector<std::uint64_t> storage(planecal_session_storage_size() / 8 + 1);
+  planecal_session* s = nullptr;
+  ASSERT_EQ(planecal_session_init_config(storage.data(), storage.size() * 8, &c, &s), PLANECAL_OK);
+  std::vector<ProfilePoint<float>> profile(config.noise.points);
+  const Span<ProfilePoint<float>> out(profile.data(), profile.size());
+  std::size_t k = 0, i = 0;
+  std::uint32_t station = 0xFFFFFFFFu;
+  while (k < cell.sample_count() || i < cell.profile_count()) {
+    if (i >= cell.profile_count() || (k < cell.sample_count() && cell.Sample(k).t_us <= cell.Profile(i).t_us)) {
+      const PoseSample<double> d = cell.Sample(k++);
+      const Eigen::Quaterniond q(d.base_T_flange.rotation);
+      const double wxyz[4] = {q.w(), q.x(), q.y(), q.z()};
+      ASSERT_EQ(planecal_add_pose(s, d.t_us, d.base_T_flange.translation.data(), wxyz), PLANECAL_OK);
+      continue;
+    }
+    const sim::SweepProfileInfo info = cell.Profile(i);
+    if (info.station != station) {
+      ASSERT_EQ(planecal_set_station(s, info.station), PLANECAL_OK);
+      station = info.station;
+    }
+    ASSERT_EQ(cell.RenderProfile<float>(i++, out), Status::kOk);
+    static_assert(sizeof(planecal_point) == sizeof(ProfilePoint<float>), "the C point is two floats");
+    ASSERT_EQ(planecal_add_profile(s, info.t_us, reinterpret_cast<const planecal_point*>(profile.data()), profile.size()),
+              PLANECAL_OK);
+  }
+  planecal_result r;
+  ASSERT_EQ(planecal_solve(s, &r), PLANECAL_OK);
+  EXPECT_EQ(r.sweeps, r.captures);  // every capture a sweep
+  EXPECT_GE(r.sweeps, 12u);
+  EXPECT_EQ(r.time_offset_weak, 0u);
+  EXPECT_GT(r.time_offset_sigma_us, 0.0);
+  EXPECT_LT(r.time_offset_sigma_us, 20.0);
+  EXPECT_LT(std::abs(r.time_offset_us - config.time_offset_us), 4 * r.time_offset_sigma_us + 1.0);
+  const Transform<double>& truth = scene->cell.flange_T_sensor;
+  for (int a = 0; a < 3; ++a) {
+    EXPECT_LT(std::abs(r.translation_mm[a] - truth.translation(a)), 5 * r.translation_sigma_mm[a] + 1e-3) << a;
+  }
+  std::printf("C API sweeps: %u sweeps, time offset %.1f us (1-sigma %.1f us), truth %.1f us\n", r.sweeps,
+              r.time_offset_us, r.time_offset_sigma_us, config.time_offset_us);
 }
 
 }  // namespace

@@ -38,7 +38,11 @@ bool ToSessionConfig(const planecal_config& c, planecal::SessionConfig<float>* o
   if (!NonNegative(c.motion_translation_mm) || !NonNegative(c.motion_rotation_deg) || c.max_pose_gap_us < 0 ||
       !NonNegative(c.max_speed_mm_s) || !NonNegative(c.max_angular_speed_deg_s) || c.motion_window_us < 0 ||
       !NonNegative(c.pose_sigma_mm) || !NonNegative(c.pose_sigma_deg) || !NonNegative(c.max_rotation_sigma_deg) ||
-      !NonNegative(c.max_translation_sigma_mm)) {
+      !NonNegative(c.max_translation_sigma_mm) || (c.sweeps != 0 && c.sweeps != 1) ||
+      !NonNegative(c.sweep_min_speed_mm_s) || !NonNegative(c.sweep_path_tolerance_mm) ||
+      !NonNegative(c.sweep_speed_tolerance) || c.sweep_min_profiles < 2 ||
+      c.sweep_min_profiles > planecal::kSweepRecall || c.sweep_max_gap_us < 0 ||
+      !NonNegative(c.max_time_offset_sigma_us)) {
     return false;
   }
   planecal::SessionConfig<float> s;
@@ -58,6 +62,13 @@ bool ToSessionConfig(const planecal_config& c, planecal::SessionConfig<float>* o
   s.engine.pose_sigma_rotation = static_cast<float>(c.pose_sigma_deg / kRadToDeg);
   s.engine.max_rotation_sigma = static_cast<float>(c.max_rotation_sigma_deg / kRadToDeg);
   s.engine.max_translation_sigma = static_cast<float>(c.max_translation_sigma_mm);
+  s.sweeps = c.sweeps == 1;
+  s.sweep_min_speed = static_cast<float>(c.sweep_min_speed_mm_s);
+  s.sweep_path_tolerance = static_cast<float>(c.sweep_path_tolerance_mm);
+  s.sweep_speed_tolerance = static_cast<float>(c.sweep_speed_tolerance);
+  s.sweep_min_profiles = c.sweep_min_profiles;
+  s.sweep_max_gap_us = c.sweep_max_gap_us;
+  s.engine.max_time_offset_sigma = static_cast<float>(c.max_time_offset_sigma_us * 1e-6);
   *out = s;
   return true;
 }
@@ -82,6 +93,13 @@ int planecal_default_config(planecal_config* config) {
   config->pose_sigma_deg = d.engine.pose_sigma_rotation * kRadToDeg;
   config->max_rotation_sigma_deg = d.engine.max_rotation_sigma * kRadToDeg;
   config->max_translation_sigma_mm = d.engine.max_translation_sigma;
+  config->sweeps = d.sweeps ? 1 : 0;
+  config->sweep_min_speed_mm_s = d.sweep_min_speed;
+  config->sweep_path_tolerance_mm = d.sweep_path_tolerance;
+  config->sweep_speed_tolerance = d.sweep_speed_tolerance;
+  config->sweep_min_profiles = static_cast<uint32_t>(d.sweep_min_profiles);
+  config->sweep_max_gap_us = d.sweep_max_gap_us;
+  config->max_time_offset_sigma_us = d.engine.max_time_offset_sigma * 1e6;
   return PLANECAL_OK;
 }
 
@@ -92,6 +110,7 @@ int planecal_session_init_config(void* storage, size_t storage_size, const plane
       reinterpret_cast<std::uintptr_t>(storage) % 8 != 0 || !ToSessionConfig(*config, &settings)) {
     return Code(Status::kBadInput);
   }
+  if (settings.sweeps && !planecal::kSweepsCompiled) return Code(Status::kCapacityExceeded);
   *session = new (storage) planecal_session(settings);
   return PLANECAL_OK;
 }
@@ -178,6 +197,10 @@ int planecal_solve(planecal_session* session, planecal_result* result) {
   result->weakest_translation_sigma_mm = static_cast<double>(cal.weakest_translation_sigma);
   result->consistency = static_cast<double>(cal.consistency);
   result->stations_unused = static_cast<uint32_t>(cal.unused_station_count);
+  result->sweeps = static_cast<uint32_t>(cal.sweeps);
+  result->time_offset_us = 1e6 * static_cast<double>(cal.time_offset);
+  result->time_offset_sigma_us = 1e6 * static_cast<double>(cal.time_offset_sigma);
+  result->time_offset_weak = cal.time_offset_weak ? 1u : 0u;
   return Code(st);
 }
 

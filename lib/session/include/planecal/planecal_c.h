@@ -60,6 +60,10 @@ typedef struct {
   double weakest_translation_sigma_mm;  /**< its one sigma */
   double consistency;             /**< residuals over the noise the line fits show, per degree of freedom */
   uint32_t stations_unused;       /**< stations left out for too few captures */
+  uint32_t sweeps;                /**< of the captures, sweeps: the time offset was estimated (config.sweeps) */
+  double time_offset_us;          /**< profiler clock behind the pose feed's: a profile stamped t was taken at feed time t + this (sweeps > 0) */
+  double time_offset_sigma_us;    /**< its one sigma (infinite when the sweeps cannot fix it) */
+  uint32_t time_offset_weak;      /**< 1: weak_geometry because of the time offset: sweep towards and away from a plate */
 } planecal_result;
 
 /** How the refinement treats the robot's pose error. */
@@ -83,6 +87,17 @@ typedef struct {
   double pose_sigma_deg;          /**< PLANECAL_POSE_NOISE_GIVEN: per axis */
   double max_rotation_sigma_deg;  /**< weak_geometry beyond this one sigma (0.1) */
   double max_translation_sigma_mm; /**< weak_geometry beyond this one sigma (0.5) */
+  /** 1: calibrate from constant-velocity moves too (sweeps) and estimate the
+   * time offset between the profiler's clock and the pose feed's; 0: still
+   * captures only (default). Needs a library built with
+   * PLANECAL_MAX_SWEEPS > 0. The tolerances below are SessionConfig's. */
+  int sweeps;
+  double sweep_min_speed_mm_s;     /**< a profile at least this fast is moving (1) */
+  double sweep_path_tolerance_mm;  /**< off the sweep's straight line: a new sweep (0.01) */
+  double sweep_speed_tolerance;    /**< velocity off the sweep's, as a fraction of its speed (0.02) */
+  uint32_t sweep_min_profiles;     /**< a shorter sweep's profiles are rejected as accelerating (16; 2 to 32) */
+  int64_t sweep_max_gap_us;        /**< profiles further apart in time: a new sweep (50000) */
+  double max_time_offset_sigma_us; /**< weak_geometry beyond this one sigma (100) */
 } planecal_config;
 
 /** Bytes of storage a session needs. */
@@ -99,7 +114,9 @@ int planecal_session_init(void* storage, size_t storage_size, planecal_session**
 
 /** Builds a session in storage with *config. Returns as
  * planecal_session_init, and PLANECAL_BAD_INPUT for a null config, a
- * negative or non-finite value or an unknown pose_noise. */
+ * negative or non-finite value, an unknown pose_noise, sweeps other than 0
+ * or 1 or sweep_min_profiles outside 2 to 32; PLANECAL_CAPACITY_EXCEEDED
+ * for sweeps 1 in a library built without them (PLANECAL_MAX_SWEEPS 0). */
 int planecal_session_init_config(void* storage, size_t storage_size, const planecal_config* config,
                                  planecal_session** session);
 
