@@ -161,23 +161,39 @@ void CheckSteps(ProfilePoint<S>* storage) {
       Scene scene;
       scene.share = share;
       scene.offset = h * scene.sigma;
-      if (h == 4 || h == 5) {
-        // Steps of 4-5 sigma over a tenth of the profile are the one place
-        // the corpus is not clean: the points of the step that the noise
-        // carries into the band tilt the line, and the halves' test has a
-        // third of the full fit's resolution. Measured: 1 of 20 draws at
-        // 5.4 of its own sigmas (5 sigma step); held to that.
-        const Tally t = Run<S>(scene, storage, seed);
-        PEXPECT_LE(t.ok_wrong, 1);
-        PEXPECT_LT(t.worst, 6.0);
-      } else {
-        CheckScene<S>(scene, storage, seed);
-      }
+      // Without the step check (min_step_points 0) a 5-sigma step over a
+      // tenth gave 1 of these 20 draws at 5.4 of its own sigmas.
+      CheckScene<S>(scene, storage, seed);
       seed += 100;
     }
   }
 }
 PTEST(LineFitAdversarial, StepsDouble) { CheckSteps<double>(g_points_d); }
+
+// The step check changes nothing on a clean profile: the same inliers with
+// it and without it.
+template <typename S>
+void CheckCleanUntouched(ProfilePoint<S>* storage) {
+  RobustFitConfig<S> off;
+  off.min_step_points = 0;
+  int same = 0, fits = 0;
+  for (int seed = 0; seed < 10 * kSeeds; ++seed) {
+    Rng rng(90000u + static_cast<std::uint64_t>(seed));
+    Scene scene;
+    scene.slope = rng.Uniform(-1.0, 1.0);
+    Span<ProfilePoint<S>> pts(storage, scene.points);
+    Generate(scene, rng, pts);
+    const Result<LineFit<S>> with = FitLineRobust<S>(pts);
+    const Result<LineFit<S>> without = FitLineRobust<S>(pts, off);
+    if (!with.ok() || !without.ok()) continue;
+    ++fits;
+    same += with->counts.inliers == without->counts.inliers ? 1 : 0;
+  }
+  PEXPECT_EQ(same, fits);
+  PEXPECT_GT(fits, 9 * kSeeds);
+}
+PTEST(LineFitAdversarial, StepCheckLeavesCleanProfilesAloneDouble) { CheckCleanUntouched<double>(g_points_d); }
+PTEST(LineFitAdversarial, StepCheckLeavesCleanProfilesAloneFloat) { CheckCleanUntouched<float>(g_points_f); }
 PTEST(LineFitAdversarial, StepsFloat) { CheckSteps<float>(g_points_f); }
 
 // A spike on every p-th point, p = 2..64, on 3,200 points (where the old

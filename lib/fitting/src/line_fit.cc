@@ -726,37 +726,102 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   const std::size_t half = n / 2;
   Moments<S> first_half;
   Moments<S> second_half;
-  for (std::size_t pass = 0; pass < passes; ++pass) {
-    first_half = Moments<S>(Direction(gate));
-    second_half = first_half;
-    fit.counts = GateIntoMoments(points.first(half), gate, anchor, band, &first_half);
-    fit.counts += GateIntoMoments(points.subspan(half), gate, anchor, band, &second_half);
-    fit.moments = first_half;
-    fit.moments.Merge(second_half);
-    fit.band = band;
-    fit.gate = gate;
-    if (fit.counts.valid < 2) return Status::kTooFewPoints;
-    if (!EnoughInliers(fit.counts, config)) return Status::kTooFewInliers;
-    const Result<LineEstimate<S>> estimate = FitLine(fit.moments);
-    if (!estimate.ok()) return estimate.status();
-    fit.line = estimate->line;
-    fit.sigma = std::sqrt(estimate->residual_variance / truncation);
-    const S next_band = BandFor(fit.sigma, config);
-    // How far the refit departs from the gate over the inliers' extent
-    // (their mean plus and minus sqrt(3) standard deviations along the gate,
-    // the moments' frame axis).
-    const Vec2<S> mean = fit.moments.mean();
-    const Vec2<S> along = Direction(fit.line);
-    const S half_extent =
-        std::sqrt(S(3) * fit.moments.frame_scatter()(0, 0) / static_cast<S>(fit.moments.count()));
-    const Vec2<S> end_a = mean + half_extent * along;
-    const Vec2<S> end_b = mean - half_extent * along;
-    const S moved =
-        std::max(std::abs(gate.Distance(end_a.x(), end_a.y())), std::abs(gate.Distance(end_b.x(), end_b.y())));
-    if (std::abs(next_band - band) <= S(0.1) * band && moved <= S(0.1) * band) break;
-    gate = fit.line;
-    band = next_band;
-    anchor = mean;
+  // A stretch [skip_lo, skip_hi) left out (a step beside the plate, 5b):
+  // its points count as valid, none as inliers.
+  std::size_t skip_lo = 0;
+  std::size_t skip_hi = 0;
+  const auto gate_part = [&](std::size_t begin, std::size_t end, Moments<S>* into) {
+    const std::size_t lo = std::min(std::max(skip_lo, begin), end);
+    const std::size_t hi = std::min(std::max(skip_hi, lo), end);
+    PointCounts counts;
+    if (lo > begin) counts += GateIntoMoments(points.subspan(begin, lo - begin), gate, anchor, band, into);
+    if (hi > lo) {
+      Moments<S> none(Direction(gate));
+      counts += GateIntoMoments(points.subspan(lo, hi - lo), gate, anchor, S(0), &none);
+    }
+    if (end > hi) counts += GateIntoMoments(points.subspan(hi, end - hi), gate, anchor, band, into);
+    return counts;
+  };
+  const auto run_passes = [&]() -> Status {
+    for (std::size_t pass = 0; pass < passes; ++pass) {
+      first_half = Moments<S>(Direction(gate));
+      second_half = first_half;
+      fit.counts = gate_part(0, half, &first_half);
+      fit.counts += gate_part(half, n, &second_half);
+      fit.moments = first_half;
+      fit.moments.Merge(second_half);
+      fit.band = band;
+      fit.gate = gate;
+      if (fit.counts.valid < 2) return Status::kTooFewPoints;
+      if (!EnoughInliers(fit.counts, config)) return Status::kTooFewInliers;
+      const Result<LineEstimate<S>> estimate = FitLine(fit.moments);
+      if (!estimate.ok()) return estimate.status();
+      fit.line = estimate->line;
+      fit.sigma = std::sqrt(estimate->residual_variance / truncation);
+      const S next_band = BandFor(fit.sigma, config);
+      // How far the refit departs from the gate over the inliers' extent
+      // (their mean plus and minus sqrt(3) standard deviations along the gate,
+      // the moments' frame axis).
+      const Vec2<S> mean = fit.moments.mean();
+      const Vec2<S> along = Direction(fit.line);
+      const S half_extent =
+          std::sqrt(S(3) * fit.moments.frame_scatter()(0, 0) / static_cast<S>(fit.moments.count()));
+      const Vec2<S> end_a = mean + half_extent * along;
+      const Vec2<S> end_b = mean - half_extent * along;
+      const S moved =
+          std::max(std::abs(gate.Distance(end_a.x(), end_a.y())), std::abs(gate.Distance(end_b.x(), end_b.y())));
+      if (std::abs(next_band - band) <= S(0.1) * band && moved <= S(0.1) * band) break;
+      gate = fit.line;
+      band = next_band;
+      anchor = mean;
+    }
+    return Status::kOk;
+  };
+  const Status passed = run_passes();
+  if (passed != Status::kOk) return passed;
+
+  // 5b. A step beside the plate, a few sigma high: the points of it that
+  // the noise carries into the band tilt the line, and the halves' test
+  // below has too little resolution for a narrow one. Its other points lie
+  // just outside the band, on one side, in one stretch of the profile: the
+  // subsample shows them (its points are in profile order). That stretch
+  // is left out and the passes run again.
+  if (config.min_step_points > 0) {
+    std::size_t side_count[2] = {0, 0};
+    std::size_t side_lo[2] = {n, n};
+    std::size_t side_hi[2] = {0, 0};
+    ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) {
+      const S d = fit.line.Distance(points[idx].x, points[idx].z);
+      const S a = std::abs(d);
+      if (!(a >= fit.band && a < S(4) * fit.band)) return;
+      const int side = d > S(0) ? 1 : 0;
+      ++side_count[side];
+      side_lo[side] = std::min(side_lo[side], idx);
+      side_hi[side] = std::max(side_hi[side], idx + 1);
+    });
+    const int side = side_count[1] >= side_count[0] ? 1 : 0;
+    const std::size_t many = side_count[side];
+    bool step = many >= config.min_step_points && side_count[1 - side] * 4 <= many;
+    if (step) {
+      // Dense: at least half the subsample points of the stretch.
+      std::size_t in_stretch = 0;
+      ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) {
+        in_stretch += idx >= side_lo[side] && idx < side_hi[side] ? 1 : 0;
+      });
+      step = 2 * many >= in_stretch;
+    }
+    if (step) {
+      // Out to the neighbouring slots (a slot is n / slots points wide).
+      const std::size_t margin = 2 * ((n + slots - 1) / slots);
+      skip_lo = side_lo[side] > margin ? side_lo[side] - margin : 0;
+      skip_hi = std::min(side_hi[side] + margin, n);
+      if (2 * (skip_hi - skip_lo) > n) return Status::kAmbiguous;
+      gate = fit.line;
+      band = fit.band;
+      anchor = fit.moments.mean();
+      const Status again = run_passes();
+      if (again != Status::kOk) return again;
+    }
   }
 
   // 6. A competing surface, or a final noise far above the consensus'

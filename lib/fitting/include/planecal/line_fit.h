@@ -109,6 +109,13 @@ struct RobustFitConfig {
   /// noise does not reject every profile of a long, quiet line.
   S break_floor_sigmas = S(0.5);
   std::size_t max_passes = 4;        ///< gate and refit passes over the profile, at most (at least 1)
+  /// A step beside the plate (a chamfer, a tape edge a few sigma high):
+  /// at least this many subsample points just outside the band (up to four
+  /// bands off), nearly all on one side, and at least half of the
+  /// subsample points of the stretch they span. Their stretch of the
+  /// profile is left out and the passes run again; a stretch longer than
+  /// half the profile is kAmbiguous. 0: never.
+  std::size_t min_step_points = 6;
 };
 
 /// Counts of one pass over a profile or chunk.
@@ -169,8 +176,9 @@ PointCounts GateIntoMoments(Span<const ProfilePoint<S>> points, const Line<S>& l
 ///   min_inlier_fraction of the valid points.
 /// - kAmbiguous: a second line holds competitor_ratio of the first one's
 ///   points, the final sigma exceeds max_scale_ratio times the robust one
-///   (a surface inside the band), or the two halves' lines break apart
-///   (max_break_sigmas: a step or a kink).
+///   (a surface inside the band), the two halves' lines break apart
+///   (max_break_sigmas: a step or a kink), or a step beside the plate
+///   (min_step_points) spans more than half the profile.
 /// - kCapacityExceeded: a span of 2^32 points or more.
 template <typename S>
 Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points,
