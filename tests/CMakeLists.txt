@@ -216,18 +216,23 @@ if(NOT PLANECAL_TARGET_BUILD)
     planecal_test_warnings)
   gtest_discover_tests(engine_batch_test DISCOVERY_TIMEOUT 60)
 
-  add_executable(engine_crlb_test host/engine_crlb_test.cc)
-  target_link_libraries(engine_crlb_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
-    planecal_test_warnings)
-  gtest_discover_tests(engine_crlb_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  # The Monte Carlo executables hold statistical tests only, which need an
+  # optimised build (they skip themselves in Debug); the sanitizer preset
+  # leaves them out (PLANECAL_STATISTICAL_TESTS OFF) rather than compile them.
+  option(PLANECAL_STATISTICAL_TESTS "Build the Monte Carlo test executables" ON)
+  if(PLANECAL_STATISTICAL_TESTS)
+    add_executable(engine_crlb_test host/engine_crlb_test.cc)
+    target_link_libraries(engine_crlb_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
+      planecal_test_warnings)
+    gtest_discover_tests(engine_crlb_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+    add_executable(engine_monte_carlo_test host/engine_monte_carlo_test.cc)
+    target_link_libraries(engine_monte_carlo_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
+      planecal_test_warnings)
+    gtest_discover_tests(engine_monte_carlo_test DISCOVERY_TIMEOUT 60)
+  endif()
 
   add_executable(sweep_test host/sweep_test.cc)
   target_link_libraries(sweep_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
     planecal_test_warnings)
   gtest_discover_tests(sweep_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
-
-  add_executable(engine_monte_carlo_test host/engine_monte_carlo_test.cc)
-  target_link_libraries(engine_monte_carlo_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
-    planecal_test_warnings)
-  gtest_discover_tests(engine_monte_carlo_test DISCOVERY_TIMEOUT 60)
 endif()
