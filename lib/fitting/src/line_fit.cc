@@ -783,36 +783,34 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   // 5b. A step beside the plate, a few sigma high: the points of it that
   // the noise carries into the band tilt the line, and the halves' test
   // below has too little resolution for a narrow one. Its other points lie
-  // just outside the band, on one side, in one stretch of the profile: the
-  // subsample shows them (its points are in profile order). That stretch
-  // is left out and the passes run again.
+  // just outside the band, on one side, in one stretch of the profile. A
+  // stride through the profile (as many points as the subsample; a
+  // periodic pattern out there would be spikes, far outside) shows them;
+  // their stretch is left out and the passes run again.
   if (config.min_step_points > 0) {
+    const std::size_t stride = n / slots > 0 ? n / slots : 1;
     std::size_t side_count[2] = {0, 0};
     std::size_t side_lo[2] = {n, n};
     std::size_t side_hi[2] = {0, 0};
-    ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) {
+    const S near_lo = fit.band;
+    const S near_hi = S(4) * fit.band;
+    for (std::size_t idx = 0; idx < n; idx += stride) {
       const S d = fit.line.Distance(points[idx].x, points[idx].z);
       const S a = std::abs(d);
-      if (!(a >= fit.band && a < S(4) * fit.band)) return;
+      if (!(a >= near_lo && a < near_hi)) continue;  // NaN: neither
       const int side = d > S(0) ? 1 : 0;
       ++side_count[side];
       side_lo[side] = std::min(side_lo[side], idx);
-      side_hi[side] = std::max(side_hi[side], idx + 1);
-    });
+      side_hi[side] = idx + 1;
+    }
     const int side = side_count[1] >= side_count[0] ? 1 : 0;
     const std::size_t many = side_count[side];
-    bool step = many >= config.min_step_points && side_count[1 - side] * 4 <= many;
-    if (step) {
-      // Dense: at least half the subsample points of the stretch.
-      std::size_t in_stretch = 0;
-      ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) {
-        in_stretch += idx >= side_lo[side] && idx < side_hi[side] ? 1 : 0;
-      });
-      step = 2 * many >= in_stretch;
-    }
-    if (step) {
-      // Out to the neighbouring slots (a slot is n / slots points wide).
-      const std::size_t margin = 2 * ((n + slots - 1) / slots);
+    // Nearly all on one side, and at least half the stride's points of
+    // their stretch.
+    if (many >= config.min_step_points && side_count[1 - side] * 4 <= many &&
+        2 * many >= (side_hi[side] - 1 - side_lo[side]) / stride + 1) {
+      // Out to the neighbouring stride points either way.
+      const std::size_t margin = 2 * stride;
       skip_lo = side_lo[side] > margin ? side_lo[side] - margin : 0;
       skip_hi = std::min(side_hi[side] + margin, n);
       if (2 * (skip_hi - skip_lo) > n) return Status::kAmbiguous;

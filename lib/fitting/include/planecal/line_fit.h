@@ -110,11 +110,12 @@ struct RobustFitConfig {
   S break_floor_sigmas = S(0.5);
   std::size_t max_passes = 4;        ///< gate and refit passes over the profile, at most (at least 1)
   /// A step beside the plate (a chamfer, a tape edge a few sigma high):
-  /// at least this many subsample points just outside the band (up to four
-  /// bands off), nearly all on one side, and at least half of the
-  /// subsample points of the stretch they span. Their stretch of the
-  /// profile is left out and the passes run again; a stretch longer than
-  /// half the profile is kAmbiguous. 0: never.
+  /// at least this many points of a stride through the profile (as many as
+  /// the subsample) just outside the band (up to four bands off), nearly
+  /// all on one side, and at least half of the stride's points of the
+  /// stretch they span. Their stretch of the profile is left out and the
+  /// passes run again; a stretch longer than half the profile is
+  /// kAmbiguous. 0: never.
   std::size_t min_step_points = 6;
 };
 
