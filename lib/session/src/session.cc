@@ -444,98 +444,98 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
   if constexpr (!kSweepsCompiled) {
     return Status::kCapacityExceeded;  // AddProfile refuses before a profile gets here
   } else {
-  if (open_.open) {
-    const Status st = CloseCapture();
-    if (st != Status::kOk) {
-      Report(p, LostCaptureOutcome(st));
-      return st;
-    }
-  }
-  OpenSweep& w = sweep_;
-  const double t_s = static_cast<double>(p.t_us - w.first_t_us) * 1e-6;
-  const Vec3<double> position = pose.translation.template cast<double>();
-  bool joins = w.open && w.station == p.station && p.t_us - w.last_t_us <= config_.sweep_max_gap_us &&
-               RotationAngle<S>(pose.rotation, w.rotation) <= config_.motion_rotation;
-  Vec3<double> v = Vec3<double>::Zero();
-  if (joins) {
-    // On the sweep's line: across it within the path tolerance (along it a
-    // speed ripple is no error: the close measures time along the line),
-    // and at the sweep's velocity within its tolerance (a ramp's first
-    // profiles still lie on the line but already move at another speed).
-    v = w.Velocity();
-    const double speed = v.norm();
-    const Vec3<double> off = position - w.Predict(t_s);
-    const Vec3<double> along = speed > 0.0 ? Vec3<double>(v / speed) : Vec3<double>::Zero();
-    const double tolerance = static_cast<double>(config_.sweep_path_tolerance);
-    const double speed_tolerance = static_cast<double>(config_.sweep_speed_tolerance) * speed +
-                                   static_cast<double>(config_.sweep_min_speed) * 0.2;
-    joins = (off - along * along.dot(off)).norm() <= tolerance && std::abs(along.dot(off)) <= 10.0 * tolerance &&
-            (velocity.template cast<double>() - v).norm() <= speed_tolerance;
-  }
-  if (joins && w.profiles >= 3 && v.squaredNorm() > 0.0) {
-    // Its inliers must lie on the sweep's plane z = z0 + c1 x + c2 t at
-    // their time along the line: RMS distance along z from their moments,
-    // within the band.
-    const SweepMoments sm = w.Project(v / v.squaredNorm());
-    const Mat3<double>& m = sm.scatter;
-    const double det = m(0, 0) * m(2, 2) - m(0, 2) * m(0, 2);
-    if (det > 0.0) {
-      const double c1 = (m(0, 1) * m(2, 2) - m(1, 2) * m(0, 2)) / det;
-      const double c2 = (m(0, 0) * m(1, 2) - m(0, 2) * m(0, 1)) / det;
-      const Moments<S>& pm = p.fit.moments;
-      const Vec3<double>& mean = sm.mean;
-      const double t_line = v.dot(position - w.first_position) / v.squaredNorm();
-      const double mx = static_cast<double>(pm.mean().x());
-      const double centre =
-          static_cast<double>(pm.mean().y()) - (mean.y() + c1 * (mx - mean.x()) + c2 * (t_line - mean.z()));
-      const Mat2<double> sc = pm.Scatter().template cast<double>();
-      const Vec2<double> d(-c1, 1.0);
-      const double count = static_cast<double>(pm.count());
-      const double rms2 = centre * centre + d.dot(sc * d) / count;
-      const double band = static_cast<double>(w.band);
-      if (!(rms2 <= band * band * (1.0 + c1 * c1))) {
-        Report(p, ProfileOutcome::kInconsistent);
-        return Status::kOk;
+    if (open_.open) {
+      const Status st = CloseCapture();
+      if (st != Status::kOk) {
+        Report(p, LostCaptureOutcome(st));
+        return st;
       }
     }
-  }
-  if (w.open && !joins) {
-    const Status st = CloseSweep();
-    if (st != Status::kOk) {
-      Report(p, LostCaptureOutcome(st));
-      return st;
+    OpenSweep& w = sweep_;
+    const double t_s = static_cast<double>(p.t_us - w.first_t_us) * 1e-6;
+    const Vec3<double> position = pose.translation.template cast<double>();
+    bool joins = w.open && w.station == p.station && p.t_us - w.last_t_us <= config_.sweep_max_gap_us &&
+                 RotationAngle<S>(pose.rotation, w.rotation) <= config_.motion_rotation;
+    Vec3<double> v = Vec3<double>::Zero();
+    if (joins) {
+      // On the sweep's line: across it within the path tolerance (along it a
+      // speed ripple is no error: the close measures time along the line),
+      // and at the sweep's velocity within its tolerance (a ramp's first
+      // profiles still lie on the line but already move at another speed).
+      v = w.Velocity();
+      const double speed = v.norm();
+      const Vec3<double> off = position - w.Predict(t_s);
+      const Vec3<double> along = speed > 0.0 ? Vec3<double>(v / speed) : Vec3<double>::Zero();
+      const double tolerance = static_cast<double>(config_.sweep_path_tolerance);
+      const double speed_tolerance = static_cast<double>(config_.sweep_speed_tolerance) * speed +
+                                     static_cast<double>(config_.sweep_min_speed) * 0.2;
+      joins = (off - along * along.dot(off)).norm() <= tolerance && std::abs(along.dot(off)) <= 10.0 * tolerance &&
+              (velocity.template cast<double>() - v).norm() <= speed_tolerance;
     }
-  }
-  if (!w.open) {
-    w.open = true;
-    w.station = p.station;
-    w.first_t_us = p.t_us;
-    w.rotation = pose.rotation;
-    w.first_position = position;
-    w.first_velocity = velocity.template cast<double>();
-    w.n = w.st = w.stt = 0.0;
-    w.sp.setZero();
-    w.stp.setZero();
-    w.count = 0;
-    w.mean.setZero();
-    w.scatter.setZero();
-    w.profiles = 0;
-    w.band = p.fit.band;
-  }
-  const double t = static_cast<double>(p.t_us - w.first_t_us) * 1e-6;
-  const Vec3<double> dp = position - w.first_position;
-  w.n += 1.0;
-  w.st += t;
-  w.stt += t * t;
-  w.sp += dp;
-  w.stp += t * dp;
-  w.AddPoints(p.fit.moments, dp);
-  w.last_t_us = p.t_us;
-  if (w.profiles < kSweepRecall) w.recall[w.profiles] = p.sequence;
-  ++w.profiles;
-  counts_.invalid_points += p.fit.counts.invalid;
-  Report(p, ProfileOutcome::kUsed);
-  return Status::kOk;
+    if (joins && w.profiles >= 3 && v.squaredNorm() > 0.0) {
+      // Its inliers must lie on the sweep's plane z = z0 + c1 x + c2 t at
+      // their time along the line: RMS distance along z from their moments,
+      // within the band.
+      const SweepMoments sm = w.Project(v / v.squaredNorm());
+      const Mat3<double>& m = sm.scatter;
+      const double det = m(0, 0) * m(2, 2) - m(0, 2) * m(0, 2);
+      if (det > 0.0) {
+        const double c1 = (m(0, 1) * m(2, 2) - m(1, 2) * m(0, 2)) / det;
+        const double c2 = (m(0, 0) * m(1, 2) - m(0, 2) * m(0, 1)) / det;
+        const Moments<S>& pm = p.fit.moments;
+        const Vec3<double>& mean = sm.mean;
+        const double t_line = v.dot(position - w.first_position) / v.squaredNorm();
+        const double mx = static_cast<double>(pm.mean().x());
+        const double centre =
+            static_cast<double>(pm.mean().y()) - (mean.y() + c1 * (mx - mean.x()) + c2 * (t_line - mean.z()));
+        const Mat2<double> sc = pm.Scatter().template cast<double>();
+        const Vec2<double> d(-c1, 1.0);
+        const double count = static_cast<double>(pm.count());
+        const double rms2 = centre * centre + d.dot(sc * d) / count;
+        const double band = static_cast<double>(w.band);
+        if (!(rms2 <= band * band * (1.0 + c1 * c1))) {
+          Report(p, ProfileOutcome::kInconsistent);
+          return Status::kOk;
+        }
+      }
+    }
+    if (w.open && !joins) {
+      const Status st = CloseSweep();
+      if (st != Status::kOk) {
+        Report(p, LostCaptureOutcome(st));
+        return st;
+      }
+    }
+    if (!w.open) {
+      w.open = true;
+      w.station = p.station;
+      w.first_t_us = p.t_us;
+      w.rotation = pose.rotation;
+      w.first_position = position;
+      w.first_velocity = velocity.template cast<double>();
+      w.n = w.st = w.stt = 0.0;
+      w.sp.setZero();
+      w.stp.setZero();
+      w.count = 0;
+      w.mean.setZero();
+      w.scatter.setZero();
+      w.profiles = 0;
+      w.band = p.fit.band;
+    }
+    const double t = static_cast<double>(p.t_us - w.first_t_us) * 1e-6;
+    const Vec3<double> dp = position - w.first_position;
+    w.n += 1.0;
+    w.st += t;
+    w.stt += t * t;
+    w.sp += dp;
+    w.stp += t * dp;
+    w.AddPoints(p.fit.moments, dp);
+    w.last_t_us = p.t_us;
+    if (w.profiles < kSweepRecall) w.recall[w.profiles] = p.sequence;
+    ++w.profiles;
+    counts_.invalid_points += p.fit.counts.invalid;
+    Report(p, ProfileOutcome::kUsed);
+    return Status::kOk;
   }
 }
 
@@ -544,32 +544,35 @@ Status Session<S>::CloseSweep() {
   if constexpr (!kSweepsCompiled) {
     return Status::kOk;
   } else {
-  OpenSweep& w = sweep_;
-  if (!w.open) return Status::kOk;
-  w.open = false;
-  const std::size_t min_profiles = config_.sweep_min_profiles < kSweepRecall ? config_.sweep_min_profiles : kSweepRecall;
-  const Vec3<double> v = w.Velocity();
-  Status added = Status::kOk;
-  ProfileOutcome lost = ProfileOutcome::kAccelerating;
-  if (w.profiles < min_profiles || w.profiles < 2 || !(v.squaredNorm() > 0.0)) {
-    added = Status::kNotFound;  // not a sweep: no status to return
-  } else {
-    // The points' time along the line, t = v . d / |v|^2, and the flange at
-    // their mean displacement.
-    const SweepMoments moments = w.Project(v / v.squaredNorm());
-    Transform<S> pose;
-    pose.rotation = w.rotation;
-    pose.translation = (w.first_position + w.mean.template tail<3>()).template cast<S>();
-    added = engine_.AddSweep(w.station, pose, v.template cast<S>(), moments);
-    if (added != Status::kOk) lost = LostCaptureOutcome(added);
-  }
-  if (added == Status::kOk) return Status::kOk;
-  Recount(w.profiles, lost);
-  if (observer_ != nullptr) {
-    const std::size_t told = w.profiles < kSweepRecall ? w.profiles : kSweepRecall;
-    for (std::size_t i = 0; i < told; ++i) observer_->OnProfile(w.recall[i], lost, LineFit<S>(), engine_.capture_count());
-  }
-  return added == Status::kNotFound ? Status::kOk : added;
+    OpenSweep& w = sweep_;
+    if (!w.open) return Status::kOk;
+    w.open = false;
+    const std::size_t min_profiles =
+        config_.sweep_min_profiles < kSweepRecall ? config_.sweep_min_profiles : kSweepRecall;
+    const Vec3<double> v = w.Velocity();
+    Status added = Status::kOk;
+    ProfileOutcome lost = ProfileOutcome::kAccelerating;
+    if (w.profiles < min_profiles || w.profiles < 2 || !(v.squaredNorm() > 0.0)) {
+      added = Status::kNotFound;  // not a sweep: no status to return
+    } else {
+      // The points' time along the line, t = v . d / |v|^2, and the flange at
+      // their mean displacement.
+      const SweepMoments moments = w.Project(v / v.squaredNorm());
+      Transform<S> pose;
+      pose.rotation = w.rotation;
+      pose.translation = (w.first_position + w.mean.template tail<3>()).template cast<S>();
+      added = engine_.AddSweep(w.station, pose, v.template cast<S>(), moments);
+      if (added != Status::kOk) lost = LostCaptureOutcome(added);
+    }
+    if (added == Status::kOk) return Status::kOk;
+    Recount(w.profiles, lost);
+    if (observer_ != nullptr) {
+      const std::size_t told = w.profiles < kSweepRecall ? w.profiles : kSweepRecall;
+      for (std::size_t i = 0; i < told; ++i) {
+        observer_->OnProfile(w.recall[i], lost, LineFit<S>(), engine_.capture_count());
+      }
+    }
+    return added == Status::kNotFound ? Status::kOk : added;
   }
 }
 
