@@ -735,14 +735,16 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     const std::size_t hi = std::min(std::max(skip_hi, lo), end);
     PointCounts counts;
     if (lo > begin) counts += GateIntoMoments(points.subspan(begin, lo - begin), gate, anchor, band, into);
-    if (hi > lo) {
-      Moments<S> none(Direction(gate));
-      counts += GateIntoMoments(points.subspan(lo, hi - lo), gate, anchor, S(0), &none);
+    for (std::size_t q = lo; q < hi; ++q) {
+      const bool finite = IsFinitePoint(points[q].x, points[q].z);
+      counts.valid += finite ? 1 : 0;
+      counts.invalid += finite ? 0 : 1;
     }
     if (end > hi) counts += GateIntoMoments(points.subspan(hi, end - hi), gate, anchor, band, into);
     return counts;
   };
-  const auto run_passes = [&]() -> Status {
+  // Round 0: the passes; round 1 (5b below found a step): again without it.
+  for (int round = 0; round < 2; ++round) {
     for (std::size_t pass = 0; pass < passes; ++pass) {
       first_half = Moments<S>(Direction(gate));
       second_half = first_half;
@@ -775,19 +777,16 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
       band = next_band;
       anchor = mean;
     }
-    return Status::kOk;
-  };
-  const Status passed = run_passes();
-  if (passed != Status::kOk) return passed;
+    if (round == 1 || config.min_step_points == 0) break;
 
-  // 5b. A step beside the plate, a few sigma high: the points of it that
-  // the noise carries into the band tilt the line, and the halves' test
-  // below has too little resolution for a narrow one. Its other points lie
-  // just outside the band, on one side, in one stretch of the profile. A
-  // stride through the profile (as many points as the subsample; a
-  // periodic pattern out there would be spikes, far outside) shows them;
-  // their stretch is left out and the passes run again.
-  if (config.min_step_points > 0) {
+    // 5b. A step beside the plate, a few sigma high: the points of it that
+    // the noise carries into the band tilt the line, and the halves' test
+    // below has too little resolution for a narrow one. Its other points
+    // lie just outside the band, on one side, in one stretch of the
+    // profile. A stride through the profile (as many points as the
+    // subsample; a periodic pattern out there would be spikes, far
+    // outside) shows them; their stretch is left out and the passes run
+    // again.
     const std::size_t stride = n / slots > 0 ? n / slots : 1;
     std::size_t side_count[2] = {0, 0};
     std::size_t side_lo[2] = {n, n};
@@ -807,19 +806,18 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     const std::size_t many = side_count[side];
     // Nearly all on one side, and at least half the stride's points of
     // their stretch.
-    if (many >= config.min_step_points && side_count[1 - side] * 4 <= many &&
-        2 * many >= (side_hi[side] - 1 - side_lo[side]) / stride + 1) {
-      // Out to the neighbouring stride points either way.
-      const std::size_t margin = 2 * stride;
-      skip_lo = side_lo[side] > margin ? side_lo[side] - margin : 0;
-      skip_hi = std::min(side_hi[side] + margin, n);
-      if (2 * (skip_hi - skip_lo) > n) return Status::kAmbiguous;
-      gate = fit.line;
-      band = fit.band;
-      anchor = fit.moments.mean();
-      const Status again = run_passes();
-      if (again != Status::kOk) return again;
+    if (many < config.min_step_points || side_count[1 - side] * 4 > many ||
+        2 * many < (side_hi[side] - 1 - side_lo[side]) / stride + 1) {
+      break;
     }
+    // Out to the neighbouring stride points either way.
+    const std::size_t margin = 2 * stride;
+    skip_lo = side_lo[side] > margin ? side_lo[side] - margin : 0;
+    skip_hi = std::min(side_hi[side] + margin, n);
+    if (2 * (skip_hi - skip_lo) > n) return Status::kAmbiguous;
+    gate = fit.line;
+    band = fit.band;
+    anchor = fit.moments.mean();
   }
 
   // 6. A competing surface, or a final noise far above the consensus'
