@@ -93,10 +93,10 @@ typedef struct {
    * PLANECAL_MAX_SWEEPS > 0. The tolerances below are SessionConfig's. */
   int sweeps;
   double sweep_min_speed_mm_s;     /**< a profile at least this fast is moving (1) */
-  double sweep_path_tolerance_mm;  /**< off the sweep's straight line: a new sweep (0.01) */
+  double sweep_path_tolerance_mm;  /**< further off the sweep's straight line: another sweep starts (0.01) */
   double sweep_speed_tolerance;    /**< velocity off the sweep's, as a fraction of its speed (0.02) */
   uint32_t sweep_min_profiles;     /**< a shorter sweep's profiles are rejected as accelerating (16; 2 to 32) */
-  int64_t sweep_max_gap_us;        /**< profiles further apart in time: a new sweep (50000) */
+  int64_t sweep_max_gap_us;        /**< profiles further apart in time: another sweep starts (50000) */
   double max_time_offset_sigma_us; /**< weak_geometry beyond this one sigma (100) */
 } planecal_config;
 
