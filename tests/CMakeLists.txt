@@ -113,7 +113,10 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   else()
     add_test(NAME consumer_package COMMAND ${consumer} ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/consumer)
   endif()
-  set_tests_properties(consumer_package PROPERTIES TIMEOUT 600)
+  # The longest single test (it compiles the library twice): a high cost
+  # makes ctest start it first, so it runs beside the others instead of
+  # after them on a clean build that has no timing data yet.
+  set_tests_properties(consumer_package PROPERTIES TIMEOUT 600 COST 10000)
 endif()
 
 set(PLANECAL_ALL_INCLUDE_FLAGS)
