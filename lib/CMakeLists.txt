@@ -21,6 +21,7 @@ add_library(planecal_math STATIC
   engine/src/engine.cc
   engine/src/engine_line_directions.cc
   engine/src/engine_refine.cc
+  engine/src/engine_predict.cc
   engine/src/plan.cc)
 add_library(planecal::math ALIAS planecal_math)
 foreach(dir IN LISTS planecal_math_includes)

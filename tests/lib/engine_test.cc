@@ -504,5 +504,178 @@ PTEST(EngineHonest, TranslationsAlongOneLineNameTheMissingMove) {
   PEXPECT_LT(std::abs(cal.undetermined_axis.y()), 1e-6);
 }
 
+
+// The prediction (Engine::Predict) ----------------------------------------
+
+// The nominal a firmware would hold: the truth turned by about a degree and
+// moved by 3 mm (a CAD mount).
+Transform<double> OffNominal(const Transform<double>& truth) {
+  Transform<double> t = truth;
+  t.rotation = truth.rotation * ExpSO3<double>(Vec3<double>(0.012, -0.010, 0.008));
+  t.translation += Vec3<double>(2.0, -1.5, 1.7);
+  return t;
+}
+
+template <typename S>
+Transform<S> CastTransform(const Transform<double>& t) {
+  Transform<S> out;
+  out.rotation = t.rotation.cast<S>();
+  out.translation = t.translation.cast<S>();
+  return out;
+}
+
+// Once the solve is ok, the prediction at its result gives the sigma the
+// solve reports to 2 %, and at a nominal 1 degree / 3 mm off to 8 %
+// (measured 5.4 %: the information depends on the state) (pose noise given as 0: the solve's
+// covariance is the model's, times its goodness of fit where that exceeds
+// one, which the prediction does not know).
+template <typename S>
+void PredictionMatchesTheSolve(Engine<S>* engine, std::uint64_t seed) {
+  sim::Rng rng(seed);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 7, &g_scene) == Status::kOk);
+  EngineConfig<S> config;
+  config.pose_noise = PoseNoise::kGiven;
+  engine->set_config(config);
+  SensorNoise noise;
+  noise.points = 400;
+  PASSERT_TRUE(Feed<S>(g_scene, noise, 1, seed + 1, engine) == Status::kOk);
+  Calibration<S> cal;
+  PASSERT_TRUE(engine->Solve(&cal) == Status::kOk);
+  const S unit = std::sqrt(std::max(cal.consistency, S(1)));
+  Prediction<S> at_result, at_nominal;
+  PASSERT_TRUE(engine->Predict(cal.flange_T_sensor, &at_result) == Status::kOk);
+  PASSERT_TRUE(engine->Predict(CastTransform<S>(OffNominal(g_scene.flange_T_sensor)), &at_nominal) == Status::kOk);
+  PEXPECT_EQ(at_result.undetermined, 0u);
+  PEXPECT_EQ(at_result.captures, g_scene.capture_count);
+  PEXPECT_EQ(at_result.stations, 7u);
+  for (int i = 0; i < 3; ++i) {
+    PEXPECT_NEAR(static_cast<double>(at_result.rotation_sigma(i) * unit / cal.rotation_sigma(i)), 1.0, 0.02);
+    PEXPECT_NEAR(static_cast<double>(at_result.translation_sigma(i) * unit / cal.translation_sigma(i)), 1.0, 0.02);
+    PEXPECT_NEAR(static_cast<double>(at_nominal.rotation_sigma(i) * unit / cal.rotation_sigma(i)), 1.0, 0.08);
+    PEXPECT_NEAR(static_cast<double>(at_nominal.translation_sigma(i) * unit / cal.translation_sigma(i)), 1.0, 0.08);
+  }
+  PEXPECT_NEAR(static_cast<double>(at_result.weakest_translation_sigma * unit / cal.weakest_translation_sigma), 1.0,
+               0.02);
+  PEXPECT_GT(std::abs(static_cast<double>(at_result.weakest_translation_axis.dot(cal.weakest_translation_axis))),
+             0.95);
+  engine->set_config(EngineConfig<S>());
+}
+
+PTEST(EnginePredict, MatchesTheSolveDouble) { PredictionMatchesTheSolve<double>(&g_engine_d, 31); }
+PTEST(EnginePredict, MatchesTheSolveFloat) { PredictionMatchesTheSolve<float>(&g_engine_f, 32); }
+
+template <typename S>
+Capture<S> g_held[kMaxCaptures];
+std::uint32_t g_held_station[kMaxCaptures];
+
+// Capture by capture through the seed protocol: every direction is
+// undetermined at first, then all are; from there the weakest sigma only
+// shrinks (information adds up), and the extra capture counts as if held.
+template <typename S>
+void PredictionCaptureByCapture(Engine<S>* engine, std::uint64_t seed) {
+  sim::Rng rng(seed);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 3, &g_scene) == Status::kOk);
+  SensorNoise noise;
+  noise.points = 400;
+  // The noisy captures, kept, then fed again one at a time.
+  PASSERT_TRUE(Feed<S>(g_scene, noise, 1, seed + 1, engine) == Status::kOk);
+  const std::size_t count = engine->capture_count();
+  for (std::size_t j = 0; j < count; ++j) {
+    g_held<S>[j] = engine->capture(j);
+    g_held_station[j] = engine->station_id(engine->capture(j).station());
+  }
+  const Transform<S> nominal = CastTransform<S>(OffNominal(g_scene.flange_T_sensor));
+  engine->Reset();
+  Prediction<S> p;
+  PASSERT_TRUE(engine->Predict(nominal, &p) == Status::kOk);
+  PEXPECT_EQ(p.undetermined, 6u);
+  PEXPECT_TRUE(std::isinf(p.weakest_translation_sigma));
+  double last = std::numeric_limits<double>::infinity();
+  std::size_t first_determined = 0;
+  for (std::size_t j = 0; j < count; ++j) {
+    const Capture<S>& c = g_held<S>[j];
+    LineFit<S> fit;
+    fit.moments = c.moments();
+    // As the next capture's extra, then held.
+    ExtraCapture<S> extra;
+    extra.station_id = g_held_station[j];
+    extra.base_T_flange = c.base_T_flange();
+    extra.moments = c.moments();
+    Prediction<S> with_extra;
+    PASSERT_TRUE(engine->Predict(nominal, &with_extra, &extra) == Status::kOk);
+    PASSERT_TRUE(engine->AddCapture(extra.station_id, c.base_T_flange(), fit) == Status::kOk);
+    PASSERT_TRUE(engine->Predict(nominal, &p) == Status::kOk);
+    if (j + 1 < 3) {
+      PEXPECT_EQ(p.captures, 0u);  // no station has its three captures yet
+    }
+    if (with_extra.stations == p.stations) {  // a new station's first capture is no extra
+      PEXPECT_EQ(with_extra.captures, p.captures);
+      PEXPECT_EQ(with_extra.undetermined, p.undetermined);
+      if (p.undetermined == 0) {
+        PEXPECT_NEAR(static_cast<double>(with_extra.weakest_translation_sigma / p.weakest_translation_sigma), 1.0,
+                     1e-3);
+      }
+    }
+    if (p.undetermined > 0) {
+      PEXPECT_TRUE(std::isinf(std::max(p.weakest_rotation_sigma, p.weakest_translation_sigma)));
+      PEXPECT_EQ(first_determined, 0u);  // once determined, it stays so
+      continue;
+    }
+    if (first_determined == 0) first_determined = j + 1;
+    const double weakest = static_cast<double>(p.weakest_translation_sigma);
+    // The plates are refitted with every capture: a step may lose a little.
+    PEXPECT_LT(weakest, last * 1.01);
+    last = std::min(last, weakest);
+  }
+  PEXPECT_GT(first_determined, 6u);
+  PEXPECT_EQ(p.captures, count);
+  PEXPECT_EQ(p.stations, 3u);
+  PEXPECT_LT(last, 0.05);
+}
+
+PTEST(EnginePredict, CaptureByCaptureDouble) { PredictionCaptureByCapture<double>(&g_engine_d, 33); }
+PTEST(EnginePredict, CaptureByCaptureFloat) { PredictionCaptureByCapture<float>(&g_engine_f, 34); }
+
+// Without a wrist rotation the translation is undetermined: the prediction
+// says so (infinite translation sigma, finite rotation sigma), as the solve
+// refuses it.
+PTEST(EnginePredict, NoWristRotationLeavesTheTranslationUndetermined) {
+  sim::Rng rng(6);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 3, &g_scene) == Status::kOk);
+  const Mat3<double> common = g_scene.captures[0].base_T_flange.rotation;
+  Filter(&g_scene, [](std::size_t j) { return j % 11 < 6; });
+  for (std::size_t j = 0; j < g_scene.capture_count; ++j) g_scene.captures[j].base_T_flange.rotation = common;
+  Calibration<double> cal;
+  PEXPECT_EQ(FeedAndSolve(g_scene, 16, &cal), Status::kDegenerateRotations);
+  Prediction<double> p;
+  PASSERT_TRUE(g_engine_d.Predict(OffNominal(g_scene.flange_T_sensor), &p) == Status::kOk);
+  PEXPECT_EQ(p.undetermined, 3u);
+  PEXPECT_TRUE(std::isinf(p.weakest_translation_sigma));
+  for (int i = 0; i < 3; ++i) {
+    PEXPECT_TRUE(std::isinf(p.translation_sigma(i)));
+    PEXPECT_TRUE(std::isfinite(p.rotation_sigma(i)));
+  }
+  PEXPECT_LT(p.weakest_direction.head<3>().norm(), 1e-3);  // a pure translation
+  // One plate turned only about the viewing axis, three times: as above,
+  // and in float.
+  Prediction<float> pf;
+  PASSERT_TRUE(Feed<float>(g_scene, SensorNoise(), 1, 17, &g_engine_f) == Status::kOk);
+  PASSERT_TRUE(g_engine_f.Predict(CastTransform<float>(OffNominal(g_scene.flange_T_sensor)), &pf) == Status::kOk);
+  PEXPECT_EQ(pf.undetermined, 3u);
+  PEXPECT_TRUE(std::isfinite(pf.weakest_rotation_sigma));
+}
+
+PTEST(EnginePredict, BadInput) {
+  Prediction<double> p;
+  Transform<double> bad = sim::SeedHandEye();
+  bad.rotation *= 2.0;
+  PEXPECT_EQ(g_engine_d.Predict(bad, &p), Status::kBadInput);
+  bad = sim::SeedHandEye();
+  bad.translation.x() = std::numeric_limits<double>::quiet_NaN();
+  PEXPECT_EQ(g_engine_d.Predict(bad, &p), Status::kBadInput);
+  ExtraCapture<double> extra;  // moments without a line
+  PEXPECT_EQ(g_engine_d.Predict(sim::SeedHandEye(), &p, &extra), Status::kBadInput);
+}
+
 }  // namespace
 }  // namespace planecal

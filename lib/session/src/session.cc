@@ -353,6 +353,38 @@ Status Session<S>::Accept(const PendingProfile<S>& p, ProfileOutcome outcome, co
 }
 
 template <typename S>
+Transform<S> Session<S>::OpenPose() const {
+  Transform<S> pose;
+  // The profiles of a capture turned by at most the motion threshold
+  // (0.005 degrees) against each other, so their mean rotation matrix is
+  // orthonormal to about that angle squared: two Newton-Schulz steps of
+  // the polar decomposition, M (3 I - M^T M) / 2, give its rotation to
+  // rounding, in S (NearestRotation's eigenproblem runs in double, which
+  // a Cortex-M4F executes in software: 25 k instructions a capture).
+  Mat3<S> mean = open_.rotation_sum / static_cast<S>(open_.profiles);
+  if (open_.profiles > 1) {  // one profile: its own pose, unchanged
+    for (int step = 0; step < 2; ++step) {
+      mean = mean * (S(3) * Mat3<S>::Identity() - mean.transpose() * mean) * S(0.5);
+    }
+  }
+  pose.rotation = mean;
+  pose.translation = open_.translation_sum / static_cast<S>(open_.profiles);
+  return pose;
+}
+
+template <typename S>
+Status Session<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* out) const {
+  if (!open_.open || open_.profiles == 0 || !FitLine<S>(open_.moments).ok()) {
+    return engine_.Predict(flange_T_sensor, out);
+  }
+  ExtraCapture<S> extra;
+  extra.station_id = open_.station;
+  extra.base_T_flange = OpenPose();
+  extra.moments = open_.moments;
+  return engine_.Predict(flange_T_sensor, out, &extra);
+}
+
+template <typename S>
 Status Session<S>::CloseCapture() {
   if (!open_.open) return Status::kOk;
   open_.open = false;
@@ -365,22 +397,7 @@ Status Session<S>::CloseCapture() {
     fit.sigma = open_.sigma;
     fit.band = open_.band;
     fit.counts = open_.counts;
-    Transform<S> pose;
-    // The profiles of a capture turned by at most the motion threshold
-    // (0.005 degrees) against each other, so their mean rotation matrix is
-    // orthonormal to about that angle squared: two Newton-Schulz steps of
-    // the polar decomposition, M (3 I - M^T M) / 2, give its rotation to
-    // rounding, in S (NearestRotation's eigenproblem runs in double, which
-    // a Cortex-M4F executes in software: 25 k instructions a capture).
-    Mat3<S> mean = open_.rotation_sum / static_cast<S>(open_.profiles);
-    if (open_.profiles > 1) {  // one profile: its own pose, unchanged
-      for (int step = 0; step < 2; ++step) {
-        mean = mean * (S(3) * Mat3<S>::Identity() - mean.transpose() * mean) * S(0.5);
-      }
-    }
-    pose.rotation = mean;
-    pose.translation = open_.translation_sum / static_cast<S>(open_.profiles);
-    added = engine_.AddCapture(open_.station, pose, fit);
+    added = engine_.AddCapture(open_.station, OpenPose(), fit);
   } else {
     added = estimate.status();
   }

@@ -270,6 +270,47 @@ struct Calibration {
   bool time_offset_weak = false;
 };
 
+/// What the captures held so far will give (Engine::Predict): the hand-eye
+/// uncertainty at a given hand-eye, from the captures' own noise and the
+/// configured robot pose noise, without a solve. The same units and flange
+/// axes as Calibration's. A direction the captures leave undetermined has
+/// an infinite sigma on every axis it touches.
+template <typename S>
+struct Prediction {
+  Vec3<S> rotation_sigma = Vec3<S>::Zero();     ///< rad, small rotation about the flange axes
+  Vec3<S> translation_sigma = Vec3<S>::Zero();  ///< mm
+  /// The least determined direction of the rotation (a unit axis in the
+  /// flange frame) and its one-sigma (rad); likewise of the translation
+  /// (mm). Infinite sigma along a direction the captures leave undetermined.
+  Vec3<S> weakest_rotation_axis = Vec3<S>::UnitX();
+  S weakest_rotation_sigma = S(0);
+  Vec3<S> weakest_translation_axis = Vec3<S>::UnitX();  ///< flange frame
+  S weakest_translation_sigma = S(0);                   ///< mm
+  /// Of the six hand-eye directions, how many the captures leave
+  /// undetermined (0 when every sigma is finite), and the least determined
+  /// one: a unit 6-vector [rotation (rad) x kPredictionLength, translation
+  /// (mm)] in the flange frame, so its two halves compare (a rotation of
+  /// 1 rad moves a point kPredictionLength mm away by that many mm).
+  std::size_t undetermined = 6;
+  Eigen::Matrix<S, 6, 1> weakest_direction = Eigen::Matrix<S, 6, 1>::Zero();
+  std::size_t captures = 0;  ///< captures that counted: at a station whose plate they fix
+  std::size_t stations = 0;  ///< stations whose plate their captures fix (at least two captures)
+};
+
+/// The length (mm) that puts rotation and translation on one scale in
+/// Prediction::weakest_direction and in the test for an undetermined
+/// direction: a typical lever from the flange to the plate.
+inline constexpr double kPredictionLength = 100.0;
+
+/// A capture the engine does not hold (yet), for Engine::Predict: a
+/// session's open capture.
+template <typename S>
+struct ExtraCapture {
+  std::uint32_t station_id = 0;  ///< the caller's station id
+  Transform<S> base_T_flange;    ///< its flange pose
+  Moments<S> moments;            ///< its inliers' moments
+};
+
 /// The calibration engine: a fixed-capacity store of captures and the
 /// closed form, initialiser and refinement over them. No heap; one object
 /// holds everything (its size is set by PLANECAL_MAX_CAPTURES and
@@ -374,6 +415,29 @@ class Engine {
   ///   (nothing is solved).
   /// - as Solve(out) otherwise.
   Status Solve(Calibration<S>* out, Span<S> capture_weights);
+
+  /// The uncertainty the captures held (and extra, when not null) would
+  /// give a solve whose result is near flange_T_sensor (the nominal mount,
+  /// or the last solve's result), without solving: each station's plate is
+  /// the plane through its captures' lines seen through flange_T_sensor,
+  /// each capture weighted by its own point noise (its residual scatter,
+  /// shrunk towards the pooled level as in the solve) and the configured
+  /// robot pose noise (pose_sigma_translation, pose_sigma_rotation, in every
+  /// pose-noise mode), the plates eliminated as in the solve, a sweep with
+  /// the time offset (initial_time_offset) as a parameter. A station with
+  /// fewer captures than min_station_captures (or than two), or whose lines
+  /// are collinear, fixes no plate and its captures do not count, as in the
+  /// solve. Cost: one evaluation of each capture,
+  /// no iteration (docs/performance.md). Once a solve is ok, its sigma and
+  /// this one agree to the noise of the point-noise estimate when
+  /// flange_T_sensor is the solve's result and the pose noise is given.
+  /// @returns
+  /// - kOk: *out filled (infinite sigmas where undetermined).
+  /// - kBadInput: flange_T_sensor is not a finite rotation and translation,
+  ///   or extra's moments have no line or its pose is no rotation (nothing
+  ///   is predicted).
+  Status Predict(const Transform<S>& flange_T_sensor, Prediction<S>* out,
+                 const ExtraCapture<S>* extra = nullptr) const;
 
   /// Refines *cal in place from its flange_T_sensor and planes (as left by
   /// ClosedForm) and fills in the uncertainty, the weakest directions and

@@ -253,6 +253,14 @@ class Session {
   /// - otherwise the engine's Solve(out, capture_weights) statuses.
   [[nodiscard]] Status Solve(Calibration<S>* out, Span<S> capture_weights);
 
+  /// What the captures so far would give a solve near flange_T_sensor
+  /// (the nominal mount, or the last result), the open capture included:
+  /// Engine::Predict, no solve; cheap enough to call after every capture on
+  /// a Cortex-M4F (docs/performance.md). Firmware tells the operator
+  /// "enough" when the sigmas reach a target, or shows the weakest
+  /// direction. The open sweep is not included.
+  /// @returns as Engine::Predict.
+  [[nodiscard]] Status Predict(const Transform<S>& flange_T_sensor, Prediction<S>* out) const;
   const SessionCounts& counts() const { return counts_; }  ///< profiles so far, by outcome
   const Engine<S>& engine() const { return engine_; }     ///< the captures formed so far
   /// Tells observer (or nobody, for nullptr) about every profile's outcome.
@@ -328,6 +336,8 @@ class Session {
   bool PeekSample(PoseFeed<S>& feed, Status* status);
   Status Accept(const PendingProfile<S>& p, ProfileOutcome outcome, const Transform<S>& pose);
   Status CloseCapture();
+  /// The open capture's pose: the mean of its profiles' poses.
+  Transform<S> OpenPose() const;
   /// profiles counted as used move to the outcome lost (a capture or sweep
   /// the engine refused, a sweep too short).
   void Recount(std::size_t profiles, ProfileOutcome lost);

@@ -250,6 +250,22 @@ struct RefineWork {
   alignas(double) unsigned char phase_[MaxOf(sizeof(RefineSteps<S>), sizeof(RefineCovariance<7>))];
 };
 
+// Engine::Predict: one station's information at a time (the time offset is
+// the seventh parameter), reduced into the hand eye's, always in double.
+struct PredictWork {
+  using Mat7 = Eigen::Matrix<double, 7, 7>;
+  Mat7 h_red;                      // all stations, plates eliminated
+  Mat7 h_cc;                       // one station's hand-eye (and offset) block
+  Eigen::Matrix<double, 7, 3> h_cs;  // its coupling with the plate
+  Mat3<double> h_ss;               // its plate block
+  Mat3<double> plane_scatter;      // its lines' end points in the base frame
+  Vec3<double> plane_mean;
+  Mat6<double> info;               // the hand eye's, about the flange axes, scaled
+  Mat6<double> vectors;            // its eigenvectors
+  Vec6<double> values;             // and eigenvalues, descending
+  Mat6<double> cov;                // the (pseudo-)inverse
+};
+
 // Raw storage for whichever phase runs; Begin constructs it in place.
 template <typename S>
 class EngineWorkspace {
@@ -263,7 +279,7 @@ class EngineWorkspace {
  private:
   static constexpr std::size_t kAlign = alignof(double) > alignof(S) ? alignof(double) : alignof(S);
   static constexpr std::size_t kBytes =
-      MaxOf(sizeof(ClosedFormWork<S>), MaxOf(sizeof(LineDirectionsWork<S>), sizeof(RefineWork<S>)));
+      MaxOf(MaxOf(sizeof(ClosedFormWork<S>), sizeof(PredictWork)), MaxOf(sizeof(LineDirectionsWork<S>), sizeof(RefineWork<S>)));
   alignas(kAlign) unsigned char bytes_[kBytes];
 };
 
