@@ -145,6 +145,14 @@ int main(void) {
       CHECK(planecal_add_pose(s, t + 1000, p, q) == PLANECAL_OK);
       t += 100000;
     }
+    if (o == 0) {
+      /* One orientation: the prediction names undetermined directions. */
+      const double quat_id[4] = {1, 0, 0, 0};
+      planecal_prediction pr;
+      CHECK(planecal_predict(s, he_t, quat_id, &pr) == PLANECAL_OK);
+      CHECK(pr.captures == 5 && pr.stations == 1 && pr.undetermined > 0);
+      CHECK(isinf(pr.weakest_rotation_sigma_deg) || isinf(pr.weakest_translation_sigma_mm));
+    }
     /* The controller's clock restarts after each orientation. */
     CHECK(planecal_rebase(s) == PLANECAL_OK);
     t = 0;
@@ -152,6 +160,19 @@ int main(void) {
   size_t used = 0, rejected = 0;
   CHECK(planecal_counts(s, &used, &rejected) == PLANECAL_OK);
   CHECK(used == 30 && rejected == 0);
+  /* Before the solve: the prediction at a nominal 2 mm off counts every
+   * capture (the last still open) and finds every direction determined. */
+  const double nominal_t[3] = {12, 4, 101};
+  const double quat_id[4] = {1, 0, 0, 0};
+  const double quat_bad[4] = {0, 0, 0, 0};
+  planecal_prediction pr;
+  CHECK(planecal_predict(s, nominal_t, quat_bad, &pr) == PLANECAL_BAD_INPUT);
+  CHECK(planecal_predict(NULL, nominal_t, quat_id, &pr) == PLANECAL_BAD_INPUT);
+  CHECK(planecal_predict(s, nominal_t, quat_id, NULL) == PLANECAL_BAD_INPUT);
+  CHECK(planecal_predict(s, nominal_t, quat_id, &pr) == PLANECAL_OK);
+  CHECK(pr.captures == 30 && pr.stations == 1 && pr.undetermined == 0);
+  CHECK(isfinite(pr.weakest_rotation_sigma_deg) && isfinite(pr.weakest_translation_sigma_mm));
+  CHECK(pr.weakest_translation_sigma_mm >= pr.translation_sigma_mm[0] && pr.weakest_translation_sigma_mm < 0.5);
   planecal_result result;
   const int st = planecal_solve(s, &result);
   CHECK(st == PLANECAL_OK);

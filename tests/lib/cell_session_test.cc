@@ -2,6 +2,7 @@
 // with latency, profiler with background, spikes and dropouts) pumped into
 // a session, Cartesian and joint feeds, float and double.
 #include <cmath>
+#include <limits>
 #include <new>
 
 #include "planecal/session.h"
@@ -87,6 +88,65 @@ PTEST(CellSession, FastFeedSlowPumpLosesNoProfile) {
   session->~Session<double>();
 }
 #endif
+
+// The per-capture prediction while the cell runs (Session::Predict at a
+// nominal 1 degree / 3 mm off, after every pump): it counts the open
+// capture (77 before Finish, while the engine holds 76), its weakest
+// translation sigma never grows by more than the plates' refit allows, and
+// at the end it is the solve's to 10 % (the solve estimates the pose noise).
+template <typename S>
+void PredictWhileTheCellRuns() {
+  sim::Rng rng(41);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 7, &g_cell_scene) == Status::kOk);
+  sim::CellConfig config;
+#if !defined(PTEST_HOST)
+  config.points = 200;
+  config.profiles_per_capture = 2;
+#endif
+  sim::SimCell cell(g_cell_scene, config, 43);
+  Session<S>* session = Buffers<S>::session();
+  Transform<S> nominal;
+  nominal.rotation = (g_cell_scene.flange_T_sensor.rotation * ExpSO3<double>(Vec3<double>(0.012, -0.010, 0.008)))
+                         .template cast<S>();
+  nominal.translation = (g_cell_scene.flange_T_sensor.translation + Vec3<double>(2.0, -1.5, 1.7)).template cast<S>();
+  sim::SimClock clock;
+  sim::SimLaserHead<S> head(cell, clock);
+  sim::SimPoseFeed<S> feed(cell, clock);
+  const std::int64_t step_us = 20000;
+  const std::int64_t end = cell.duration_us() + cell.config().pose_latency_us + step_us;
+  double last = std::numeric_limits<double>::infinity();
+  std::size_t predictions = 0;
+  Prediction<S> p;
+  while (clock.now_us() <= end) {
+    clock.Advance(step_us);
+    if (head.next() < cell.profile_count()) {
+      PASSERT_TRUE(session->SetStation(cell.Profile(head.next()).station) == Status::kOk);
+    }
+    PASSERT_TRUE(session->Pump(head, feed, Buffers<S>::profile()) == Status::kOk);
+    PASSERT_TRUE(session->Predict(nominal, &p) == Status::kOk);
+    ++predictions;
+    if (p.undetermined > 0) continue;
+    const double weakest = static_cast<double>(p.weakest_translation_sigma);
+    PEXPECT_LT(weakest, last * 1.01);
+    last = std::min(last, weakest);
+  }
+  PEXPECT_GT(predictions, 77u);
+  PEXPECT_EQ(session->engine().capture_count(), 76u);  // the last capture is open
+  PEXPECT_EQ(p.captures, 77u);
+  PEXPECT_EQ(p.undetermined, 0u);
+  Calibration<S> cal;
+  PASSERT_TRUE(session->Solve(&cal) == Status::kOk);
+  Prediction<S> final_p;
+  PASSERT_TRUE(session->Predict(nominal, &final_p) == Status::kOk);
+  PEXPECT_EQ(final_p.captures, 77u);
+  PEXPECT_NEAR(static_cast<double>(final_p.weakest_translation_sigma / p.weakest_translation_sigma), 1.0, 1e-3);
+  PEXPECT_NEAR(static_cast<double>(final_p.weakest_translation_sigma / cal.weakest_translation_sigma), 1.0, 0.10);
+  PEXPECT_NEAR(static_cast<double>(final_p.weakest_rotation_sigma / cal.weakest_rotation_sigma), 1.0, 0.10);
+  session->~Session<S>();
+}
+
+PTEST(CellSession, PredictWhileTheCellRunsDouble) { PredictWhileTheCellRuns<double>(); }
+PTEST(CellSession, PredictWhileTheCellRunsFloat) { PredictWhileTheCellRuns<float>(); }
 
 PTEST(CellSession, SeedProtocolCartesianFeedDouble) { RunSeedCell<double>(false, 0, 0.02, 0.05); }
 PTEST(CellSession, SeedProtocolLaggingFeedFloat) { RunSeedCell<float>(false, 9000, 0.03, 0.08); }

@@ -204,6 +204,34 @@ int planecal_solve(planecal_session* session, planecal_result* result) {
   return Code(st);
 }
 
+int planecal_predict(const planecal_session* session, const double position_mm[3], const double quaternion_wxyz[4],
+                     planecal_prediction* prediction) {
+  if (session == nullptr || position_mm == nullptr || quaternion_wxyz == nullptr || prediction == nullptr) {
+    return Code(Status::kBadInput);
+  }
+  const planecal::Result<planecal::Quat<double>> q = planecal::QuaternionFromWxyz<double>(
+      quaternion_wxyz[0], quaternion_wxyz[1], quaternion_wxyz[2], quaternion_wxyz[3]);
+  if (!q.ok()) return Code(q.status());
+  planecal::Transform<float> nominal;
+  nominal.rotation = q->toRotationMatrix().cast<float>();
+  nominal.translation = planecal::Vec3<double>(position_mm[0], position_mm[1], position_mm[2]).cast<float>();
+  planecal::Prediction<float> p;
+  const Status st = session->session.Predict(nominal, &p);
+  if (st != Status::kOk) return Code(st);
+  for (int i = 0; i < 3; ++i) {
+    prediction->rotation_sigma_deg[i] = kRadToDeg * static_cast<double>(p.rotation_sigma(i));
+    prediction->translation_sigma_mm[i] = static_cast<double>(p.translation_sigma(i));
+    prediction->weakest_rotation_axis[i] = static_cast<double>(p.weakest_rotation_axis(i));
+    prediction->weakest_translation_axis[i] = static_cast<double>(p.weakest_translation_axis(i));
+  }
+  prediction->weakest_rotation_sigma_deg = kRadToDeg * static_cast<double>(p.weakest_rotation_sigma);
+  prediction->weakest_translation_sigma_mm = static_cast<double>(p.weakest_translation_sigma);
+  prediction->undetermined = static_cast<uint32_t>(p.undetermined);
+  prediction->captures = static_cast<uint32_t>(p.captures);
+  prediction->stations = static_cast<uint32_t>(p.stations);
+  return PLANECAL_OK;
+}
+
 int planecal_counts(const planecal_session* session, size_t* used, size_t* rejected) {
   if (session == nullptr) return Code(Status::kBadInput);
   if (used != nullptr) *used = session->session.counts().used;

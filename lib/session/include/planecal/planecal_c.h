@@ -66,6 +66,20 @@ typedef struct {
   uint32_t time_offset_weak;      /**< 1: weak_geometry because of the time offset: sweep towards and away from a plate */
 } planecal_result;
 
+/** What the captures so far would give (planecal_predict): sigmas are
+ * infinite along a direction the captures leave undetermined. */
+typedef struct {
+  double rotation_sigma_deg[3];        /**< about the flange axes */
+  double translation_sigma_mm[3];      /**< flange frame */
+  double weakest_rotation_axis[3];     /**< unit, flange frame */
+  double weakest_rotation_sigma_deg;   /**< its one sigma */
+  double weakest_translation_axis[3];  /**< unit, flange frame */
+  double weakest_translation_sigma_mm; /**< its one sigma */
+  uint32_t undetermined;               /**< hand-eye directions (of six) the captures leave undetermined */
+  uint32_t captures;                   /**< captures that count (at a station with at least three) */
+  uint32_t stations;                   /**< stations whose plate their captures fix */
+} planecal_prediction;
+
 /** How the refinement treats the robot's pose error. */
 enum {
   PLANECAL_POSE_NOISE_IGNORE = 0,   /**< weight points only */
@@ -159,6 +173,16 @@ int planecal_add_profile(planecal_session* session, int64_t t_us, const planecal
  * and PLANECAL_INCONSISTENT_DATA (for diagnosis, not for use), *result holds
  * the refined calibration; otherwise it is unchanged. */
 int planecal_solve(planecal_session* session, planecal_result* result);
+
+/** What the captures so far (the open one included) would give a solve
+ * near the hand-eye (position_mm, quaternion_wxyz w x y z: the nominal
+ * mount, or the last result), without solving: cheap enough to call after
+ * every capture, to tell the operator when a target sigma is reached or
+ * which direction is still missing. Robot pose noise counts at the
+ * configured pose_sigma_mm / pose_sigma_deg. Returns PLANECAL_BAD_INPUT for
+ * a null pointer, a bad quaternion or a non-finite value. */
+int planecal_predict(const planecal_session* session, const double position_mm[3], const double quaternion_wxyz[4],
+                     planecal_prediction* prediction);
 
 /** Profiles used and rejected so far. Returns PLANECAL_BAD_INPUT for a
  * null pointer. */
