@@ -505,6 +505,63 @@ PTEST(EngineHonest, TranslationsAlongOneLineNameTheMissingMove) {
 }
 
 
+// Plates tilted about one axis seen from one wrist orientation: the plate
+// normals seen from the flange span a plane, and alone they are
+// kDegenerateOrientations; three captures at other orientations decide the
+// rotation the groups leave open (ClosedFormInPlane) and fix the
+// translation, float and double.
+template <typename S>
+void OneOrientationOverPlatesTiltedAboutOneAxis(Engine<S>* engine, std::uint64_t seed) {
+  g_scene = sim::Scene();
+  g_scene.flange_T_sensor = sim::SeedHandEye();
+  g_scene.station_count = 3;
+  const double deg = 1.0 / kRadToDeg;
+  for (int k = 0; k < 3; ++k) {
+    const double t = 15.0 * k * deg;
+    g_scene.planes[k].normal = Vec3<double>(std::sin(t), 0.0, std::cos(t));
+    g_scene.planes[k].offset = -g_scene.planes[k].normal.dot(Vec3<double>(500.0, -200.0 + 200.0 * k, 0.0));
+  }
+  Mat3<double> down;  // sensor x along base x, view axis down
+  down << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  auto add = [&](int k, const Vec3<double>& offset, double range, const Mat3<double>& r) {
+    Transform<double> sensor;
+    sensor.rotation = r;
+    sensor.translation = Vec3<double>(500.0, -200.0 + 200.0 * k, 0.0) + offset - range * r.col(2);
+    sim::SceneCapture& c = g_scene.captures[g_scene.capture_count++];
+    c.station = static_cast<std::uint32_t>(k);
+    c.base_T_flange = sensor * g_scene.flange_T_sensor.Inverse();
+  };
+  const Vec3<double> offsets[5] = {{0, 0, 0}, {20, 0, 0}, {0, 20, 0}, {0, 0, 0}, {-15, -10, 0}};
+  const double ranges[5] = {150, 150, 150, 170, 140};
+  for (int k = 0; k < 3; ++k) {
+    for (int m = 0; m < 5; ++m) add(k, offsets[m], ranges[m], down);
+  }
+  SensorNoise noise;
+  noise.points = 400;
+  Calibration<S> cal;
+  PASSERT_TRUE(Feed<S>(g_scene, noise, 1, seed, engine) == Status::kOk);
+  PEXPECT_EQ(engine->Solve(&cal), Status::kDegenerateOrientations);
+  add(0, Vec3<double>(0, 0, 0), 150, ExpSO3<double>(Vec3<double>(0.2, 0.1, 0.0)) * down);
+  add(1, Vec3<double>(-5, 0, 0), 160, ExpSO3<double>(Vec3<double>(0.0, -0.2, 0.4)) * down);
+  add(2, Vec3<double>(5, 5, 0), 150, ExpSO3<double>(Vec3<double>(-0.1, 0.25, 0.3)) * down);
+  PASSERT_TRUE(Feed<S>(g_scene, noise, 1, seed, engine) == Status::kOk);
+  PEXPECT_EQ(engine->ClosedForm(&cal), Status::kOk);
+  PEXPECT_LT(RotationErrorDeg(cal.closed_form, g_scene.flange_T_sensor), 2.0);
+  PEXPECT_EQ(engine->Solve(&cal), Status::kOk);
+  // Within four of its reported sigmas (a weak but sound geometry).
+  PEXPECT_LT(RotationErrorDeg(cal.flange_T_sensor, g_scene.flange_T_sensor),
+             4.0 * kRadToDeg * static_cast<double>(cal.rotation_sigma.norm()));
+  PEXPECT_LT(TranslationErrorMm(cal.flange_T_sensor, g_scene.flange_T_sensor),
+             4.0 * static_cast<double>(cal.translation_sigma.norm()));
+}
+
+PTEST(Engine, OneOrientationOverTiltedPlatesDecidedByThreeMoreDouble) {
+  OneOrientationOverPlatesTiltedAboutOneAxis<double>(&g_engine_d, 61);
+}
+PTEST(Engine, OneOrientationOverTiltedPlatesDecidedByThreeMoreFloat) {
+  OneOrientationOverPlatesTiltedAboutOneAxis<float>(&g_engine_f, 62);
+}
+
 // The prediction (Engine::Predict) ----------------------------------------
 
 // The nominal a firmware would hold: the truth turned by about a degree and

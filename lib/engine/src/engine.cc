@@ -201,7 +201,17 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
     }
   }
   Mat3<S> mtm_vectors;
-  if (ConditionRatio<S>(mtm, nullptr, &mtm_vectors) < kRankRatio<S> || useful_groups < 3) {
+  Vec3<S> mtm_values;
+  if (ConditionRatio<S>(mtm, &mtm_values, &mtm_vectors) < kRankRatio<S> || useful_groups < 3) {
+    // Normals that span a plane (one wrist orientation over plates tilted
+    // about one axis): the captures outside the groups may still decide.
+    if (useful_groups >= 2 && mtm_values(1) >= kRankRatio<S> * mtm_values(2)) {
+      Vec3<S>* normals = work.normals;
+      for (std::size_t s = 0; s < station_count_; ++s) normals[s] = station_normal_sum[s].normalized();
+      if (ClosedFormInPlane(mtm_values, mtm_vectors, mk_x, mk_z, normals, &work.translation, out) == Status::kOk) {
+        return Status::kOk;
+      }
+    }
     out->undetermined_axis = mtm_vectors.col(0);
     return Status::kDegenerateOrientations;
   }
@@ -220,6 +230,75 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
   for (std::size_t s = 0; s < station_count_; ++s) normals[s] = station_normal_sum[s].normalized();
   out->method = InitMethod::kSeedClosedForm;
   return TranslationStep(rot, normals, &work.translation, out);
+}
+
+template <typename S>
+Status Engine<S>::ClosedFormInPlane(const Vec3<S>& values, const Mat3<S>& vectors, const Vec3<S>& mk_x,
+                                    const Vec3<S>& mk_z, const Vec3<S>* normals, detail::TranslationWork<S>* work,
+                                    Calibration<S>* out) const {
+  // Within the normals' plane r1 and r3 follow from the groups as before
+  // (the pseudo-inverse of mtm on its two determined directions); along the
+  // missing direction e only their size: r = r_0 +- sqrt(1 - |r_0|^2) e.
+  // Each of the (at most four) sign choices gives a rotation, and the
+  // translation step its translation and plates; the captures outside the
+  // groups (other wrist orientations) must prefer one choice by far.
+  Mat3<S> pinv = Mat3<S>::Zero();
+  for (int k = 1; k < 3; ++k) pinv += vectors.col(k) * vectors.col(k).transpose() / values(k);
+  const Vec3<S> r1_0 = pinv * mk_x;
+  const Vec3<S> r3_0 = pinv * mk_z;
+  const Vec3<S> e = vectors.col(0);
+  const S alpha = std::sqrt(std::max(S(1) - r1_0.squaredNorm(), S(0)));
+  const S beta = std::sqrt(std::max(S(1) - r3_0.squaredNorm(), S(0)));
+  // The misfit a right choice leaves: the residual scatter of the lines and
+  // their noise (the pooled point variance per equation).
+  S floor = S(0);
+  S rss = S(0);
+  S point_dof = S(0);
+  for (std::size_t j = 0; j < count_; ++j) {
+    floor += captures_[j].scatter_across();
+    rss += ObserveLine(captures_[j]).rss;
+    point_dof += static_cast<S>(captures_[j].count()) - S(2);
+  }
+  floor += S(2) * static_cast<S>(count_) * (point_dof > S(0) ? rss / point_dof : S(0));
+  Mat3<S> rotations[4];
+  S misfits[4];
+  int choices = 0;
+  for (int choice = 0; choice < 4; ++choice) {
+    const S sa = (choice & 1) != 0 ? S(1) : S(-1);
+    const S sb = (choice & 2) != 0 ? S(1) : S(-1);
+    if ((alpha == S(0) && sa > S(0)) || (beta == S(0) && sb > S(0))) continue;  // the same choice again
+    const Vec3<S> r1 = r1_0 + sa * alpha * e;
+    const Vec3<S> r3 = r3_0 + sb * beta * e;
+    Mat3<S> approx;
+    approx.col(0) = r1;
+    approx.col(1) = r3.cross(r1);
+    approx.col(2) = r3;
+    const Mat3<S> rot = NearestRotation(approx);
+    if (!AllFinite(rot) || TranslationStep(rot, normals, work, out) != Status::kOk) continue;
+    S misfit = S(0);
+    for (std::size_t j = 0; j < count_ && std::isfinite(misfit); ++j) {
+      const Capture<S>& c = captures_[j];
+      const CaptureTerms<S> t = EvaluateCapture(c, out->flange_T_sensor, out->planes[c.station()]);
+      misfit = t.ok ? misfit + t.r.squaredNorm() : std::numeric_limits<S>::infinity();
+    }
+    rotations[choices] = rot;
+    misfits[choices++] = misfit;
+  }
+  int best = -1;
+  for (int k = 0; k < choices; ++k) {
+    if (std::isfinite(misfits[k]) && (best < 0 || misfits[k] < misfits[best])) best = k;
+  }
+  if (best < 0) return Status::kDegenerateOrientations;
+  // A rival is a choice that is another rotation, 0.05 rad (3 degrees) or
+  // more away: where the sensor's x and z axes lie near the normals' plane
+  // the choices nearly coincide, the groups decide alone and the refinement
+  // starts close enough from either.
+  for (int k = 0; k < choices; ++k) {
+    if (k == best || RotationAngle(rotations[k], rotations[best]) < S(0.05)) continue;
+    if (!(misfits[k] > S(25) * std::max(misfits[best], floor))) return Status::kDegenerateOrientations;
+  }
+  out->method = InitMethod::kSeedClosedForm;
+  return TranslationStep(rotations[best], normals, work, out);
 }
 
 template <typename S>

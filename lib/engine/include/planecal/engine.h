@@ -474,6 +474,12 @@ class Engine {
   Status Refine(Calibration<S>* cal, S* capture_weights) const;
   /// Solve, with the weights written as Refine(cal, capture_weights).
   Status SolveInto(Calibration<S>* out, S* capture_weights);
+  /// The closed form where the groups' plate normals (seen from the flange)
+  /// span only a plane: each rotation the groups allow along the missing
+  /// direction, kept when the captures outside the groups fit it far better
+  /// than every other. kDegenerateOrientations otherwise.
+  Status ClosedFormInPlane(const Vec3<S>& values, const Mat3<S>& vectors, const Vec3<S>& mk_x, const Vec3<S>& mk_z,
+                           const Vec3<S>* normals, detail::TranslationWork<S>* work, Calibration<S>* out) const;
   /// Step 3 of the closed form: t and the plate offsets from the rotation
   /// and the plate normals; fills *out. kDegenerateRotations when the
   /// captures do not fix t.
