@@ -1337,10 +1337,166 @@ TEST(ToolPlan, NextRepairsARefusedSession) {
     EXPECT_LT(j["std"]["rotation_deg"][a].get<double>(), 2.0 * added["predicted_std"]["rotation_deg"][a].get<double>());
     EXPECT_LT(j["std"]["translation_mm"][a].get<double>(), 2.0 * added["predicted_std"]["translation_mm"][a].get<double>());
   }
-  // Without a cell: exit 2, saying what is missing.
+  // Without a cell: from the session's own first estimate (its initialiser;
+  // the solve refused), poses that fit the real cell.
   const ToolRun no_cell = Tool("plan --next " + session + " --out " + next);
-  EXPECT_EQ(no_cell.exit_code, 2);
-  EXPECT_NE(json::parse(no_cell.out).at("message").get<std::string>().find("--cell"), std::string::npos);
+  ASSERT_EQ(no_cell.exit_code, 0) << no_cell.out;
+  const json derived = json::parse(no_cell.out);
+  EXPECT_EQ(derived.at("cell").at("from_session"), "initialiser");
+  ExpectPosesFitTheCell(cell, derived);
+}
+
+
+// A flange pose of the cell's nominal mount whose sensor, turned by
+// base_R_sensor, sees plate `plate` at `offset` (base frame) from its centre
+// from `range` mm along its view axis.
+json PoseViewing(const json& cell, int plate, const Vec3<double>& offset, double range, const Mat3<double>& base_R_sensor) {
+  const json he = cell["hand_eye_nominal"];
+  planecal::Transform<double> f_T_s;
+  f_T_s.rotation = planecal::Quat<double>(he["quaternion_wxyz"][0], he["quaternion_wxyz"][1], he["quaternion_wxyz"][2],
+                                          he["quaternion_wxyz"][3]).normalized().toRotationMatrix();
+  f_T_s.translation = VectorOf(he["translation_mm"]);
+  planecal::Transform<double> b_T_s;
+  b_T_s.rotation = base_R_sensor;
+  b_T_s.translation = VectorOf(cell["plates"][plate]["center_mm"]) + offset - range * base_R_sensor.col(2);
+  const planecal::Transform<double> b_T_f = b_T_s * f_T_s.Inverse();
+  const planecal::Quat<double> q(b_T_f.rotation);
+  return {{"station", plate},
+          {"translation_mm", {b_T_f.translation.x(), b_T_f.translation.y(), b_T_f.translation.z()}},
+          {"quaternion_wxyz", {q.w(), q.x(), q.y(), q.z()}}};
+}
+
+// The repairs: a session refused for each reason is made ok by the
+// three poses plan --next proposes (with the cell), checked by recording
+// session and proposal together and calibrating. Without the cell, the
+// plan starts from the session's own estimate where it has one, and names
+// --cell where it has none.
+TEST(ToolPlan, NextRepairsEachRefusal) {
+  const json cell = ThreePlateCell();
+  const std::string cell_path = TempPath("repair_cell.json");
+  Write(cell_path, cell.dump());
+  Mat3<double> down;  // sensor x along base x, view axis down
+  down << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  const double deg = 3.14159265358979 / 180.0;
+  struct Case {
+    const char* name;
+    const char* refusal;
+    json poses;
+    bool repairable = true;  // by three poses
+  };
+  std::vector<Case> cases;
+  const std::vector<std::pair<Vec3<double>, double>> moves = {
+      {{0, 0, 0}, 150}, {{20, 0, 0}, 150}, {{0, 20, 0}, 150}, {{0, 0, 0}, 170}, {{-15, -10, 0}, 140}};
+  {  // Three plates tilted about one axis, one wrist orientation: the
+     // plate normals seen from the flange span a plane.
+    json poses = json::array();
+    for (int k = 0; k < 3; ++k) {
+      for (const auto& [offset, range] : moves) poses.push_back(PoseViewing(cell, k, offset, range, down));
+    }
+    cases.push_back({"one_orientation_three_plates", "degenerate_orientations", poses});
+  }
+  {  // One plate, three orientations turned about one axis (between the
+     // sensor's x and its view axis): no wrist turn reveals the translation
+     // along it.
+    json poses = json::array();
+    const Vec3<double> axis = Vec3<double>(1, 0, 1).normalized();
+    for (const double turn : {-12.0, 0.0, 12.0}) {
+      const Mat3<double> r = down * planecal::ExpSO3<double>(turn * deg * axis);
+      for (int m = 0; m < 4; ++m) poses.push_back(PoseViewing(cell, 0, moves[m].first, moves[m].second, r));
+    }
+    cases.push_back({"turns_about_one_axis", "degenerate_rotations", poses});
+  }
+  {  // One plate, one orientation, its translations twice: two orientation
+     // groups are missing (four poses each); three poses cannot repair it,
+     // and the plan says so.
+    json poses = json::array();
+    for (int twice = 0; twice < 2; ++twice) {
+      for (const auto& [offset, range] : moves) poses.push_back(PoseViewing(cell, 0, offset, range, down));
+    }
+    cases.push_back({"one_orientation_one_plate", "degenerate_orientations", poses, false});
+  }
+  {  // One plate, three orientations each translated along base y only.
+    json poses = json::array();
+    const Vec3<double> tilts[3] = {{0, 0, 0}, {6 * deg, 0, 0}, {3 * deg, 8 * deg, 0}};
+    for (const Vec3<double>& tilt : tilts) {
+      for (const double y : {-15.0, -5.0, 5.0, 15.0}) {
+        poses.push_back(PoseViewing(cell, 0, Vec3<double>(0, y, 0), 150, planecal::ExpSO3<double>(tilt) * down));
+      }
+    }
+    cases.push_back({"translations_along_one_line", "degenerate_translations", poses});
+  }
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    const std::string base = TempPath(std::string("repair_") + c.name);
+    Write(base + ".json", json({{"status", "ok"}, {"poses", c.poses}, {"cell", cell}}).dump());
+    ASSERT_EQ(Tool("simulate --plan " + base + ".json --seed 4 --out " + base + ".txt").exit_code, 0);
+    const ToolRun refused = Tool("calibrate --json " + base + ".txt");
+    ASSERT_EQ(refused.exit_code, 3) << refused.out;
+    EXPECT_EQ(json::parse(refused.out).at("code"), c.refusal);
+    const ToolRun proposed = Tool("plan --next " + base + ".txt --cell " + cell_path + " --poses 3 --out " + base + "_next.json");
+    if (!c.repairable) {
+      EXPECT_EQ(proposed.exit_code, 3) << proposed.out;
+      continue;
+    }
+    ASSERT_EQ(proposed.exit_code, 0) << proposed.out;
+    const json added = json::parse(proposed.out);
+    ASSERT_GE(added.at("poses").size(), 1u);  // fewer when no further pose helps
+    ASSERT_LE(added.at("poses").size(), 3u);
+    EXPECT_EQ(added.at("session").at("status"), c.refusal);
+    ExpectPosesFitTheCell(cell, added);
+    json both = {{"status", "ok"}, {"poses", c.poses}, {"cell", cell}};
+    for (const json& p : added["poses"]) both["poses"].push_back(p);
+    Write(base + "_joined.json", both.dump());
+    ASSERT_EQ(Tool("simulate --plan " + base + "_joined.json --seed 4 --out " + base + "_joined.txt").exit_code, 0);
+    const ToolRun repaired = Tool("calibrate --json " + base + "_joined.txt");
+    EXPECT_EQ(repaired.exit_code, 0) << repaired.out;
+    // Without the cell: these refusals leave no estimate to start from.
+    const ToolRun no_cell = Tool("plan --next " + base + ".txt --out " + base + "_nocell.json");
+    if (no_cell.exit_code != 0) {
+      EXPECT_EQ(no_cell.exit_code, 3) << no_cell.out;
+      EXPECT_NE(json::parse(no_cell.out).at("message").get<std::string>().find("--cell"), std::string::npos);
+    }
+    std::printf("%s: without --cell exit %d\n", c.name, no_cell.exit_code);
+  }
+}
+
+// A partial session that calibrates: without a cell, plan --next proposes
+// poses inside what the session's lines covered, and they shrink its
+// weakest sigma.
+TEST(ToolPlan, NextWithoutACellFromTheSessionAlone) {
+  const json cell = ThreePlateCell();
+  const std::string cell_path = TempPath("partial_cell.json"), full = TempPath("partial_full.json"),
+                    session = TempPath("partial.txt"), next = TempPath("partial_next.json"),
+                    joined = TempPath("partial_joined.json"), recorded = TempPath("partial_joined.txt");
+  Write(cell_path, cell.dump());
+  ASSERT_EQ(Tool("plan --cell " + cell_path + " --poses 12 --out " + full).exit_code, 0);
+  ASSERT_EQ(Tool("simulate --plan " + full + " --seed 3 --out " + session).exit_code, 0);
+  const ToolRun before = Tool("calibrate --json " + session);
+  ASSERT_EQ(before.exit_code, 0) << before.out;
+  const ToolRun proposed = Tool("plan --next " + session + " --poses 3 --out " + next);
+  ASSERT_EQ(proposed.exit_code, 0) << proposed.out;
+  const json added = json::parse(proposed.out);
+  ASSERT_EQ(added.at("poses").size(), 3u);
+  EXPECT_EQ(added.at("cell").at("from_session"), "ok");
+  // The session's cell lies inside the real one: its poses fit the real cell.
+  ExpectPosesFitTheCell(cell, added);
+  json plan;
+  {
+    std::ifstream in(full);
+    plan = json::parse(in);
+  }
+  for (const json& p : added["poses"]) plan["poses"].push_back(p);
+  Write(joined, plan.dump());
+  ASSERT_EQ(Tool("simulate --plan " + joined + " --seed 3 --out " + recorded).exit_code, 0);
+  const ToolRun after = Tool("calibrate --json " + recorded);
+  ASSERT_EQ(after.exit_code, 0) << after.out;
+  const json b = json::parse(before.out), a = json::parse(after.out);
+  double worst_before = 0.0, worst_after = 0.0;
+  for (int i = 0; i < 3; ++i) {
+    worst_before = std::max(worst_before, b["std"]["translation_mm"][i].get<double>());
+    worst_after = std::max(worst_after, a["std"]["translation_mm"][i].get<double>());
+  }
+  EXPECT_LT(worst_after, 0.9 * worst_before);
 }
 
 }  // namespace

@@ -215,6 +215,115 @@ Cell ReadCell(const std::string& path, json* raw = nullptr) {
   return CellFromJson(j);
 }
 
+// plan --next without --cell: the cell the session itself shows, in the
+// contract's CELL.json form (written into PLAN.json's "cell"). The hand eye
+// and plates are the session's solve (ok, weak or inconsistent) or, where
+// it refuses before refining, its initialiser's; each plate is the
+// rectangle (in the planner's in-plane axes) its recorded lines covered;
+// the sensor's range, line length, points and noise are those the lines
+// showed; the workspace is the box of the recorded flange positions
+// widened by kSessionReachMm; the tilt the largest recorded one plus 5
+// degrees. Returns null, with *why, when the session gives no hand eye.
+constexpr double kSessionReachMm = 50.0;
+
+json CellFromSession(const Engine<double>& recording, std::string* why) {
+  auto engine = std::make_unique<Engine<double>>(recording);
+  Calibration<double> cal;
+  const Status solved = engine->Solve(&cal);
+  const bool refined =
+      solved == Status::kOk || solved == Status::kWeakGeometry || solved == Status::kInconsistentData;
+  if (!refined) {
+    cal = Calibration<double>();
+    const Status init = engine->Initialise(&cal);
+    if (init != Status::kOk) {
+      *why = std::string("without --cell the plan starts from the session's own estimate of the hand eye and its "
+                         "plates, and this session gives none (") +
+             StatusName(init) +
+             "): give --cell CELL.json with the plates and hand_eye_nominal (the CAD mount will do)";
+      return json();
+    }
+  }
+  const Transform<double>& he = cal.flange_T_sensor;
+  json plates = json::array();
+  for (std::size_t k = 0; k < cal.station_count; ++k) {
+    const Plane<double>& plane = cal.planes[k];
+    const Vec3<double> u = plane.normal.unitOrthogonal();
+    const Vec3<double> v = plane.normal.cross(u);
+    Eigen::Vector2d lo = Eigen::Vector2d::Constant(1e300), hi = Eigen::Vector2d::Constant(-1e300);
+    for (std::size_t j = 0; j < recording.capture_count(); ++j) {
+      const Capture<double>& c = recording.capture(j);
+      if (recording.station_id(c.station()) != cal.station_ids[k]) continue;
+      const double half = std::sqrt(3.0 * c.scatter_along() / static_cast<double>(c.count()));
+      for (const double side : {-1.0, 1.0}) {
+        const Vec2<double> p = c.mean() + side * half * c.axis();
+        const Vec3<double> q = c.base_T_flange() * (he * Vec3<double>(p.x(), 0.0, p.y()));
+        const Eigen::Vector2d in_plane(u.dot(q), v.dot(q));
+        lo = lo.cwiseMin(in_plane);
+        hi = hi.cwiseMax(in_plane);
+      }
+    }
+    if (!(hi.x() >= lo.x())) continue;
+    const Eigen::Vector2d mid = 0.5 * (lo + hi);
+    const Vec3<double> centre = -plane.offset * plane.normal + mid.x() * u + mid.y() * v;
+    plates.push_back({{"id", cal.station_ids[k]},
+                      {"normal", {plane.normal.x(), plane.normal.y(), plane.normal.z()}},
+                      {"offset_mm", plane.offset},
+                      {"center_mm", {centre.x(), centre.y(), centre.z()}},
+                      {"size_mm", {std::max(hi.x() - lo.x(), 1.0), std::max(hi.y() - lo.y(), 1.0)}}});
+  }
+  std::vector<double> standoffs, lengths, counts;
+  double z_min = 1e300, z_max = -1e300, rss = 0.0, dof = 0.0, tilt = 0.0;
+  Vec3<double> box_min = Vec3<double>::Constant(1e300), box_max = Vec3<double>::Constant(-1e300);
+  for (std::size_t j = 0; j < recording.capture_count(); ++j) {
+    const Capture<double>& c = recording.capture(j);
+    const double half = std::sqrt(3.0 * c.scatter_along() / static_cast<double>(c.count()));
+    standoffs.push_back(c.mean().y());
+    lengths.push_back(2.0 * half * std::abs(c.axis().x()));
+    counts.push_back(static_cast<double>(c.count()));
+    z_min = std::min(z_min, c.mean().y() - half * std::abs(c.axis().y()));
+    z_max = std::max(z_max, c.mean().y() + half * std::abs(c.axis().y()));
+    rss += c.scatter_across() * (1.0 + (c.axis().y() / c.axis().x()) * (c.axis().y() / c.axis().x()));
+    dof += static_cast<double>(c.count()) - 2.0;
+    box_min = box_min.cwiseMin(c.translation());
+    box_max = box_max.cwiseMax(c.translation());
+    for (std::size_t k = 0; k < cal.station_count; ++k) {
+      if (recording.station_id(c.station()) != cal.station_ids[k]) continue;
+      const Vec3<double> view = c.rotation() * he.rotation.col(2);
+      tilt = std::max(tilt, std::acos(std::min(std::abs(view.dot(cal.planes[k].normal)), 1.0)));
+    }
+  }
+  auto median = [](std::vector<double> x) {
+    std::nth_element(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(x.size() / 2), x.end());
+    return x[x.size() / 2];
+  };
+  const double standoff = median(standoffs);
+  const Quat<double> q(he.rotation);
+  const Vec3<double> lo = box_min.array() - kSessionReachMm, hi = box_max.array() + kSessionReachMm;
+  json cell = {
+      {"plates", plates},
+      {"sensor",
+       {{"standoff_mm", standoff},
+        {"range_mm", {std::min(z_min, standoff - 1.0), std::max(z_max, standoff + 1.0)}},
+        {"line_length_mm", median(lengths)},
+        {"points", std::max(3.0, std::floor(median(counts)))},
+        {"noise_z_mm", std::max(std::sqrt(dof > 0.0 ? rss / dof : 0.0), 1e-6)},
+        {"noise_x_mm", 0.0}}},
+      {"hand_eye_nominal",
+       {{"quaternion_wxyz", {q.w(), q.x(), q.y(), q.z()}},
+        {"translation_mm", {he.translation.x(), he.translation.y(), he.translation.z()}}}},
+      {"robot", {{"workspace_mm", {{lo.x(), lo.y(), lo.z()}, {hi.x(), hi.y(), hi.z()}}}}},
+      {"max_tilt_deg", std::min(std::max(tilt * 180.0 / kPi + 5.0, 5.0), 80.0)},
+      {"pose_noise", {{"mm", refined ? cal.pose_sigma_translation : 0.0},
+                      {"deg", refined ? cal.pose_sigma_rotation * 180.0 / kPi : 0.0}}},
+      // Where the estimate came from: the solve's status, or the initialiser.
+      {"from_session", refined ? StatusName(solved) : "initialiser"}};
+  if (plates.empty()) {
+    *why = "the session's estimate fixes no plate: give --cell CELL.json";
+    return json();
+  }
+  return cell;
+}
+
 struct Candidate {
   std::size_t plate = 0;
   Transform<double> base_T_flange;
@@ -276,12 +385,37 @@ bool Reach(const Cell& c, std::size_t index, Candidate* cand) {
   return false;
 }
 
+// A view of plate k from base_T_sensor, kept when both ends of the line
+// are on the plate and in range and the flange is on the sensor's side of
+// the plate and in the workspace box.
+bool Admit(const Cell& c, std::size_t k, const Transform<double>& base_T_sensor, Candidate* out) {
+  const CellPlate& p = c.plates[k];
+  const Vec3<double>& n = p.plane.normal;
+  const Vec3<double> x = base_T_sensor.rotation.col(0), z = base_T_sensor.rotation.col(2);
+  const double nz = n.dot(z);
+  if (!(std::abs(nz) > 1e-3)) return false;
+  for (const double end : {-0.5 * c.line_length, 0.5 * c.line_length}) {
+    const double zz = -(n.dot(base_T_sensor.translation) + p.plane.offset + end * n.dot(x)) / nz;
+    const Vec3<double> q = base_T_sensor.translation + end * x + zz * z;
+    if (!(zz > c.z_min && zz < c.z_max && std::abs(p.u.dot(q - p.centre)) <= 0.5 * p.width &&
+          std::abs(p.v.dot(q - p.centre)) <= 0.5 * p.height)) {
+      return false;
+    }
+  }
+  Candidate cand;
+  cand.plate = k;
+  cand.base_T_flange = base_T_sensor * c.flange_T_sensor.Inverse();
+  const Vec3<double>& t = cand.base_T_flange.translation;
+  if (n.dot(t) + p.plane.offset <= 0.0) return false;  // the flange behind the plate
+  if (c.have_box && !((t.array() >= c.box_min.array()).all() && (t.array() <= c.box_max.array()).all())) return false;
+  *out = cand;
+  return true;
+}
+
 // Every candidate view of every plate the cell allows (reach by the DH
 // table is checked when one is taken: Reach).
 std::vector<Candidate> Candidates(const Cell& c) {
   std::vector<Candidate> out;
-  const Transform<double> sensor_T_flange = c.flange_T_sensor.Inverse();
-  const double half = 0.5 * c.line_length;
   for (std::size_t k = 0; k < c.plates.size(); ++k) {
     const CellPlate& p = c.plates[k];
     const Vec3<double>& n = p.plane.normal;
@@ -303,25 +437,8 @@ std::vector<Candidate> Candidates(const Cell& c) {
                 base_T_sensor.rotation.col(1) = z.cross(x);
                 base_T_sensor.rotation.col(2) = z;
                 base_T_sensor.translation = spot + range * d;
-                // Both ends of the line on the plate and in range.
-                bool ok = true;
-                for (const double end : {-half, half}) {
-                  const double nz = n.dot(z);
-                  const double zz = -(n.dot(base_T_sensor.translation) + p.plane.offset + end * n.dot(x)) / nz;
-                  const Vec3<double> q = base_T_sensor.translation + end * x + zz * z;
-                  ok = ok && zz > c.z_min && zz < c.z_max && std::abs(p.u.dot(q - p.centre)) <= 0.5 * p.width &&
-                       std::abs(p.v.dot(q - p.centre)) <= 0.5 * p.height;
-                }
-                if (!ok) continue;
                 Candidate cand;
-                cand.plate = k;
-                cand.base_T_flange = base_T_sensor * sensor_T_flange;
-                const Vec3<double>& t = cand.base_T_flange.translation;
-                if (n.dot(t) + p.plane.offset <= 0.0) continue;  // the flange behind the plate
-                if (c.have_box && !((t.array() >= c.box_min.array()).all() && (t.array() <= c.box_max.array()).all())) {
-                  continue;
-                }
-                out.push_back(cand);
+                if (Admit(c, k, base_T_sensor, &cand)) out.push_back(cand);
               }
             }
           }
@@ -332,38 +449,81 @@ std::vector<Candidate> Candidates(const Cell& c) {
   return out;
 }
 
-struct Prediction {
+// --next: moves of the recorded poses. Each recorded wrist orientation,
+// translated along the plate's axes and its normal: what completes an
+// orientation group whose translations did not span three directions.
+void AddRecordedMoves(const Cell& c, const Engine<double>& recording, std::vector<Candidate>* out) {
+  for (std::size_t j = 0; j < recording.capture_count(); ++j) {
+    const Capture<double>& cap = recording.capture(j);
+    const std::uint32_t id = recording.station_id(cap.station());
+    std::size_t k = 0;
+    while (k < c.plates.size() && c.plates[k].id != id) ++k;
+    if (k == c.plates.size()) continue;
+    const CellPlate& p = c.plates[k];
+    const Transform<double> base_T_sensor = cap.base_T_flange() * c.flange_T_sensor;
+    const Vec3<double> directions[3] = {p.u, p.v, p.plane.normal};
+    for (const Vec3<double>& d : directions) {
+      for (const double step : {-20.0, -10.0, 10.0, 20.0}) {
+        Transform<double> moved = base_T_sensor;
+        moved.translation += step * d;
+        Candidate cand;
+        if (Admit(c, k, moved, &cand)) out->push_back(cand);
+      }
+    }
+  }
+}
+
+struct PlanPrediction {
   Status status = Status::kTooFewProfiles;
   Calibration<double> cal;
+  // Engine::Predict at the nominal: how many directions are undetermined,
+  // and the sum of the determined axes' sigma over their units (the
+  // ranking of a refused solve).
+  std::size_t undetermined = 6;
+  double determined_sum = 0.0;
 };
 
 }  // namespace
 
 int Plan(const PlanOptions& o, std::ostream& out) {
-  if (o.cell_path.empty()) {
-    return Fail(out, true, kExitBadInput, "bad_input",
-                o.next_session.empty()
-                    ? "plan needs --cell CELL.json"
-                    : "plan --next needs --cell CELL.json: the plates' extents and the robot's reach decide which "
-                      "poses can be added");
+  const bool next = !o.next_session.empty();
+  if (o.cell_path.empty() && !next) return Fail(out, true, kExitBadInput, "bad_input", "plan needs --cell CELL.json");
+  // --next: the recorded session, read once.
+  SessionRun run;
+  if (next) {
+    ReadError error;
+    std::string message;
+    const std::unique_ptr<ByteSource> in = OpenByteFile(o.next_session, &message);
+    if (in == nullptr) return Fail(out, true, kExitBadInput, "bad_input", "cannot open session file '" + o.next_session + "'");
+    if (!RunSession(*in, &run, &error, SessionConfig<double>())) return FailRead(out, true, error);
+    if (run.status != Status::kOk && run.status != Status::kCapacityExceeded) return FailRun(out, true, run);
+    if (run.session->engine().capture_count() == 0) {
+      return Fail(out, true, kExitUndetermined, "too_few_profiles", "the session formed no capture");
+    }
   }
   Cell cell;
   json cell_json;
+  const bool derived = o.cell_path.empty();
+  if (derived) {
+    std::string why;
+    cell_json = CellFromSession(run.session->engine(), &why);
+    if (cell_json.is_null()) return Fail(out, true, kExitUndetermined, "too_few_profiles", why);
+  }
   try {
-    cell = ReadCell(o.cell_path, &cell_json);
+    cell = derived ? CellFromJson(cell_json) : ReadCell(o.cell_path, &cell_json);
   } catch (const std::exception& e) {
-    return Fail(out, true, kExitBadInput, "bad_input", std::string("cell: ") + e.what());
+    return Fail(out, true, kExitBadInput, "bad_input", std::string(derived ? "the session's cell: " : "cell: ") + e.what());
   }
   if (o.target_std_deg < 0.0 || o.target_std_mm < 0.0) {
     return Fail(out, true, kExitBadInput, "bad_input", "--target-std-deg and --target-std-mm must be 0 or more");
   }
   const bool targets = o.target_std_deg > 0.0 || o.target_std_mm > 0.0;
-  const bool next = !o.next_session.empty();
   std::size_t most = o.poses > 0 ? o.poses : (next ? 3 : (targets ? 120 : 30));
   if (most > kMaxCaptures) {
     return Fail(out, true, kExitBadInput, "bad_input", "--poses is more than " + std::to_string(kMaxCaptures));
   }
   std::vector<Candidate> candidates = Candidates(cell);
+  if (next) AddRecordedMoves(cell, run.session->engine(), &candidates);
   if (candidates.empty()) {
     return Fail(out, true, kExitUndetermined, "weak_geometry",
                 "no candidate pose keeps the laser line on a plate and in range with the flange in reach: check the "
@@ -383,11 +543,12 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   // sigma, each over its target (0.01 degrees and 0.02 mm when no target).
   const double unit_rot = (o.target_std_deg > 0.0 ? o.target_std_deg : 0.01) * kPi / 180.0;
   const double unit_t = o.target_std_mm > 0.0 ? o.target_std_mm : 0.02;
-  auto score = [&](const Prediction& p) {
-    // A solve that does not stand ranks below every one that does, the
-    // better determined (its reduced information's smallest eigenvalue)
-    // first: what --next needs to repair a refused session.
-    if (p.status != Status::kOk) return 1e200 / (1.0 + 1e6 * p.cal.weakest_direction_eigenvalue);
+  auto score = [&](const PlanPrediction& p) {
+    // A solve that does not stand ranks below every one that does: fewer
+    // undetermined directions first, then the smaller sigmas of the
+    // determined axes (what --next needs to repair a refused session: one
+    // pose may fix some of the missing directions, not all).
+    if (p.status != Status::kOk) return 1e100 * (1.0 + static_cast<double>(p.undetermined)) + p.determined_sum;
     return std::max(p.cal.weakest_rotation_sigma / unit_rot, p.cal.weakest_translation_sigma / unit_t);
   };
   auto planned = [&](const Candidate& c) {
@@ -408,7 +569,15 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   // initialisers' cost. The final plan is checked by the full Solve.
   const std::size_t min_redundancy = config.min_redundancy;
   auto predict = [&](Engine<double>* e) {
-    Prediction p;
+    PlanPrediction p;
+    planecal::Prediction<double> at_nominal;
+    if (e->Predict(cell.flange_T_sensor, &at_nominal) == Status::kOk) {
+      p.undetermined = at_nominal.undetermined;
+      for (int i = 0; i < 3; ++i) {
+        if (std::isfinite(at_nominal.rotation_sigma(i))) p.determined_sum += at_nominal.rotation_sigma(i) / unit_rot;
+        if (std::isfinite(at_nominal.translation_sigma(i))) p.determined_sum += at_nominal.translation_sigma(i) / unit_t;
+      }
+    }
     const long redundancy = 2 * static_cast<long>(e->capture_count()) - 6 - 3 * static_cast<long>(e->station_count());
     if (redundancy < static_cast<long>(min_redundancy)) return p;
     p.cal.flange_T_sensor = cell.flange_T_sensor;
@@ -426,26 +595,22 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   std::vector<std::size_t> order(candidates.size());
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::shuffle(order.begin(), order.end(), rng);
-  Prediction current;
+  PlanPrediction current;
   // --next: the session's own captures come first (real lines, their
   // noise), then up to `most` new poses.
-  Prediction before;
+  PlanPrediction before;
   std::size_t recorded = 0;
   Transform<double> last_recorded;
   if (next) {
-    SessionRun run;
-    ReadError error;
-    std::string message;
-    const std::unique_ptr<ByteSource> in = OpenByteFile(o.next_session, &message);
-    if (in == nullptr) return Fail(out, true, kExitBadInput, "bad_input", "cannot open session file '" + o.next_session + "'");
-    if (!RunSession(*in, &run, &error, SessionConfig<double>())) return FailRead(out, true, error);
-    if (run.status != Status::kOk && run.status != Status::kCapacityExceeded) return FailRun(out, true, run);
     const Engine<double>& recording = run.session->engine();
     for (std::size_t j = 0; j < recording.capture_count(); ++j) {
       const Capture<double>& c = recording.capture(j);
       const std::uint32_t id = recording.station_id(c.station());
       bool known = false;
       for (const CellPlate& plate : cell.plates) known = known || plate.id == id;
+      // A derived cell holds the plates the session's solve fixed; a
+      // station it left out (too few captures) stays out here too.
+      if (!known && derived) continue;
       if (!known) {
         return Fail(out, true, kExitBadInput, "bad_input",
                     "the session's station " + std::to_string(id) + " is no plate of the cell: give each plate its station's id");
@@ -458,7 +623,6 @@ int Plan(const PlanOptions& o, std::ostream& out) {
       last_recorded = c.base_T_flange();
     }
     recorded = engine->capture_count();
-    if (recorded == 0) return Fail(out, true, kExitUndetermined, "too_few_profiles", "the session formed no capture");
     before.status = engine->Solve(&before.cal);
     current = predict(engine.get());
   }
@@ -486,7 +650,7 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   // seen by fewer than three captures; the refinement alone does not).
   auto met = [&]() {
     if (!targets || score(current) > 1.0) return false;
-    Prediction full;
+    PlanPrediction full;
     full.status = engine->Solve(&full.cal);
     return score(full) <= 1.0;
   };
