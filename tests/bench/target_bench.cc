@@ -151,7 +151,7 @@ int BenchCaptureClose() {
 }
 
 // The seed protocol's 77 captures (one 200-point profile each): adding the
-// captures, the closed form and the whole solve.
+// captures, the closed form, the whole solve and the prediction.
 template <typename S>
 int BenchSolve() {
   sim::Rng rng(41);
@@ -193,6 +193,12 @@ int BenchSolve() {
   const double solve = Measure([&] { solved = engine.Solve(&cal); });
   if (solved != Status::kOk) return 1;
   std::printf("bench %s solve_instructions 77 %.0f\n", Name<S>(), solve);
+  // The per-capture prediction (Engine::Predict) over the same 77 captures.
+  Prediction<S> predicted;
+  Status prediction = Status::kOk;
+  const double predict = Measure([&] { prediction = engine.Predict(cal.flange_T_sensor, &predicted); });
+  if (prediction != Status::kOk || predicted.undetermined != 0) return 1;
+  std::printf("bench %s predict_instructions 77 %.0f\n", Name<S>(), predict);
   return 0;
 }
 
