@@ -23,8 +23,10 @@
 #include <vector>
 
 #include "planecal/geometry.h"
+#include "planecal/plan.h"
 #include "planecal/session.h"
 #include "planecal_sim/cell.h"
+#include "planecal_sim/scene.h"
 
 namespace {
 
@@ -1497,6 +1499,67 @@ TEST(ToolPlan, NextWithoutACellFromTheSessionAlone) {
     worst_after = std::max(worst_after, a["std"]["translation_mm"][i].get<double>());
   }
   EXPECT_LT(worst_after, 0.9 * worst_before);
+}
+
+
+// The comparison on the seed protocol's own cell: its seven plates
+// (150 mm squares centred where the protocol looks), its sensor (150 mm
+// standoff, a 100 mm range, 50 mm lines of 800 points, 0.02 / 0.005 mm
+// noise) and its nominal mount. The protocol's sigma is predicted by the
+// planning engine from its 77 poses; a plan must reach it with at most 40 %
+// of the captures (31), or halve it with 77. Both figures are printed.
+TEST(ToolPlan, BeatsTheSeedProtocolOnItsCell) {
+  planecal::sim::Rng rng(41);
+  planecal::sim::Scene scene;
+  ASSERT_EQ(planecal::sim::MakeSeedProtocolScene(rng, 7, &scene), planecal::Status::kOk);
+  // The protocol's sigma, as the planning engine predicts it.
+  auto engine = std::make_unique<planecal::Engine<double>>(planecal::PlanningConfig<double>());
+  for (std::size_t j = 0; j < scene.capture_count; ++j) {
+    planecal::PlannedCapture<double> pc;
+    pc.station = scene.captures[j].station;
+    pc.base_T_flange = scene.captures[j].base_T_flange;
+    ASSERT_EQ(planecal::AddPlannedCapture(pc, scene.flange_T_sensor, scene.planes[pc.station], engine.get()),
+              planecal::Status::kOk);
+  }
+  planecal::Calibration<double> seed;
+  ASSERT_EQ(engine->Solve(&seed), planecal::Status::kOk);
+  const double seed_deg = seed.weakest_rotation_sigma * 180.0 / 3.14159265358979;
+  const double seed_mm = seed.weakest_translation_sigma;
+  json plates = json::array();
+  for (std::size_t s = 0; s < scene.station_count; ++s) {
+    const planecal::Transform<double> sensor = scene.captures[11 * s].base_T_flange * scene.flange_T_sensor;
+    const Vec3<double> c = sensor.translation + 150.0 * sensor.rotation.col(2);
+    const Vec3<double>& n = scene.planes[s].normal;
+    plates.push_back({{"id", s}, {"normal", {n.x(), n.y(), n.z()}}, {"offset_mm", scene.planes[s].offset},
+                      {"center_mm", {c.x(), c.y(), c.z()}}, {"size_mm", {150, 150}}});
+  }
+  const planecal::Quat<double> q(scene.flange_T_sensor.rotation);
+  const Vec3<double>& t = scene.flange_T_sensor.translation;
+  const json cell = {
+      {"plates", plates},
+      {"sensor", {{"standoff_mm", 150}, {"range_mm", {100, 200}}, {"line_length_mm", 50}, {"points", 800},
+                  {"noise_z_mm", 0.02}, {"noise_x_mm", 0.005}}},
+      {"hand_eye_nominal", {{"quaternion_wxyz", {q.w(), q.x(), q.y(), q.z()}}, {"translation_mm", {t.x(), t.y(), t.z()}}}},
+      {"robot", {{"workspace_mm", {{0, -800, -300}, {1200, 800, 900}}}}},
+      {"max_tilt_deg", 35}};
+  const std::string cell_path = TempPath("seed_cell.json"), reach = TempPath("reach.json"), same = TempPath("same.json");
+  Write(cell_path, cell.dump());
+  std::ostringstream targets;
+  targets << std::setprecision(9) << " --target-std-deg " << seed_deg << " --target-std-mm " << seed_mm;
+  const ToolRun reached = Tool("plan --cell " + cell_path + targets.str() + " --out " + reach);
+  ASSERT_EQ(reached.exit_code, 0) << reached.out;
+  const std::size_t needed = json::parse(reached.out).at("poses").size();
+  const ToolRun full = Tool("plan --cell " + cell_path + " --poses 77 --out " + same);
+  ASSERT_EQ(full.exit_code, 0) << full.out;
+  const json w = json::parse(full.out).at("weakest");
+  const double plan_deg = w.at("rotation").at("std_deg").get<double>();
+  const double plan_mm = w.at("translation").at("std_mm").get<double>();
+  std::printf("seed protocol: 77 captures, weakest sigma %.5f deg / %.5f mm; plan reaching it: %zu poses; plan of 77: "
+              "%.5f deg / %.5f mm (%.2f / %.2f of the seed's)\n",
+              seed_deg, seed_mm, needed, plan_deg, plan_mm, plan_deg / seed_deg, plan_mm / seed_mm);
+  EXPECT_LE(needed, 31u);
+  EXPECT_LT(plan_deg, 0.5 * seed_deg);
+  EXPECT_LT(plan_mm, 0.5 * seed_mm);
 }
 
 }  // namespace
