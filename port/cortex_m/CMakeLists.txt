@@ -49,8 +49,15 @@ set_target_properties(heap_guard PROPERTIES SUFFIX .elf)
 
 # Footprint images (scripts/footprint): a float firmware's use of the library
 # and the empty baseline it is measured against. Built, never run.
-foreach(image footprint_main footprint_empty)
-  add_executable(${image} ${image}.cc)
+# footprint_predict is footprint_main that also calls Session::Predict after
+# each capture (the per-capture prediction's share of flash and stack).
+foreach(image footprint_main footprint_empty footprint_predict)
+  if(image STREQUAL "footprint_predict")
+    add_executable(${image} footprint_main.cc)
+    target_compile_definitions(${image} PRIVATE PLANECAL_FOOTPRINT_PREDICT=1)
+  else()
+    add_executable(${image} ${image}.cc)
+  endif()
   target_link_libraries(${image} PRIVATE planecal_port_cortex_m planecal_strict_warnings)
   target_link_options(${image} PRIVATE --specs=nano.specs --specs=nosys.specs)
   set_target_properties(${image} PROPERTIES SUFFIX .elf)

@@ -3,7 +3,9 @@
 // storage and a profile buffer; every entry point a firmware calls (poses,
 // joints, profiles, solve, the record store) is reachable, fed from volatile
 // data so that nothing is folded away. Only its size matters
-// (scripts/footprint subtracts footprint_empty); it is not run.
+// (scripts/footprint subtracts footprint_empty); it is not run. Built again
+// with PLANECAL_FOOTPRINT_PREDICT as footprint_predict: the same image with
+// the per-capture prediction (Session::Predict).
 #include <cstdint>
 
 #include "planecal/record.h"
@@ -57,6 +59,10 @@ int main() {
   failures += g_session.AddProfile(g_time, Span<const ProfilePoint<float>>(g_profile)) != Status::kOk;
   failures += g_session.SetKinematics(Span<const DhJoint<float>>(dh)) != Status::kOk;
   failures += g_session.AddJoints(g_time, Span<const float>(q)) != Status::kOk;
+#if defined(PLANECAL_FOOTPRINT_PREDICT)
+  Prediction<float> predicted;
+  failures += g_session.Predict(pose, &predicted) != Status::kOk;
+#endif
   Calibration<float> cal;
   if (g_session.Solve(&cal) == Status::kOk) {
     CalibrationRecord record = MakeRecord(cal, 0, 0);

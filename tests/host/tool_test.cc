@@ -1458,7 +1458,7 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
       EXPECT_EQ(no_cell.exit_code, 3) << no_cell.out;
       EXPECT_NE(json::parse(no_cell.out).at("message").get<std::string>().find("--cell"), std::string::npos);
     }
-    std::printf("%s: without --cell exit %d\n", c.name, no_cell.exit_code);
+    std::printf("%s: %zu poses proposed; without --cell exit %d\n", c.name, added["poses"].size(), no_cell.exit_code);
   }
 }
 
