@@ -1241,8 +1241,10 @@ namespace {
 
 // simulate --plan records the plan in its cell (the nominal hand eye as the
 // truth); calibrating 8 recordings: their reported std over the plan's
-// predicted_std, averaged over recordings and the 6 axes, in [0.9, 1.2],
-// and their errors over the predicted sigma, pooled, RMS in [0.7, 1.35].
+// predicted_std, averaged over recordings and the 6 axes, in [0.88, 1.15]
+// (measured 1.017: a prediction 15 % too large or too small fails), and
+// their errors over the predicted sigma, pooled, RMS in [0.7, 1.35] (48
+// draws: a gross check; EnginePlan.* holds the errors to 15 % over 200).
 TEST(ToolPlan, SimulatedPlanMeetsItsPrediction) {
   const json cell = ThreePlateCell();
   const std::string cell_path = TempPath("cell.json"), plan_path = TempPath("plan.json");
@@ -1279,8 +1281,8 @@ TEST(ToolPlan, SimulatedPlanMeetsItsPrediction) {
   // The solve scales its sigma by its own goodness of fit where that
   // exceeds 1 (about 0.2 spread at this redundancy): a mean ratio a little
   // above 1.
-  EXPECT_GT(ratio, 0.9);
-  EXPECT_LT(ratio, 1.2);
+  EXPECT_GT(ratio, 0.88);
+  EXPECT_LT(ratio, 1.15);
   EXPECT_GT(z, 0.7);
   EXPECT_LT(z, 1.35);
 }
@@ -1416,6 +1418,18 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
       for (const auto& [offset, range] : moves) poses.push_back(PoseViewing(cell, 0, offset, range, down));
     }
     cases.push_back({"one_orientation_one_plate", "degenerate_orientations", poses, false});
+  }
+  {  // Three plates, each seen from a base pose and five turns about the
+     // point it views: no orientation group has a translation.
+    json poses = json::array();
+    const Vec3<double> turns[5] = {{0.3, 0, 0}, {0, 0.3, 0}, {-0.2, 0.2, 0}, {0.15, -0.25, 0.2}, {-0.3, 0, 0.25}};
+    for (int k = 0; k < 3; ++k) {
+      poses.push_back(PoseViewing(cell, k, Vec3<double>::Zero(), 150, down));
+      for (const Vec3<double>& turn : turns) {
+        poses.push_back(PoseViewing(cell, k, Vec3<double>::Zero(), 150, planecal::ExpSO3<double>(turn) * down));
+      }
+    }
+    cases.push_back({"turns_about_the_viewed_points", "degenerate_translations", poses});
   }
   {  // One plate, three orientations each translated along base y only.
     json poses = json::array();
