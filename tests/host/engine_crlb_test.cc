@@ -488,12 +488,16 @@ Engine<double> g_plan;
 // plates, the nominal hand-eye, the expected points and noise) against the
 // errors of the solve of the simulated recording, seed by seed: error over
 // predicted sigma, RMS over 200 seeds, per axis, within [0.85, 1.15].
-void ExpectPredictionMatches(const Noise& noise, const Transform<double>& nominal_offset, const char* label) {
+// planned: the noise the plan assumes, when it is not the recording's (a
+// joint-space robot error planned as the isotropic pose noise it shows).
+void ExpectPredictionMatches(const Noise& noise, const Transform<double>& nominal_offset, const char* label,
+                             const Noise* planned = nullptr) {
   EngineConfig<double> plan_config = PlanningConfig<double>();
-  if (noise.pose_mm > 0.0) {
+  const Noise& assumed = planned != nullptr ? *planned : noise;
+  if (assumed.pose_mm > 0.0) {
     plan_config.pose_noise = PoseNoise::kGiven;
-    plan_config.pose_sigma_translation = noise.pose_mm;
-    plan_config.pose_sigma_rotation = noise.pose_rad;
+    plan_config.pose_sigma_translation = assumed.pose_mm;
+    plan_config.pose_sigma_rotation = assumed.pose_rad;
   }
   const int seeds = std::max(SeedCount(), 200);
   double z[6] = {};
@@ -558,6 +562,34 @@ TEST(EnginePlan, PredictedSigmaWithPoseNoise) {
   PLANECAL_SKIP_IN_DEBUG();
   ExpectPredictionMatches(kPoseNoise, Transform<double>(), "plan, seed protocol, pose noise");
 }
+// Robot error drawn in joint space (0.0015 degrees a joint through the
+// simulated arm's DH table: anisotropic, pose-dependent, not the engine's
+// model), planned the way an integrator would: as the isotropic pose noise
+// per axis that the solves of 50 other recordings of that robot estimated.
+TEST(EnginePlan, PredictionUnderJointSpaceNoise) {
+  PLANECAL_SKIP_IN_DEBUG();
+  Noise joint{0.02, 0.005, 0.0, 0.0};
+  joint.joint_rad = 0.0015 / kRadToDeg;
+  double pose_mm = 0.0, pose_rad = 0.0;
+  const int calibrations = 50;
+  for (int seed = 0; seed < calibrations; ++seed) {
+    sim::Rng scene_rng(900 + static_cast<std::uint64_t>(seed));
+    ASSERT_EQ(SeedProtocol(scene_rng, &g_scene), Status::kOk);
+    sim::Rng rng(9900 + static_cast<std::uint64_t>(seed));
+    g_engine = Engine<double>();
+    ASSERT_EQ(sim::FeedScene<double>(g_scene, SensorOf(joint), kProfiles, rng, Span<ProfilePoint<double>>(g_buf, kPoints),
+                                     &g_engine),
+              Status::kOk);
+    Calibration<double> cal;
+    ASSERT_EQ(g_engine.Solve(&cal), Status::kOk);
+    pose_mm += cal.pose_sigma_translation / calibrations;
+    pose_rad += cal.pose_sigma_rotation / calibrations;
+  }
+  std::printf("joint-space noise: planned as %.4f mm / %.5f deg of pose noise\n", pose_mm, kRadToDeg * pose_rad);
+  const Noise planned{joint.sigma_z, joint.sigma_x, pose_mm, pose_rad};
+  ExpectPredictionMatches(joint, Transform<double>(), "plan, seed protocol, joint-space noise", &planned);
+}
+
 // A nominal hand-eye 1 degree and 3 mm off the real one (a CAD mount): the
 // prediction hardly moves.
 TEST(EnginePlan, PredictionFromAnOffNominal) {
