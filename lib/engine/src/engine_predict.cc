@@ -71,7 +71,9 @@ Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* ou
   }
 
   PredictWork& work = *ws_.template Begin<PredictWork>();
-  work.h_red.setZero();
+  work.info.setZero();
+  work.tau.h_ct.setZero();
+  work.tau.h_tt = 0.0;
   bool any_sweep = false;
   for (std::size_t s = 0; s < station_count_; ++s) {
     // The plate: the plane through the end points of the station's lines
@@ -121,11 +123,10 @@ Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* ou
     plane.offset = static_cast<S>(-normal.dot(origin + mean));
 
     // The station's information: each capture's line weighted by the
-    // inverse of its covariance (its point noise and the pose noise), the
-    // time offset as a seventh hand-eye column.
-    work.h_cc.setZero();
-    work.h_cs.setZero();
-    work.h_ss.setZero();
+    // inverse of its covariance (its point noise and the pose noise), in
+    // the refinement's normal equations (double), one station at a time.
+    NormalEquations<double>& equations = work.normal;
+    equations.Clear(1);
     std::size_t used = 0;
     bool station_sweep = false;
     for (std::size_t j = 0; j < total; ++j) {
@@ -147,24 +148,11 @@ Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* ou
       lw.l11 = std::sqrt(std::max(w(1, 1) - lw.l10 * lw.l10, S(0)));
       const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, plane, &lw, sweep_of(c), tau);
       if (!t.ok || !AllFinite(t.J_r_wrt_hand_eye_right) || !AllFinite(t.J_r_wrt_plane_tangent)) continue;
-      Eigen::Matrix<double, 3, 7> jc;
-      jc.template leftCols<6>() = t.J_r_wrt_hand_eye_right.template cast<double>();
-      jc.col(6) = t.sweep ? Vec3<double>(t.J_r_wrt_tau().template cast<double>()) : Vec3<double>::Zero();
-      const Mat3<double> js = t.J_r_wrt_plane_tangent.template cast<double>();
-      work.h_cc.noalias() += jc.transpose() * jc;
-      work.h_cs.noalias() += jc.transpose() * js;
-      work.h_ss.noalias() += js.transpose() * js;
+      equations.Add(t, 0, 1.0);
       if (c.is_sweep()) {
         const S scale = var_z > S(0) ? S(1) / std::sqrt(var_z) : S(0);
         const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, plane, sweeps_[c.sweep()], scale);
-        if (d.ok) {
-          Eigen::Matrix<double, 1, 7> jc1 = Eigen::Matrix<double, 1, 7>::Zero();
-          jc1.template leftCols<6>() = d.J_rt_wrt_hand_eye_right.template cast<double>();
-          const Eigen::Matrix<double, 1, 3> js1 = d.J_rt_wrt_plane_tangent.template cast<double>();
-          work.h_cc.noalias() += jc1.transpose() * jc1;
-          work.h_cs.noalias() += jc1.transpose() * js1;
-          work.h_ss.noalias() += js1.transpose() * js1;
-        }
+        if (d.ok) equations.AddDrift(d, 0, 1.0);
         station_sweep = true;
       }
       ++used;
@@ -172,11 +160,15 @@ Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* ou
     if (used < config_.min_station_captures || used < 2) continue;
     // The plate eliminated (a plate block that is not positive definite:
     // the captures do not fix it, and they do not count).
-    Mat3<double> hss_inv = Mat3<double>::Identity();
-    Mat3<double> factor = work.h_ss;
-    if (!CholeskySolve<double>(factor.data(), 3, hss_inv.data(), 3)) continue;
-    work.h_red += work.h_cc;
-    work.h_red.noalias() -= work.h_cs * hss_inv * work.h_cs.transpose();
+    Mat6<double> h_red;
+    Vec6<double> g_red;
+    Mat3<double> hss_inv;
+    TauBlock<double> tau_red;
+    equations.Reduce(0.0, 1, &h_red, &g_red, &hss_inv, &tau_red);
+    if (!AllFinite(h_red) || !AllFinite(tau_red.h_ct) || !std::isfinite(tau_red.h_tt)) continue;
+    work.info += h_red;
+    work.tau.h_ct += tau_red.h_ct;
+    work.tau.h_tt += tau_red.h_tt;
     any_sweep = any_sweep || station_sweep;
     out->captures += used;
     ++out->stations;
@@ -186,10 +178,7 @@ Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* ou
   // taken out; then about the flange axes (the rotation is perturbed about
   // the sensor's) and with the rotation scaled by the lever.
   Mat6<double>& info = work.info;
-  info = work.h_red.template topLeftCorner<6, 6>();
-  if (any_sweep && work.h_red(6, 6) > 0.0) {
-    info.noalias() -= work.h_red.template block<6, 1>(0, 6) * work.h_red.template block<1, 6>(6, 0) / work.h_red(6, 6);
-  }
+  if (any_sweep && work.tau.h_tt > 0.0) info -= work.tau.h_ct * work.tau.h_ct.transpose() / work.tau.h_tt;
   Mat6<double> turn = Mat6<double>::Identity();
   turn.template topLeftCorner<3, 3>() = flange_R_sensor;
   Vec6<double> scale;

@@ -250,18 +250,15 @@ struct RefineWork {
   alignas(double) unsigned char phase_[MaxOf(sizeof(RefineSteps<S>), sizeof(RefineCovariance<7>))];
 };
 
-// Engine::Predict: one station's information at a time (the time offset is
-// the seventh parameter), reduced into the hand eye's, always in double.
+// Engine::Predict: one station's information at a time in the
+// refinement's normal equations (double), reduced into the hand eye's and
+// the time offset's blocks.
 struct PredictWork {
-  using Mat7 = Eigen::Matrix<double, 7, 7>;
-  Mat7 h_red;                      // all stations, plates eliminated
-  Mat7 h_cc;                       // one station's hand-eye (and offset) block
-  Eigen::Matrix<double, 7, 3> h_cs;  // its coupling with the plate
-  Mat3<double> h_ss;               // its plate block
+  NormalEquations<double> normal;  // one station (index 0) at a time
   Mat3<double> plane_scatter;      // its lines' end points in the base frame
-  Vec3<double> plane_mean;
-  Mat6<double> info;               // the hand eye's, about the flange axes, scaled
-  Mat6<double> vectors;            // its eigenvectors
+  Mat6<double> info;               // all stations, plates eliminated; then about the flange axes, scaled
+  TauBlock<double> tau;            // the time offset's reduced blocks, all stations
+  Mat6<double> vectors;            // the information's eigenvectors
   Vec6<double> values;             // and eigenvalues, descending
   Mat6<double> cov;                // the (pseudo-)inverse
 };
