@@ -50,11 +50,98 @@ namespace {
 
 struct Spread {
   double tau_err2 = 0, tau_z2 = 0, rot_z2[3] = {}, trans_z2[3] = {};
+  // The Cramer-Rao comparison: squared errors and the bound's variances,
+  // summed per axis over the seeds (their ratio is the efficiency).
+  double rot_e2[3] = {}, trans_e2[3] = {}, rot_b2[3] = {}, trans_b2[3] = {};
   int n = 0, ok = 0;
 };
 
+// The last outcome the session told of each profile.
+class Outcomes final : public SessionObserver<double> {
+ public:
+  void OnProfile(std::uint32_t sequence, ProfileOutcome outcome, const LineFit<double>&, std::size_t) override {
+    if (sequence >= last.size()) last.resize(sequence + 1, ProfileOutcome::kFitFailed);
+    last[sequence] = outcome;
+  }
+  std::vector<ProfileOutcome> last;
+};
+
+// Line coefficients b = (a0 / a1, a2 / a1) of plate (n, d) seen from flange
+// pose `pose` through hand eye he (the test's own, independent of the engine).
+Eigen::Vector2d LineOf(const Transform<double>& pose, const Transform<double>& he, const Vec3<double>& n, double d) {
+  const double a0 = n.dot(pose.rotation * he.rotation.col(0));
+  const double a1 = n.dot(pose.rotation * he.rotation.col(2));
+  const double a2 = n.dot(pose.rotation * he.translation + pose.translation) + d;
+  return Eigen::Vector2d(a0 / a1, a2 / a1);
+}
+
+// The Cramer-Rao bound of the sweep data on the hand eye (rotation about the
+// flange axes, rad; translation, mm), with the plates and the time offset as
+// the other parameters: every profile the session used (used[i]) is a line
+// whose b follows from the true flange pose at its true time (its stamp plus
+// tau on the pose feed's clock, with the cell's ripple and bow), the hand eye
+// and its plate; its points' x positions and the point noise
+// (sigma_z^2 + b0^2 sigma_x^2) give its information. The pose feed is
+// taken as exact; derivatives by central differences.
+Eigen::Matrix<double, 6, 6> SweepBound(const SweepCell& cell, const std::vector<bool>& used) {
+  const sim::Scene& truth = cell.scene().cell;
+  const int stations = static_cast<int>(truth.station_count);
+  const int p = 6 + 3 * stations + 1;
+  Eigen::MatrixXd fisher = Eigen::MatrixXd::Zero(p, p);
+  const double tau = cell.config().time_offset_us * 1e-6;
+  const sim::SensorNoise& noise = cell.config().noise;
+  std::vector<ProfilePoint<double>> points(noise.points);
+  const double h = 1e-6;
+  for (std::size_t i = 0; i < used.size(); ++i) {
+    if (!used[i]) continue;
+    const sim::SweepProfileInfo info = cell.Profile(i);
+    if (cell.RenderProfile<double>(i, Span<ProfilePoint<double>>(points.data(), points.size())) != Status::kOk) continue;
+    double n = 0, sx = 0, sxx = 0;
+    for (const ProfilePoint<double>& q : points) {
+      if (!std::isfinite(q.x) || !std::isfinite(q.z)) continue;
+      n += 1;
+      sx += q.x;
+      sxx += q.x * q.x;
+    }
+    const int s = static_cast<int>(info.station);
+    const Vec3<double>& normal = truth.planes[s].normal;
+    Eigen::Matrix<double, 3, 2> tangents;
+    {
+      Vec3<double> e = std::abs(normal.x()) > 0.8 ? Vec3<double>::UnitY() : Vec3<double>::UnitX();
+      const Vec3<double> b1 = normal.cross(e).normalized();
+      tangents << b1, normal.cross(b1);
+    }
+    auto b_at = [&](const Eigen::VectorXd& dp) {
+      Transform<double> he = truth.flange_T_sensor;
+      he.rotation = he.rotation * ExpSO3<double>(Vec3<double>(dp.head<3>()));
+      he.translation += dp.segment<3>(3);
+      const Vec3<double> nn = (normal + tangents * dp.segment<2>(6 + 3 * s)).normalized();
+      const Transform<double> pose = cell.TruePose(static_cast<double>(info.t_us) * 1e-6 + tau + dp(p - 1));
+      return LineOf(pose, he, nn, truth.planes[s].offset + dp(8 + 3 * s));
+    };
+    Eigen::MatrixXd jb(2, p);
+    for (int k = 0; k < p; ++k) {
+      Eigen::VectorXd dp = Eigen::VectorXd::Zero(p);
+      dp(k) = k == p - 1 ? 1e-7 : h;
+      const Eigen::Vector2d plus = b_at(dp);
+      dp(k) = -dp(k);
+      jb.col(k) = (plus - b_at(dp)) / (2 * std::abs(dp(k)));
+    }
+    const Eigen::Vector2d b = b_at(Eigen::VectorXd::Zero(p));
+    const double var = noise.sigma_z * noise.sigma_z + b(0) * b(0) * noise.sigma_x * noise.sigma_x;
+    Eigen::Matrix2d hth;
+    hth << sxx, sx, sx, n;
+    fisher += jb.transpose() * (hth / var) * jb;
+  }
+  const Eigen::MatrixXd full = fisher.inverse();
+  Eigen::Matrix<double, 6, 6> out = full.topLeftCorner<6, 6>();
+  Eigen::Matrix<double, 6, 6> t = Eigen::Matrix<double, 6, 6>::Identity();
+  t.topLeftCorner<3, 3>() = truth.flange_T_sensor.rotation;
+  return t * out * t.transpose();
+}
+
 // One seed of the goal's ranges: speed, pose rate, offset drawn per seed.
-bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out) {
+bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = false) {
   auto scene = std::make_unique<SweepScene>();
   sim::Rng rng(seed);
   SweepConfig config;
@@ -82,7 +169,8 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out) {
   if (const char* e = std::getenv("TOL")) sc.sweep_path_tolerance = std::atof(e);
   if (std::getenv("IGNORE")) sc.engine.pose_noise = PoseNoise::kIgnore;
   SweepRun run;
-  RunSweeps(cell, sc, &run);
+  Outcomes outcomes;
+  RunSweeps(cell, sc, &run, &outcomes);
   ++out->n;
   if (run.solved != Status::kOk) {
     std::printf("seed %llu: %s  v %.0f feed %lld tau %.0f: captures %zu sweeps %zu used %zu accel %zu incons %zu\n",
@@ -110,20 +198,35 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out) {
     out->rot_z2[a] += rot_flange(a) * rot_flange(a) / (run.cal.rotation_sigma(a) * run.cal.rotation_sigma(a));
     out->trans_z2[a] += trans(a) * trans(a) / (run.cal.translation_sigma(a) * run.cal.translation_sigma(a));
   }
+  if (!bound) return true;
+  std::vector<bool> used(outcomes.last.size());
+  for (std::size_t i = 0; i < used.size(); ++i) used[i] = outcomes.last[i] == ProfileOutcome::kUsed;
+  const Eigen::Matrix<double, 6, 6> b = SweepBound(cell, used);
+  for (int a = 0; a < 3; ++a) {
+    out->rot_e2[a] += rot_flange(a) * rot_flange(a);
+    out->trans_e2[a] += trans(a) * trans(a);
+    out->rot_b2[a] += b(a, a);
+    out->trans_b2[a] += b(3 + a, 3 + a);
+  }
   return true;
 }
 
-// The goal's study (scripts/sweep-study runs it over 100 seeds).
+// The goal's study (scripts/sweep-study runs it over 100 seeds), with the
+// hand eye's error against the Cramer-Rao bound of the sweep data.
 TEST(Sweeps, DISABLED_Study) {
   const char* e = std::getenv("SEEDS");
   const int seeds = e ? std::atoi(e) : 10;
   Spread s;
-  for (int k = 0; k < seeds; ++k) ASSERT_TRUE(OneSeed(1000 + static_cast<std::uint64_t>(k), 100, &s));
+  for (int k = 0; k < seeds; ++k) ASSERT_TRUE(OneSeed(1000 + static_cast<std::uint64_t>(k), 100, &s, true));
   const double n = s.ok;
   std::printf("ok %d/%d tau rms %.2f us, tau err/sigma rms %.3f; rot %.3f %.3f %.3f trans %.3f %.3f %.3f\n", s.ok, s.n,
               std::sqrt(s.tau_err2 / n), std::sqrt(s.tau_z2 / n), std::sqrt(s.rot_z2[0] / n), std::sqrt(s.rot_z2[1] / n),
               std::sqrt(s.rot_z2[2] / n), std::sqrt(s.trans_z2[0] / n), std::sqrt(s.trans_z2[1] / n),
               std::sqrt(s.trans_z2[2] / n));
+  std::printf("ok error over the bound (RMS over RMS): rot %.3f %.3f %.3f trans %.3f %.3f %.3f\n",
+              std::sqrt(s.rot_e2[0] / s.rot_b2[0]), std::sqrt(s.rot_e2[1] / s.rot_b2[1]), std::sqrt(s.rot_e2[2] / s.rot_b2[2]),
+              std::sqrt(s.trans_e2[0] / s.trans_b2[0]), std::sqrt(s.trans_e2[1] / s.trans_b2[1]),
+              std::sqrt(s.trans_e2[2] / s.trans_b2[2]));
 }
 
 }  // namespace
