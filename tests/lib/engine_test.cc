@@ -225,13 +225,18 @@ PTEST(Engine, OneOrientationIsDegenerateOrientations) {
   PEXPECT_EQ(FeedAndSolve(g_scene, 15), Status::kDegenerateOrientations);
 }
 
-PTEST(Engine, NoWristRotationIsDegenerateRotations) {
-  // Three plates at different tilts, one flange orientation, translations only.
+// Three plates at different tilts, one flange orientation, translations only.
+Status MakeNoWristRotationScene() {
   sim::Rng rng(6);
-  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 3, &g_scene) == Status::kOk);
+  const Status made = sim::MakeSeedProtocolScene(rng, 3, &g_scene);
   const Mat3<double> common = g_scene.captures[0].base_T_flange.rotation;
   Filter(&g_scene, [](std::size_t j) { return j % 11 < 6; });
   for (std::size_t j = 0; j < g_scene.capture_count; ++j) g_scene.captures[j].base_T_flange.rotation = common;
+  return made;
+}
+
+PTEST(Engine, NoWristRotationIsDegenerateRotations) {
+  PASSERT_TRUE(MakeNoWristRotationScene() == Status::kOk);
   Calibration<double> cal;
   PEXPECT_EQ(FeedAndSolve(g_scene, 16, &cal), Status::kDegenerateRotations);
   // The undetermined translation direction is a unit vector (the tool's
@@ -697,11 +702,7 @@ PTEST(EnginePredict, CaptureByCaptureFloat) { PredictionCaptureByCapture<float>(
 // says so (infinite translation sigma, finite rotation sigma), as the solve
 // refuses it.
 PTEST(EnginePredict, NoWristRotationLeavesTheTranslationUndetermined) {
-  sim::Rng rng(6);
-  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 3, &g_scene) == Status::kOk);
-  const Mat3<double> common = g_scene.captures[0].base_T_flange.rotation;
-  Filter(&g_scene, [](std::size_t j) { return j % 11 < 6; });
-  for (std::size_t j = 0; j < g_scene.capture_count; ++j) g_scene.captures[j].base_T_flange.rotation = common;
+  PASSERT_TRUE(MakeNoWristRotationScene() == Status::kOk);
   Calibration<double> cal;
   PEXPECT_EQ(FeedAndSolve(g_scene, 16, &cal), Status::kDegenerateRotations);
   Prediction<double> p;
@@ -713,8 +714,7 @@ PTEST(EnginePredict, NoWristRotationLeavesTheTranslationUndetermined) {
     PEXPECT_TRUE(std::isfinite(p.rotation_sigma(i)));
   }
   PEXPECT_LT(p.weakest_direction.head<3>().norm(), 1e-3);  // a pure translation
-  // One plate turned only about the viewing axis, three times: as above,
-  // and in float.
+  // The same in float.
   Prediction<float> pf;
   PASSERT_TRUE(Feed<float>(g_scene, SensorNoise(), 1, 17, &g_engine_f) == Status::kOk);
   PASSERT_TRUE(g_engine_f.Predict(CastTransform<float>(OffNominal(g_scene.flange_T_sensor)), &pf) == Status::kOk);

@@ -136,16 +136,11 @@ Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* ou
       Vec2<S> b;
       if (!PoseJacobianLeft(c, flange_T_sensor, plane, &J_b_wrt_pose_left, &b, sweep_of(c), tau)) continue;
       const ObservedLine<S> seen = ObserveLine(c);
-      const S own_dof = static_cast<S>(c.count()) - S(2);
-      const S var_z = (seen.rss + S(20) * point_var * (S(1) + seen.b(0) * seen.b(0))) / (own_dof + S(20));
+      const S var_z = ShrunkVarZ(c, seen, point_var);
       const Mat2<S> a_t = J_b_wrt_pose_left.template leftCols<3>() * J_b_wrt_pose_left.template leftCols<3>().transpose();
       const Mat2<S> a_r =
           J_b_wrt_pose_left.template rightCols<3>() * J_b_wrt_pose_left.template rightCols<3>().transpose();
-      const Mat2<S> w = (var_z * seen.inv_hth + var_t * a_t + var_r * a_r).inverse();
-      LineWeight<S> lw;
-      lw.l00 = std::sqrt(std::max(w(0, 0), S(0)));
-      lw.l10 = lw.l00 > S(0) ? w(1, 0) / lw.l00 : S(0);
-      lw.l11 = std::sqrt(std::max(w(1, 1) - lw.l10 * lw.l10, S(0)));
+      const LineWeight<S> lw = SquareRootWeight<S>((var_z * seen.inv_hth + var_t * a_t + var_r * a_r).inverse());
       const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, plane, &lw, sweep_of(c), tau);
       if (!t.ok || !AllFinite(t.J_r_wrt_hand_eye_right) || !AllFinite(t.J_r_wrt_plane_tangent)) continue;
       equations.Add(t, 0, 1.0);

@@ -145,8 +145,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     }
     const ObservedLine<S> seen = ObserveLine(c);
     *e = b - seen.b;
-    const S own_dof = static_cast<S>(c.count()) - S(2);
-    const S var_z = (seen.rss + S(20) * point_var * (S(1) + seen.b(0) * seen.b(0))) / (own_dof + S(20));
+    const S var_z = ShrunkVarZ(c, seen, point_var);
     *c0 = var_z * seen.inv_hth;
     if (var_z_out != nullptr) *var_z_out = var_z;
     *a_t = J_b_wrt_pose_left.template leftCols<3>() * J_b_wrt_pose_left.template leftCols<3>().transpose();
@@ -187,9 +186,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       if (!line_cov(j, &c0, &a_t, &a_r, &e, &var_z)) continue;
       const Mat2<S> w = (c0 + var_t * a_t + var_r * a_r).inverse();
       if (captures_[j].is_sweep()) sweep_lt[captures_[j].sweep()] = var_z > S(0) ? S(1) / std::sqrt(var_z) : S(0);
-      lw.l00 = std::sqrt(std::max(w(0, 0), S(0)));
-      lw.l10 = lw.l00 > S(0) ? w(1, 0) / lw.l00 : S(0);
-      lw.l11 = std::sqrt(std::max(w(1, 1) - lw.l10 * lw.l10, S(0)));
+      lw = SquareRootWeight(w);
     }
     // Levels below 1e-6 of their cap count as settled at zero.
     auto change = [](S now, S before, S cap) {

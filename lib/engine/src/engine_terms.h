@@ -136,6 +136,26 @@ ObservedLine<S> ObserveLine(const Capture<S>& c) {
   return o;
 }
 
+// A capture's point noise along z for its weight: its own residual
+// variance, shrunk towards the pooled level point_var by 20 degrees of
+// freedom (so a capture of few points does not get an extreme weight).
+template <typename S>
+S ShrunkVarZ(const Capture<S>& c, const ObservedLine<S>& seen, S point_var) {
+  const S own_dof = static_cast<S>(c.count()) - S(2);
+  return (seen.rss + S(20) * point_var * (S(1) + seen.b(0) * seen.b(0))) / (own_dof + S(20));
+}
+
+// The square root L (W = L L^T, lower triangular) of a line's information
+// W: the pose-weighted residual's weight.
+template <typename S>
+LineWeight<S> SquareRootWeight(const Mat2<S>& w) {
+  LineWeight<S> lw;
+  lw.l00 = std::sqrt(std::max(w(0, 0), S(0)));
+  lw.l10 = lw.l00 > S(0) ? w(1, 0) / lw.l00 : S(0);
+  lw.l11 = std::sqrt(std::max(w(1, 1) - lw.l10 * lw.l10, S(0)));
+  return lw;
+}
+
 // Never inlined: the line-direction initialiser calls it once, and inlined
 // there its 784-byte frame (double, M4F) added to the initialiser's own on
 // the deepest chain of Solve.

@@ -29,6 +29,17 @@ static_assert(static_cast<int>(Status::kDegenerateRotations) == PLANECAL_DEGENER
 
 int Code(Status s) { return static_cast<int>(s); }
 
+// A pose from the C API's position (mm) and quaternion (w x y z, the norm
+// within 1e-3 of 1). kBadInput for a bad quaternion.
+Status TransformOf(const double position_mm[3], const double quaternion_wxyz[4], planecal::Transform<float>* out) {
+  const planecal::Result<planecal::Quat<double>> q = planecal::QuaternionFromWxyz<double>(
+      quaternion_wxyz[0], quaternion_wxyz[1], quaternion_wxyz[2], quaternion_wxyz[3]);
+  if (!q.ok()) return q.status();
+  out->rotation = q->toRotationMatrix().cast<float>();
+  out->translation = planecal::Vec3<double>(position_mm[0], position_mm[1], position_mm[2]).cast<float>();
+  return Status::kOk;
+}
+
 constexpr double kRadToDeg = 57.29577951308232;
 
 bool NonNegative(double v) { return std::isfinite(v) && v >= 0.0; }
@@ -134,12 +145,9 @@ int planecal_set_station(planecal_session* session, uint32_t id) {
 int planecal_add_pose(planecal_session* session, int64_t t_us, const double position_mm[3],
                       const double quaternion_wxyz[4]) {
   if (session == nullptr || position_mm == nullptr || quaternion_wxyz == nullptr) return Code(Status::kBadInput);
-  const planecal::Result<planecal::Quat<double>> q = planecal::QuaternionFromWxyz<double>(
-      quaternion_wxyz[0], quaternion_wxyz[1], quaternion_wxyz[2], quaternion_wxyz[3]);
-  if (!q.ok()) return Code(q.status());
   planecal::Transform<float> pose;
-  pose.rotation = q->toRotationMatrix().cast<float>();
-  pose.translation = planecal::Vec3<double>(position_mm[0], position_mm[1], position_mm[2]).cast<float>();
+  const Status made = TransformOf(position_mm, quaternion_wxyz, &pose);
+  if (made != Status::kOk) return Code(made);
   return Code(session->session.AddPose(t_us, pose));
 }
 
@@ -209,12 +217,9 @@ int planecal_predict(const planecal_session* session, const double position_mm[3
   if (session == nullptr || position_mm == nullptr || quaternion_wxyz == nullptr || prediction == nullptr) {
     return Code(Status::kBadInput);
   }
-  const planecal::Result<planecal::Quat<double>> q = planecal::QuaternionFromWxyz<double>(
-      quaternion_wxyz[0], quaternion_wxyz[1], quaternion_wxyz[2], quaternion_wxyz[3]);
-  if (!q.ok()) return Code(q.status());
   planecal::Transform<float> nominal;
-  nominal.rotation = q->toRotationMatrix().cast<float>();
-  nominal.translation = planecal::Vec3<double>(position_mm[0], position_mm[1], position_mm[2]).cast<float>();
+  const Status made = TransformOf(position_mm, quaternion_wxyz, &nominal);
+  if (made != Status::kOk) return Code(made);
   planecal::Prediction<float> p;
   const Status st = session->session.Predict(nominal, &p);
   if (st != Status::kOk) return Code(st);
