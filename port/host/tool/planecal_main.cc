@@ -309,7 +309,7 @@ int main(int argc, char** argv) {
   import->add_option("--out", import_options.out, "session file to write ('-': standard output)");
   PlanOptions plan_options;
   CLI::App* plan = app.add_subcommand("plan", "a pose set for a cell, with the one-sigma it will give");
-  plan->add_option("--cell", plan_options.cell_path, "CELL.json (docs/planning.md)");
+  plan->add_option("--cell", plan_options.cell_path, "CELL.json (docs/planning.md); with --next, optional (the session's own cell)");
   plan->add_option("--next", plan_options.next_session,
                    "SESSION_FILE: propose --poses (default 3) poses to add to a recorded session");
   plan->add_option("--poses", plan_options.poses, "how many poses (default 30; with targets, at most 120; --next: 3)");
