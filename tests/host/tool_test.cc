@@ -1371,7 +1371,8 @@ json PoseViewing(const json& cell, int plate, const Vec3<double>& offset, double
 }
 
 // The repairs: a session refused for each reason is made ok by the
-// three poses plan --next proposes (with the cell), checked by recording
+// poses plan --next proposes (with the cell; three, six for the groups along
+// a line), checked by recording
 // session and proposal together and calibrating. Without the cell, the
 // plan starts from the session's own estimate where it has one, and names
 // --cell where it has none.
@@ -1386,7 +1387,8 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
     const char* name;
     const char* refusal;
     json poses;
-    bool repairable = true;  // by three poses
+    bool repairable = true;  // by the poses asked for
+    int ask = 3;             // --poses
   };
   std::vector<Case> cases;
   const std::vector<std::pair<Vec3<double>, double>> moves = {
@@ -1431,7 +1433,11 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
     }
     cases.push_back({"turns_about_the_viewed_points", "degenerate_translations", poses});
   }
-  {  // One plate, three orientations each translated along base y only.
+  {  // One plate, three orientations each translated along base y only:
+     // three poses start only the line-direction initialiser, which the
+     // noise of the new captures can still refuse (11 of 12 greedy seeds
+     // calibrate, docs/planning.md); six complete the orientation groups
+     // (two moves each), which the closed form needs.
     json poses = json::array();
     const Vec3<double> tilts[3] = {{0, 0, 0}, {6 * deg, 0, 0}, {3 * deg, 8 * deg, 0}};
     for (const Vec3<double>& tilt : tilts) {
@@ -1439,7 +1445,7 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
         poses.push_back(PoseViewing(cell, 0, Vec3<double>(0, y, 0), 150, planecal::ExpSO3<double>(tilt) * down));
       }
     }
-    cases.push_back({"translations_along_one_line", "degenerate_translations", poses});
+    cases.push_back({"translations_along_one_line", "degenerate_translations", poses, true, 6});
   }
   for (const Case& c : cases) {
     SCOPED_TRACE(c.name);
@@ -1449,7 +1455,8 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
     const ToolRun refused = Tool("calibrate --json " + base + ".txt");
     ASSERT_EQ(refused.exit_code, 3) << refused.out;
     EXPECT_EQ(json::parse(refused.out).at("code"), c.refusal);
-    const ToolRun proposed = Tool("plan --next " + base + ".txt --cell " + cell_path + " --poses 3 --out " + base + "_next.json");
+    const ToolRun proposed = Tool("plan --next " + base + ".txt --cell " + cell_path + " --poses " + std::to_string(c.ask) +
+                                  " --out " + base + "_next.json");
     if (!c.repairable) {
       EXPECT_EQ(proposed.exit_code, 3) << proposed.out;
       continue;
@@ -1457,7 +1464,7 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
     ASSERT_EQ(proposed.exit_code, 0) << proposed.out;
     const json added = json::parse(proposed.out);
     ASSERT_GE(added.at("poses").size(), 1u);  // fewer when no further pose helps
-    ASSERT_LE(added.at("poses").size(), 3u);
+    ASSERT_LE(added.at("poses").size(), static_cast<std::size_t>(c.ask));
     EXPECT_EQ(added.at("session").at("status"), c.refusal);
     ExpectPosesFitTheCell(cell, added);
     json both = {{"status", "ok"}, {"poses", c.poses}, {"cell", cell}};

@@ -591,12 +591,17 @@ Transform<S> CastTransform(const Transform<double>& t) {
 // (measured 5.4 %: the information depends on the state) (pose noise given as 0: the solve's
 // covariance is the model's, times its goodness of fit where that exceeds
 // one, which the prediction does not know).
+// With robot pose noise given (0.02 mm / 0.002 degrees), both carry it.
 template <typename S>
-void PredictionMatchesTheSolve(Engine<S>* engine, std::uint64_t seed) {
+void PredictionMatchesTheSolve(Engine<S>* engine, std::uint64_t seed, bool pose_noise) {
   sim::Rng rng(seed);
   PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 7, &g_scene) == Status::kOk);
   EngineConfig<S> config;
   config.pose_noise = PoseNoise::kGiven;
+  if (pose_noise) {
+    config.pose_sigma_translation = S(0.02);
+    config.pose_sigma_rotation = S(0.002 / kRadToDeg);
+  }
   engine->set_config(config);
   SensorNoise noise;
   noise.points = 400;
@@ -623,8 +628,10 @@ void PredictionMatchesTheSolve(Engine<S>* engine, std::uint64_t seed) {
   engine->set_config(EngineConfig<S>());
 }
 
-PTEST(EnginePredict, MatchesTheSolveDouble) { PredictionMatchesTheSolve<double>(&g_engine_d, 31); }
-PTEST(EnginePredict, MatchesTheSolveFloat) { PredictionMatchesTheSolve<float>(&g_engine_f, 32); }
+PTEST(EnginePredict, MatchesTheSolveDouble) { PredictionMatchesTheSolve<double>(&g_engine_d, 31, false); }
+PTEST(EnginePredict, MatchesTheSolveFloat) { PredictionMatchesTheSolve<float>(&g_engine_f, 32, false); }
+PTEST(EnginePredict, MatchesTheSolveWithPoseNoiseDouble) { PredictionMatchesTheSolve<double>(&g_engine_d, 35, true); }
+PTEST(EnginePredict, MatchesTheSolveWithPoseNoiseFloat) { PredictionMatchesTheSolve<float>(&g_engine_f, 36, true); }
 
 template <typename S>
 Capture<S> g_held[kMaxCaptures];

@@ -339,8 +339,14 @@ Status Engine<S>::TranslationStep(const Mat3<S>& rot, const Vec3<S>* normals, de
     a += gg[s] - g_sum[s] * g_sum[s].transpose() / n_s[s];
     b += g_rhs[s] - g_sum[s] * (rhs_sum[s] / n_s[s]);
   }
+  // The ratio alone is scale-free: captures at one wrist orientation leave
+  // a matrix of rounding, whose ratio can be anything. Each capture adds a
+  // unit g g^T less its station's mean, so the largest eigenvalue must also
+  // stand above the rounding of that many unit terms.
   Mat3<S> a_vectors;
-  if (ConditionRatio<S>(a, nullptr, &a_vectors) < kRankRatio<S>) {
+  Vec3<S> a_values;
+  const S rounding = S(100) * std::numeric_limits<S>::epsilon() * static_cast<S>(count_);
+  if (ConditionRatio<S>(a, &a_values, &a_vectors) < kRankRatio<S> || !(a_values(2) > rounding)) {
     out->undetermined_axis = a_vectors.col(0);
     return Status::kDegenerateRotations;
   }

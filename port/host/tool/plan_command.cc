@@ -4,6 +4,7 @@
 // the same sigma the recording will give), then a short travel order.
 #include "plan_command.h"
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -476,12 +477,43 @@ void AddRecordedMoves(const Cell& c, const Engine<double>& recording, std::vecto
 struct PlanPrediction {
   Status status = Status::kTooFewProfiles;
   Calibration<double> cal;
-  // Engine::Predict at the nominal: how many directions are undetermined,
-  // and the sum of the determined axes' sigma over their units (the
-  // ranking of a refused solve).
+  // The ranking of a refused solve: Engine::Predict at the nominal (how
+  // many directions are undetermined, the sum of the determined axes'
+  // sigma over their units), and the orientation groups the closed form
+  // can use (UsefulGroups).
   std::size_t undetermined = 6;
+  std::size_t useful_groups = 0;
   double determined_sum = 0.0;
 };
+
+// The orientation groups the seed closed form can use, counted as it does
+// (docs/method.md): captures at one station whose rotations differ by less
+// than the engine's tolerance, at least four, their translations spanning
+// three directions by more than 0.5 mm each. A refused session whose
+// groups' translations lie on a line needs exactly the poses that add one.
+std::size_t UsefulGroups(const Engine<double>& e) {
+  const double tolerance = e.config().group_rotation_tolerance;
+  std::vector<bool> grouped(e.capture_count(), false);
+  std::size_t useful = 0;
+  for (std::size_t ref = 0; ref < e.capture_count(); ++ref) {
+    if (grouped[ref]) continue;
+    const Capture<double>& r = e.capture(ref);
+    Mat3<double> spread = Mat3<double>::Zero();
+    std::size_t members = 0;
+    for (std::size_t j = ref; j < e.capture_count(); ++j) {
+      const Capture<double>& c = e.capture(j);
+      if (grouped[j] || c.station() != r.station() || RotationAngle(r.rotation(), c.rotation()) > tolerance) continue;
+      grouped[j] = true;
+      const Vec3<double> d = c.translation() - r.translation();
+      spread += d * d.transpose();
+      ++members;
+    }
+    if (members < 4) continue;
+    const Eigen::SelfAdjointEigenSolver<Mat3<double>> eig(spread);
+    if (eig.eigenvalues()(0) > 0.25 && eig.eigenvalues()(0) > 1e-6 * eig.eigenvalues()(2)) ++useful;
+  }
+  return useful;
+}
 
 }  // namespace
 
@@ -523,6 +555,9 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     return Fail(out, true, kExitBadInput, "bad_input", "--poses is more than " + std::to_string(kMaxCaptures));
   }
   std::vector<Candidate> candidates = Candidates(cell);
+  // --next: the recorded orientations' moves follow the cell's candidates;
+  // every one of them is tried at each step (they complete groups).
+  const std::size_t first_move = candidates.size();
   if (next) AddRecordedMoves(cell, run.session->engine(), &candidates);
   if (candidates.empty()) {
     return Fail(out, true, kExitUndetermined, "weak_geometry",
@@ -545,10 +580,14 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   const double unit_t = o.target_std_mm > 0.0 ? o.target_std_mm : 0.02;
   auto score = [&](const PlanPrediction& p) {
     // A solve that does not stand ranks below every one that does: fewer
-    // undetermined directions first, then the smaller sigmas of the
-    // determined axes (what --next needs to repair a refused session: one
-    // pose may fix some of the missing directions, not all).
-    if (p.status != Status::kOk) return 1e100 * (1.0 + static_cast<double>(p.undetermined)) + p.determined_sum;
+    // undetermined directions first, then more orientation groups the
+    // closed form can use, then the smaller sigmas of the determined axes
+    // (what --next needs to repair a refused session: one pose may fix some
+    // of the missing directions, or complete one group, not all).
+    if (p.status != Status::kOk) {
+      return 1e100 * (1.0 + static_cast<double>(p.undetermined)) - 1e90 * static_cast<double>(p.useful_groups) +
+             p.determined_sum;
+    }
     return std::max(p.cal.weakest_rotation_sigma / unit_rot, p.cal.weakest_translation_sigma / unit_t);
   };
   auto planned = [&](const Candidate& c) {
@@ -570,6 +609,7 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   const std::size_t min_redundancy = config.min_redundancy;
   auto predict = [&](Engine<double>* e) {
     PlanPrediction p;
+    p.useful_groups = UsefulGroups(*e);
     planecal::Prediction<double> at_nominal;
     if (e->Predict(cell.flange_T_sensor, &at_nominal) == Status::kOk) {
       p.undetermined = at_nominal.undetermined;
@@ -587,6 +627,13 @@ int Plan(const PlanOptions& o, std::ostream& out) {
       }
     }
     p.status = e->Refine(&p.cal);
+    // --next: the recorded captures are real, so the recording's solve must
+    // also start; where its initialisers cannot, the solve does not stand.
+    if (next && p.status == Status::kOk) {
+      Calibration<double> start;
+      const Status init = e->Initialise(&start);
+      if (init != Status::kOk) p.status = init;
+    }
     return p;
   };
   std::vector<std::size_t> chosen;
@@ -658,10 +705,14 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     double best = score(current);
     std::size_t best_i = candidates.size();
     std::shuffle(order.begin(), order.end(), rng);
+    // Of the cell's candidates, 60 drawn at random (--next: 240, for its few
+    // steps); with --next, every move of a recorded orientation as well.
+    const std::size_t draws = next ? 240 : 60;
     std::size_t tried = 0;
-    for (const std::size_t i : order) {
+    for (std::size_t k = 0; k < order.size(); ++k) {
+      const std::size_t i = order[k];
       if (used[i]) continue;
-      if (++tried > 60) break;
+      if (i < first_move && ++tried > draws) continue;
       *trial = *engine;
       if (AddPlannedCapture<double>(planned(candidates[i]), cell.flange_T_sensor, cell.plates[candidates[i].plate].plane,
                                     trial.get()) != Status::kOk) {
