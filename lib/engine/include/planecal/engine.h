@@ -283,18 +283,19 @@ struct Prediction {
   /// flange frame) and its one-sigma (rad); likewise of the translation
   /// (mm). Infinite sigma along a direction the captures leave undetermined.
   Vec3<S> weakest_rotation_axis = Vec3<S>::UnitX();
-  S weakest_rotation_sigma = S(0);
+  S weakest_rotation_sigma = S(0);                      ///< rad, along weakest_rotation_axis
   Vec3<S> weakest_translation_axis = Vec3<S>::UnitX();  ///< flange frame
   S weakest_translation_sigma = S(0);                   ///< mm
   /// Of the six hand-eye directions, how many the captures leave
-  /// undetermined (0 when every sigma is finite), and the least determined
-  /// one: a unit 6-vector [rotation (rad) x kPredictionLength, translation
-  /// (mm)] in the flange frame, so its two halves compare (a rotation of
-  /// 1 rad moves a point kPredictionLength mm away by that many mm).
+  /// undetermined (0 when every sigma is finite).
   std::size_t undetermined = 6;
+  /// The least determined direction: a unit 6-vector [rotation (rad) x
+  /// kPredictionLength, translation (mm)] in the flange frame, so its two
+  /// halves compare (a rotation of 1 rad moves a point kPredictionLength mm
+  /// away by that many mm).
   Eigen::Matrix<S, 6, 1> weakest_direction = Eigen::Matrix<S, 6, 1>::Zero();
   std::size_t captures = 0;  ///< captures that counted: at a station whose plate they fix
-  std::size_t stations = 0;  ///< stations whose plate their captures fix (at least two captures)
+  std::size_t stations = 0;  ///< stations whose plate their captures fix (min_station_captures or more)
 };
 
 /// The length (mm) that puts rotation and translation on one scale in
