@@ -264,23 +264,35 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   // Stopping rule: a step shorter than step_tolerance_sigma standard
   // deviations (its cost decrease, in the units of the cost's noise, is the
   // square of its Mahalanobis length), taken with weights that the step
-  // before left unchanged to 1e-3. The weights follow the state for at most
-  // kWeightIterations iterations and are then frozen, so the objective
-  // settles whatever the variance-component estimate does.
+  // before left unchanged to 1e-3. The capture weights stay 1 until a step
+  // is within a tenth of a sigma of the unweighted minimum (at most
+  // kUnweightedIterations iterations): at the initialiser's start the
+  // capture that alone fixes a direction misfits most, and a weight taken
+  // there would drop it for good. The weights and the variance components
+  // then follow the state up to iteration kWeightIterations (the capture
+  // weights for at least kMinWeightedIterations) and are frozen, so the
+  // objective settles whatever the variance-component estimate does.
+  constexpr std::size_t kUnweightedIterations = 10;
   constexpr std::size_t kWeightIterations = 12;
+  constexpr std::size_t kMinWeightedIterations = 4;
   const S cost_unit = pose_weighted ? S(1) : std::max(point_var, std::numeric_limits<S>::min());
   const S step_tolerance = config_.step_tolerance_sigma * config_.step_tolerance_sigma;
   S mu = S(1e-4);
   std::size_t iter = 0;
   bool converged = false;
   bool frozen = false;
+  bool unweighted = true;
+  std::size_t weighted = 0;  // iterations that updated the weights
   // The iterations, out of line: their frame is not on the stack while the
   // covariance below runs. False when a state cannot be evaluated.
   auto iterate = [&]() __attribute__((noinline)) -> bool {
     for (; iter < config_.max_iterations && !converged; ++iter) {
-      const S weights_moved = frozen ? S(0) : update_weights();
-      const bool weights_settled = frozen || weights_moved < S(1e-3);
-      if (iter + 1 >= kWeightIterations) frozen = true;
+      if (iter >= kUnweightedIterations) unweighted = false;
+      // Unweighted, the variance components still follow the state.
+      const S weights_moved = frozen ? S(0) : unweighted ? update_line_weights() : update_weights();
+      const bool weights_settled = !unweighted && (frozen || weights_moved < S(1e-3));
+      if (!unweighted) ++weighted;
+      if (iter + 1 >= kWeightIterations && weighted >= kMinWeightedIterations) frozen = true;
       const S cost = build();
       if (!std::isfinite(cost)) return false;
       bool accepted = false;
@@ -324,13 +336,18 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
           const bool short_step = decrease <= step_tolerance * cost_unit ||
                                   decrease <= ScalarTraits<S>::kEpsilon * S(1e-2) * cost ||
                                   dc.norm() < ScalarTraits<S>::kEpsilon * S(1e-3);
+          // Within a tenth of a sigma of the unweighted minimum: the
+          // residuals can judge the captures.
+          if (unweighted && decrease <= S(0.01) * cost_unit) unweighted = false;
           if (short_step && weights_settled) converged = true;
         } else {
           mu *= S(4);
         }
       }
-      // No step improves: at the minimum to rounding, once the weights rest.
+      // No step improves: at the minimum to rounding, once the weights rest
+      // (unweighted, it is where they start).
       if (!accepted && weights_settled) converged = true;
+      if (!accepted) unweighted = false;
     }
     return true;
   };
