@@ -1371,8 +1371,7 @@ json PoseViewing(const json& cell, int plate, const Vec3<double>& offset, double
 }
 
 // The repairs: a session refused for each reason is made ok by the
-// poses plan --next proposes (with the cell; three, six for the groups along
-// a line), checked by recording
+// poses plan --next proposes (with the cell, three), checked by recording
 // session and proposal together and calibrating. Without the cell, the
 // plan starts from the session's own estimate where it has one, and names
 // --cell where it has none.
@@ -1434,10 +1433,9 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
     cases.push_back({"turns_about_the_viewed_points", "degenerate_translations", poses});
   }
   {  // One plate, three orientations each translated along base y only:
-     // three poses start only the line-direction initialiser, which the
-     // noise of the new captures can still refuse (11 of 12 greedy seeds
-     // calibrate, docs/planning.md); six complete the orientation groups
-     // (two moves each), which the closed form needs.
+     // three poses cannot complete the orientation groups the closed form
+     // needs, so they must make the line-direction initialiser start on
+     // noisy captures, not only on the planning engine's exact ones.
     json poses = json::array();
     const Vec3<double> tilts[3] = {{0, 0, 0}, {6 * deg, 0, 0}, {3 * deg, 8 * deg, 0}};
     for (const Vec3<double>& tilt : tilts) {
@@ -1445,7 +1443,7 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
         poses.push_back(PoseViewing(cell, 0, Vec3<double>(0, y, 0), 150, planecal::ExpSO3<double>(tilt) * down));
       }
     }
-    cases.push_back({"translations_along_one_line", "degenerate_translations", poses, true, 6});
+    cases.push_back({"translations_along_one_line", "degenerate_translations", poses});
   }
   for (const Case& c : cases) {
     SCOPED_TRACE(c.name);
@@ -1470,9 +1468,15 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
     json both = {{"status", "ok"}, {"poses", c.poses}, {"cell", cell}};
     for (const json& p : added["poses"]) both["poses"].push_back(p);
     Write(base + "_joined.json", both.dump());
-    ASSERT_EQ(Tool("simulate --plan " + base + "_joined.json --seed 4 --out " + base + "_joined.txt").exit_code, 0);
-    const ToolRun repaired = Tool("calibrate --json " + base + "_joined.txt");
-    EXPECT_EQ(repaired.exit_code, 0) << repaired.out;
+    // Recorded ten times, the session's poses with fresh noise too: the
+    // repair must not hang on one draw of it.
+    for (int seed = 1; seed <= 10; ++seed) {
+      SCOPED_TRACE(seed);
+      const std::string joined = base + "_joined" + std::to_string(seed) + ".txt";
+      ASSERT_EQ(Tool("simulate --plan " + base + "_joined.json --seed " + std::to_string(seed) + " --out " + joined).exit_code, 0);
+      const ToolRun repaired = Tool("calibrate --json " + joined);
+      EXPECT_EQ(repaired.exit_code, 0) << repaired.out;
+    }
     // Without the cell: these refusals leave no estimate to start from.
     const ToolRun no_cell = Tool("plan --next " + base + ".txt --out " + base + "_nocell.json");
     if (no_cell.exit_code != 0) {

@@ -8,8 +8,8 @@
 namespace planecal {
 
 template <typename S>
-Status AddPlannedCapture(const PlannedCapture<S>& planned, const Transform<S>& flange_T_sensor, const Plane<S>& plate,
-                         Engine<S>* engine) {
+Status PlannedLineFit(const PlannedCapture<S>& planned, const Transform<S>& flange_T_sensor, const Plane<S>& plate,
+                      LineFit<S>* out) {
   if (planned.points < 3 || !(planned.x_max > planned.x_min) || !(planned.sigma_z >= S(0)) ||
       !(planned.sigma_x >= S(0)) || !std::isfinite(planned.sigma_z) || !std::isfinite(planned.sigma_x) ||
       !std::isfinite(planned.x_min) || !std::isfinite(planned.x_max)) {
@@ -48,9 +48,23 @@ Status AddPlannedCapture(const PlannedCapture<S>& planned, const Transform<S>& f
   fit.sigma = std::sqrt(sigma_perp2);
   fit.counts.valid = planned.points;
   fit.counts.inliers = planned.points;
+  *out = fit;
+  return Status::kOk;
+}
+
+template <typename S>
+Status AddPlannedCapture(const PlannedCapture<S>& planned, const Transform<S>& flange_T_sensor, const Plane<S>& plate,
+                         Engine<S>* engine) {
+  LineFit<S> fit;
+  const Status status = PlannedLineFit(planned, flange_T_sensor, plate, &fit);
+  if (status != Status::kOk) return status;
   return engine->AddCapture(planned.station, planned.base_T_flange, fit);
 }
 
+template Status PlannedLineFit<float>(const PlannedCapture<float>&, const Transform<float>&, const Plane<float>&,
+                                      LineFit<float>*);
+template Status PlannedLineFit<double>(const PlannedCapture<double>&, const Transform<double>&, const Plane<double>&,
+                                       LineFit<double>*);
 template Status AddPlannedCapture<float>(const PlannedCapture<float>&, const Transform<float>&, const Plane<float>&,
                                          Engine<float>*);
 template Status AddPlannedCapture<double>(const PlannedCapture<double>&, const Transform<double>&,

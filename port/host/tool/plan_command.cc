@@ -515,6 +515,38 @@ std::size_t UsefulGroups(const Engine<double>& e) {
   return useful;
 }
 
+// The line fit a capture gives, drawn with its noise: the fitted line's
+// offset and angle move by their sampling error (the points' noise across
+// the line, over their count and their spread along it).
+LineFit<double> WithNoise(LineFit<double> fit, std::mt19937_64* rng) {
+  const Moments<double>& m = fit.moments;
+  const std::size_t n = m.count();
+  const Mat2<double>& scatter = m.frame_scatter();
+  if (n < 3 || !(scatter(0, 0) > 0.0)) return fit;
+  const double across2 = scatter(1, 1) / static_cast<double>(n - 2);
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  const double turn = gauss(*rng) * std::sqrt(across2 / scatter(0, 0));
+  const double shift = gauss(*rng) * std::sqrt(across2 / static_cast<double>(n));
+  const Vec2<double> u = m.axis();
+  const Vec2<double> normal(-u.y(), u.x());
+  const Vec2<double> axis(std::cos(turn) * u.x() - std::sin(turn) * u.y(), std::sin(turn) * u.x() + std::cos(turn) * u.y());
+  fit.moments = Moments<double>::FromParts(n, m.mean() + shift * normal, axis, scatter);
+  return fit;
+}
+
+// The robot's reading of a pose, drawn with the cell's pose noise.
+Transform<double> WithNoise(Transform<double> pose, const Cell& c, std::mt19937_64* rng) {
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  if (c.pose_rad > 0.0) {
+    const Vec3<double> turn(gauss(*rng), gauss(*rng), gauss(*rng));
+    pose.rotation = pose.rotation * ExpSO3<double>(c.pose_rad * turn);
+  }
+  if (c.pose_mm > 0.0) {
+    for (int i = 0; i < 3; ++i) pose.translation(i) += c.pose_mm * gauss(*rng);
+  }
+  return pose;
+}
+
 }  // namespace
 
 int Plan(const PlanOptions& o, std::ostream& out) {
@@ -578,6 +610,7 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   // sigma, each over its target (0.01 degrees and 0.02 mm when no target).
   const double unit_rot = (o.target_std_deg > 0.0 ? o.target_std_deg : 0.01) * kPi / 180.0;
   const double unit_t = o.target_std_mm > 0.0 ? o.target_std_mm : 0.02;
+  constexpr double kRefused = 1e100;  // the least score of a solve that does not stand
   auto score = [&](const PlanPrediction& p) {
     // A solve that does not stand ranks below every one that does: fewer
     // undetermined directions first, then more orientation groups the
@@ -585,7 +618,7 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     // (what --next needs to repair a refused session: one pose may fix some
     // of the missing directions, or complete one group, not all).
     if (p.status != Status::kOk) {
-      return 1e100 * (1.0 + static_cast<double>(p.undetermined)) - 1e90 * static_cast<double>(p.useful_groups) +
+      return kRefused * (1.0 + static_cast<double>(p.undetermined)) - 1e-10 * kRefused * static_cast<double>(p.useful_groups) +
              p.determined_sum;
     }
     return std::max(p.cal.weakest_rotation_sigma / unit_rot, p.cal.weakest_translation_sigma / unit_t);
@@ -701,9 +734,37 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     full.status = engine->Solve(&full.cal);
     return score(full) <= 1.0;
   };
+  // --next: noise-free captures can start an initialiser that real ones
+  // cannot (one conditioned just enough for exact lines), so a trial the
+  // prediction accepts stands only when the recording's solve is ok on each
+  // of kReplicas draws of the planned captures' line and pose noise, the
+  // session's captures as recorded. The draws depend on the seed and the
+  // replica only, so every candidate of a step meets the same noise.
+  constexpr int kReplicas = 3;
+  const std::unique_ptr<Engine<double>> recorded_only = next ? std::make_unique<Engine<double>>(*engine) : nullptr;
+  auto stands_with_noise = [&](std::size_t candidate) {
+    std::vector<std::size_t> added(chosen);
+    added.push_back(candidate);
+    for (int r = 0; r < kReplicas; ++r) {
+      std::mt19937_64 draw(o.seed * 1000003u + static_cast<std::uint64_t>(r));
+      *trial = *recorded_only;
+      for (const std::size_t i : added) {
+        LineFit<double> fit;
+        const Candidate& c = candidates[i];
+        if (PlannedLineFit<double>(planned(c), cell.flange_T_sensor, cell.plates[c.plate].plane, &fit) != Status::kOk ||
+            trial->AddCapture(cell.plates[c.plate].id, WithNoise(c.base_T_flange, cell, &draw), WithNoise(fit, &draw)) !=
+                Status::kOk) {
+          return false;
+        }
+      }
+      Calibration<double> cal;
+      if (trial->Solve(&cal) != Status::kOk) return false;
+    }
+    return true;
+  };
   while (chosen.size() < most && (next || current.status == Status::kOk) && !met()) {
-    double best = score(current);
-    std::size_t best_i = candidates.size();
+    const double now = score(current);
+    std::vector<std::pair<double, std::size_t>> better;  // (score, candidate), those that lower it
     std::shuffle(order.begin(), order.end(), rng);
     // Of the cell's candidates, 60 drawn at random (--next: 240, for its few
     // steps); with --next, every move of a recorded orientation as well.
@@ -719,14 +780,23 @@ int Plan(const PlanOptions& o, std::ostream& out) {
         continue;
       }
       const double s = score(predict(trial.get()));
-      if (s < best) {
-        best = s;
-        best_i = i;
+      if (s < now) better.emplace_back(s, i);
+    }
+    // The best that the arm reaches (and, with --next, that stands with
+    // noise where it claims a solve); ties keep the shuffled order.
+    std::stable_sort(better.begin(), better.end(),
+                     [](const auto& a, const auto& b) { return a.first < b.first; });
+    std::size_t best_i = candidates.size();
+    for (const auto& [s, i] : better) {
+      if (!Reach(cell, i, &candidates[i])) {
+        used[i] = true;
+        continue;
       }
+      if (next && s < 0.5 * kRefused && !stands_with_noise(i)) continue;
+      best_i = i;
+      break;
     }
     if (best_i == candidates.size()) break;  // nothing helps any more
-    used[best_i] = true;
-    if (!Reach(cell, best_i, &candidates[best_i])) continue;  // out of the arm's reach: the next best
     const Status added = AddPlannedCapture<double>(planned(candidates[best_i]), cell.flange_T_sensor,
                                                    cell.plates[candidates[best_i].plate].plane, engine.get());
     if (added != Status::kOk) break;

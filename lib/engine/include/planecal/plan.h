@@ -43,6 +43,14 @@ EngineConfig<S> PlanningConfig(EngineConfig<S> base = EngineConfig<S>()) {
   return base;
 }
 
+/// The line fit that planned would give without noise, seen through
+/// flange_T_sensor (the nominal hand-eye) on plate (base frame): its moments
+/// hold the scatter the noise would leave, its line none of the noise.
+/// @returns kOk, or kBadInput as AddPlannedCapture (then *fit is unchanged).
+template <typename S>
+Status PlannedLineFit(const PlannedCapture<S>& planned, const Transform<S>& flange_T_sensor, const Plane<S>& plate,
+                      LineFit<S>* fit);
+
 /// Adds to *engine the capture that planned would be without noise, seen
 /// through flange_T_sensor (the nominal hand-eye, such as the CAD mount) on
 /// plate (base frame). A failed call changes nothing.
