@@ -1473,7 +1473,8 @@ TEST(ToolPlan, NextRepairsEachRefusal) {
     for (int seed = 1; seed <= 10; ++seed) {
       SCOPED_TRACE(seed);
       const std::string joined = base + "_joined" + std::to_string(seed) + ".txt";
-      ASSERT_EQ(Tool("simulate --plan " + base + "_joined.json --seed " + std::to_string(seed) + " --out " + joined).exit_code, 0);
+      const std::string simulate = "simulate --plan " + base + "_joined.json --seed " + std::to_string(seed);
+      ASSERT_EQ(Tool(simulate + " --out " + joined).exit_code, 0);
       const ToolRun repaired = Tool("calibrate --json " + joined);
       EXPECT_EQ(repaired.exit_code, 0) << repaired.out;
     }

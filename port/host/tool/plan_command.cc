@@ -529,7 +529,8 @@ LineFit<double> WithNoise(LineFit<double> fit, std::mt19937_64* rng) {
   const double shift = gauss(*rng) * std::sqrt(across2 / static_cast<double>(n));
   const Vec2<double> u = m.axis();
   const Vec2<double> normal(-u.y(), u.x());
-  const Vec2<double> axis(std::cos(turn) * u.x() - std::sin(turn) * u.y(), std::sin(turn) * u.x() + std::cos(turn) * u.y());
+  const double c = std::cos(turn), s = std::sin(turn);
+  const Vec2<double> axis(c * u.x() - s * u.y(), s * u.x() + c * u.y());
   fit.moments = Moments<double>::FromParts(n, m.mean() + shift * normal, axis, scatter);
   return fit;
 }
@@ -618,8 +619,8 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     // (what --next needs to repair a refused session: one pose may fix some
     // of the missing directions, or complete one group, not all).
     if (p.status != Status::kOk) {
-      return kRefused * (1.0 + static_cast<double>(p.undetermined)) - 1e-10 * kRefused * static_cast<double>(p.useful_groups) +
-             p.determined_sum;
+      return kRefused * (1.0 + static_cast<double>(p.undetermined)) -
+             1e-10 * kRefused * static_cast<double>(p.useful_groups) + p.determined_sum;
     }
     return std::max(p.cal.weakest_rotation_sigma / unit_rot, p.cal.weakest_translation_sigma / unit_t);
   };
@@ -751,11 +752,13 @@ int Plan(const PlanOptions& o, std::ostream& out) {
       for (const std::size_t i : added) {
         LineFit<double> fit;
         const Candidate& c = candidates[i];
-        if (PlannedLineFit<double>(planned(c), cell.flange_T_sensor, cell.plates[c.plate].plane, &fit) != Status::kOk ||
-            trial->AddCapture(cell.plates[c.plate].id, WithNoise(c.base_T_flange, cell, &draw), WithNoise(fit, &draw)) !=
-                Status::kOk) {
+        if (PlannedLineFit<double>(planned(c), cell.flange_T_sensor, cell.plates[c.plate].plane, &fit) != Status::kOk) {
           return false;
         }
+        // The line's draws first, then the pose's.
+        const LineFit<double> drawn = WithNoise(fit, &draw);
+        const Transform<double> read = WithNoise(c.base_T_flange, cell, &draw);
+        if (trial->AddCapture(cell.plates[c.plate].id, read, drawn) != Status::kOk) return false;
       }
       Calibration<double> cal;
       if (trial->Solve(&cal) != Status::kOk) return false;
