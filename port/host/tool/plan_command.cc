@@ -641,8 +641,28 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   // so the solve would start there): the covariance without the
   // initialisers' cost. The final plan is checked by the full Solve.
   const std::size_t min_redundancy = config.min_redundancy;
+  // Only a solve that does not stand gets the ranking terms (score uses
+  // them for nothing else).
   auto predict = [&](Engine<double>* e) {
     PlanPrediction p;
+    const long redundancy = 2 * static_cast<long>(e->capture_count()) - 6 - 3 * static_cast<long>(e->station_count());
+    if (redundancy >= static_cast<long>(min_redundancy)) {
+      p.cal.flange_T_sensor = cell.flange_T_sensor;
+      for (std::size_t st = 0; st < e->station_count(); ++st) {
+        for (const CellPlate& plate : cell.plates) {
+          if (plate.id == e->station_id(st)) p.cal.planes[st] = plate.plane;
+        }
+      }
+      p.status = e->Refine(&p.cal);
+      // --next: the recorded captures are real, so the recording's solve
+      // must also start; where its initialisers cannot, it does not stand.
+      if (next && p.status == Status::kOk) {
+        Calibration<double> start;
+        const Status init = e->Initialise(&start);
+        if (init != Status::kOk) p.status = init;
+      }
+      if (p.status == Status::kOk) return p;
+    }
     p.useful_groups = UsefulGroups(*e);
     planecal::Prediction<double> at_nominal;
     if (e->Predict(cell.flange_T_sensor, &at_nominal) == Status::kOk) {
@@ -651,22 +671,6 @@ int Plan(const PlanOptions& o, std::ostream& out) {
         if (std::isfinite(at_nominal.rotation_sigma(i))) p.determined_sum += at_nominal.rotation_sigma(i) / unit_rot;
         if (std::isfinite(at_nominal.translation_sigma(i))) p.determined_sum += at_nominal.translation_sigma(i) / unit_t;
       }
-    }
-    const long redundancy = 2 * static_cast<long>(e->capture_count()) - 6 - 3 * static_cast<long>(e->station_count());
-    if (redundancy < static_cast<long>(min_redundancy)) return p;
-    p.cal.flange_T_sensor = cell.flange_T_sensor;
-    for (std::size_t st = 0; st < e->station_count(); ++st) {
-      for (const CellPlate& plate : cell.plates) {
-        if (plate.id == e->station_id(st)) p.cal.planes[st] = plate.plane;
-      }
-    }
-    p.status = e->Refine(&p.cal);
-    // --next: the recorded captures are real, so the recording's solve must
-    // also start; where its initialisers cannot, the solve does not stand.
-    if (next && p.status == Status::kOk) {
-      Calibration<double> start;
-      const Status init = e->Initialise(&start);
-      if (init != Status::kOk) p.status = init;
     }
     return p;
   };
