@@ -18,7 +18,8 @@ namespace {
 using sim::Rng;
 
 #if defined(PTEST_HOST)
-constexpr int kSeeds = 20;
+// PLANECAL_LINE_SEEDS=200 for the measurement in docs/line-fitting.md.
+const int kSeeds = std::getenv("PLANECAL_LINE_SEEDS") != nullptr ? std::atoi(std::getenv("PLANECAL_LINE_SEEDS")) : 20;
 #else
 constexpr int kSeeds = 3;  // the same corpus, fewer draws on the emulated core
 #endif
@@ -150,21 +151,23 @@ void CheckTwoSurfaces(ProfilePoint<S>* storage) {
 PTEST(LineFitAdversarial, TwoSurfacesDouble) { CheckTwoSurfaces<double>(g_points_d); }
 PTEST(LineFitAdversarial, TwoSurfacesFloat) { CheckTwoSurfaces<float>(g_points_f); }
 
-// A step of 3-20 sigma beside the plate over 10-40 % of the profile.
+// A step of 3-20 sigma beside the plate over 5-40 % of the profile, at 800
+// and 3,200 points.
 template <typename S>
 void CheckSteps(ProfilePoint<S>* storage) {
   const double steps[] = {3, 4, 5, 6, 8, 12, 20};
-  const double shares[] = {0.1, 0.25, 0.4};
+  const double shares[] = {0.05, 0.1, 0.25, 0.4};
   std::uint64_t seed = 20000;
-  for (double h : steps) {
-    for (double share : shares) {
-      Scene scene;
-      scene.share = share;
-      scene.offset = h * scene.sigma;
-      // Without the step check (min_step_points 0) a 5-sigma step over a
-      // tenth gave 1 of these 20 draws at 5.4 of its own sigmas.
-      CheckScene<S>(scene, storage, seed);
-      seed += 100;
+  for (const std::size_t points : {800, 3200}) {
+    for (double h : steps) {
+      for (double share : shares) {
+        Scene scene;
+        scene.points = points;
+        scene.share = share;
+        scene.offset = h * scene.sigma;
+        CheckScene<S>(scene, storage, seed);
+        seed += 1000;
+      }
     }
   }
 }

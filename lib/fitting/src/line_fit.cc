@@ -437,6 +437,18 @@ S BandFor(S sigma, const RobustFitConfig<S>& config) {
   return std::min(std::max(config.band_sigmas * sigma, config.min_band), config.max_band);
 }
 
+// A point's residual from `line` in the step scan's integer units
+// (to_units a unit of length), held to [-hold, hold); 0 where it lies
+// `far` units or more off (a spike) or is not finite. far < 2^31.
+template <typename S>
+[[gnu::always_inline]] inline std::int32_t StepUnits(const Line<S>& line, const ProfilePoint<S>& p, S to_units, S far,
+                                                    std::int32_t hold) {
+  const S t = line.Distance(p.x, p.z) * to_units;
+  const std::int32_t raw = std::abs(t) < far ? static_cast<std::int32_t>(t) : 0;
+  const std::int32_t low = raw < -hold ? -hold : raw;
+  return low > hold - 1 ? hold - 1 : low;
+}
+
 // Fewest subsample points off the first line that can make a competing
 // surface.
 constexpr std::uint32_t kMinCompetitorPoints = 8;
@@ -780,40 +792,67 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     if (round == 1 || config.min_step_points == 0) break;
 
     // 5b. A step beside the plate, a few sigma high: the points of it that
-    // the noise carries into the band tilt the line, and the halves' test
-    // below has too little resolution for a narrow one. Its other points
-    // lie just outside the band, on one side, in one stretch of the
-    // profile. A stride through the profile (as many points as the
-    // subsample; a periodic pattern out there would be spikes, far
-    // outside) shows them; their stretch is left out and the passes run
-    // again.
-    const std::size_t stride = n / slots > 0 ? n / slots : 1;
-    std::size_t side_count[2] = {0, 0};
-    std::size_t side_lo[2] = {n, n};
-    std::size_t side_hi[2] = {0, 0};
-    const S near_lo = fit.band;
-    const S near_hi = S(4) * fit.band;
+    // the noise carries into the band tilt the line (which then leaves most
+    // of the others inside it too), and the halves' test below has too
+    // little resolution for a narrow one. What shows it is the mean of the
+    // residuals over its stretch. A stride through the profile (twice as
+    // many points as the subsample, or every point) gives each side a sum
+    // of the residual in sigmas (held to 4; a spike beyond four bands counts
+    // as 0) less kStepDrift; the stretch with the largest sum (Kadane's
+    // scan) holds a step when that sum reaches kStepThreshold and it spans
+    // min_step_points stride points. On a clean profile the sum falls by
+    // kStepDrift a point on average, and a rise to the threshold has a
+    // chance of about exp(-2 kStepDrift kStepThreshold) from each start. The
+    // stretch is left out and the passes run again. The sums run in
+    // integers, kStepUnit to a sigma: on a Cortex-M4 a float compare and
+    // select takes four instructions, an integer one two or three.
+    constexpr std::int32_t kStepUnit = 16;
+    constexpr std::int32_t kStepDrift = kStepUnit;           // 1 sigma a place
+    constexpr std::int32_t kStepThreshold = 10 * kStepUnit;  // 10 sigmas
+    const std::size_t stride = n / (2 * slots) > 0 ? n / (2 * slots) : 1;
+    // The noise no smaller than the band's floor allows: a noise-free
+    // line's residuals are rounding, which is no step.
+    const S to_units = S(kStepUnit) / std::max(fit.sigma, config.min_band / config.band_sigmas);
+    // Beyond four bands (a spike) a point counts as one on the line. The
+    // bound is at most 4 band_sigmas kStepUnit, so the conversion is in
+    // range; NaN fails the test.
+    const S far = std::min(S(4) * fit.band * to_units, S(1 << 20));
+    constexpr std::int32_t kStepHold = 4 * kStepUnit;  // a residual counts 4 sigmas at most
+    // Kadane's scan for each side, branch-free (the restarts follow the
+    // noise, which a branch predictor cannot): a running sum that restarts
+    // at 0 where it fell to 0, its largest value and where that was. Where
+    // the stretch began is found afterwards, walking back from its end.
+    std::int32_t run_up = 0, run_down = 0, best_up = 0, best_down = 0;
+    std::size_t end_up = 0, end_down = 0;
     for (std::size_t idx = 0; idx < n; idx += stride) {
-      const S d = fit.line.Distance(points[idx].x, points[idx].z);
-      const S a = std::abs(d);
-      if (!(a >= near_lo && a < near_hi)) continue;  // NaN: neither
-      const int side = d > S(0) ? 1 : 0;
-      ++side_count[side];
-      side_lo[side] = std::min(side_lo[side], idx);
-      side_hi[side] = idx + 1;
+      const std::int32_t z = StepUnits(fit.line, points[idx], to_units, far, kStepHold);
+      run_up = std::max<std::int32_t>(run_up, 0) + z - kStepDrift;
+      run_down = std::max<std::int32_t>(run_down, 0) - z - kStepDrift;
+      end_up = run_up > best_up ? idx : end_up;
+      best_up = std::max(best_up, run_up);
+      end_down = run_down > best_down ? idx : end_down;
+      best_down = std::max(best_down, run_down);
     }
-    const int side = side_count[1] >= side_count[0] ? 1 : 0;
-    const std::size_t many = side_count[side];
-    // Nearly all on one side, and at least half the stride's points of
-    // their stretch.
-    if (many < config.min_step_points || side_count[1 - side] * 4 > many ||
-        2 * many < (side_hi[side] - 1 - side_lo[side]) / stride + 1) {
-      break;
+    const bool up = best_up >= best_down;
+    const std::int32_t best_sum = up ? best_up : best_down;
+    if (best_sum < kStepThreshold) break;
+    const std::size_t best_hi = (up ? end_up : end_down) + 1;
+    // Back from the end, the stretch's start: where the sum from there to
+    // the end first reaches the largest sum.
+    std::size_t best_lo = best_hi - 1;
+    for (std::int32_t sum = 0;; best_lo -= stride) {
+      const std::int32_t z = StepUnits(fit.line, points[best_lo], to_units, far, kStepHold);
+      sum += (up ? z : -z) - kStepDrift;
+      if (sum >= best_sum || best_lo < stride) break;
     }
-    // Out to the neighbouring stride points either way.
-    const std::size_t margin = 2 * stride;
-    skip_lo = side_lo[side] > margin ? side_lo[side] - margin : 0;
-    skip_hi = std::min(side_hi[side] + margin, n);
+    const std::size_t spanned = (best_hi - 1 - best_lo) / stride + 1;
+    if (spanned < config.min_step_points) break;
+    // Out to the neighbouring stride points either way, a few points more
+    // and an eighth of the stretch (the sum starts to rise only some way
+    // into the step, where its points first outweigh the drift).
+    const std::size_t margin = 2 * stride + 4 + (best_hi - best_lo) / 8;
+    skip_lo = best_lo > margin ? best_lo - margin : 0;
+    skip_hi = std::min(best_hi + margin, n);
     if (2 * (skip_hi - skip_lo) > n) return Status::kAmbiguous;
     gate = fit.line;
     band = fit.band;

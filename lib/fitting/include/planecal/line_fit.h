@@ -109,13 +109,12 @@ struct RobustFitConfig {
   /// noise does not reject every profile of a long, quiet line.
   S break_floor_sigmas = S(0.5);
   std::size_t max_passes = 4;        ///< gate and refit passes over the profile, at most (at least 1)
-  /// A step beside the plate (a chamfer, a tape edge a few sigma high):
-  /// at least this many points of a stride through the profile (as many as
-  /// the subsample) just outside the band (up to four bands off), nearly
-  /// all on one side, and at least half of the stride's points of the
-  /// stretch they span. Their stretch of the profile is left out and the
-  /// passes run again; a stretch longer than half the profile is
-  /// kAmbiguous. 0: never.
+  /// A step beside the plate (a chamfer, a tape edge a few sigma high): a
+  /// stretch of the profile whose residuals, at 256 places through it, sum
+  /// to 10 sigmas more than one a place on one side (Kadane's scan,
+  /// docs/line-fitting.md), spanning at least this many places. The
+  /// stretch is left out and the passes run again; a stretch longer than
+  /// half the profile is kAmbiguous. 0: never.
   std::size_t min_step_points = 6;
 };
 
