@@ -53,6 +53,9 @@ struct Spread {
   // The Cramer-Rao comparison: squared errors and the bound's variances,
   // summed per axis over the seeds (their ratio is the efficiency).
   double rot_e2[3] = {}, trans_e2[3] = {}, rot_b2[3] = {}, trans_b2[3] = {};
+  // The reported variances, summed the same way (their ratio to the bound's
+  // says whether the solve's information is the data's).
+  double rot_s2[3] = {}, trans_s2[3] = {};
   int n = 0, ok = 0;
 };
 
@@ -141,7 +144,9 @@ Eigen::Matrix<double, 6, 6> SweepBound(const SweepCell& cell, const std::vector<
 }
 
 // One seed of the goal's ranges: speed, pose rate, offset drawn per seed.
-bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = false) {
+// The robot's path: the goal's speed ripple and bow by default; a straight
+// path at constant speed (the engine's model) with clean = true.
+bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = false, bool clean = false) {
   auto scene = std::make_unique<SweepScene>();
   sim::Rng rng(seed);
   SweepConfig config;
@@ -155,14 +160,16 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   config.pose_period_us = static_cast<std::int64_t>(1e6 / rates[static_cast<int>(rng.Uniform(0, choices))]);
   config.pose_jitter_us = config.pose_period_us / 10;
   config.time_offset_us = rng.Uniform(0, 10000);
-  config.ripple = 0.002;
-  config.path_bow_mm = 0.005;
+  config.ripple = clean ? 0.0 : 0.002;
+  config.path_bow_mm = clean ? 0.0 : 0.005;
   if (const char* e = std::getenv("RIPPLE")) config.ripple = std::atof(e);
   if (const char* e = std::getenv("BOW")) config.path_bow_mm = std::atof(e);
   if (const char* e = std::getenv("ACCEL")) config.accel_mm_s2 = std::atof(e);
   if (const char* e = std::getenv("JITTER")) config.pose_jitter_us = std::atoi(e);
   if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()) != Status::kOk) return false;
-  SweepCell cell(*scene, config, seed);
+  // CELLSEED: other noise draws on the same scene and path.
+  const std::uint64_t cell_seed = std::getenv("CELLSEED") ? seed + std::strtoull(std::getenv("CELLSEED"), nullptr, 10) : seed;
+  SweepCell cell(*scene, config, cell_seed);
   if (cell.status() != Status::kOk) return false;
   SessionConfig<double> sc;
   sc.sweeps = true;
@@ -194,6 +201,12 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   const Vec3<double> rot = LogSO3<double>(truth.rotation.transpose() * run.cal.flange_T_sensor.rotation);
   const Vec3<double> rot_flange = truth.rotation * rot;
   const Vec3<double> trans = run.cal.flange_T_sensor.translation - truth.translation;
+  if (std::getenv("PERSEED")) {  // one line a seed: the weakest axes' error over sigma
+    std::printf("perseed %llu v %.1f feed %lld used %zu ry_z %.3f tz_z %.3f ry_sig %.3g tz_sig %.3g\n",
+                static_cast<unsigned long long>(seed), config.speed_mm_s, static_cast<long long>(config.pose_period_us),
+                run.counts.used, rot_flange(1) / run.cal.rotation_sigma(1), trans(2) / run.cal.translation_sigma(2),
+                run.cal.rotation_sigma(1), run.cal.translation_sigma(2));
+  }
   for (int a = 0; a < 3; ++a) {
     out->rot_z2[a] += rot_flange(a) * rot_flange(a) / (run.cal.rotation_sigma(a) * run.cal.rotation_sigma(a));
     out->trans_z2[a] += trans(a) * trans(a) / (run.cal.translation_sigma(a) * run.cal.translation_sigma(a));
@@ -207,6 +220,8 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
     out->trans_e2[a] += trans(a) * trans(a);
     out->rot_b2[a] += b(a, a);
     out->trans_b2[a] += b(3 + a, 3 + a);
+    out->rot_s2[a] += run.cal.rotation_sigma(a) * run.cal.rotation_sigma(a);
+    out->trans_s2[a] += run.cal.translation_sigma(a) * run.cal.translation_sigma(a);
   }
   return true;
 }
@@ -227,6 +242,10 @@ TEST(Sweeps, DISABLED_Study) {
               std::sqrt(s.rot_e2[0] / s.rot_b2[0]), std::sqrt(s.rot_e2[1] / s.rot_b2[1]), std::sqrt(s.rot_e2[2] / s.rot_b2[2]),
               std::sqrt(s.trans_e2[0] / s.trans_b2[0]), std::sqrt(s.trans_e2[1] / s.trans_b2[1]),
               std::sqrt(s.trans_e2[2] / s.trans_b2[2]));
+  std::printf("ok sigma over the bound (RMS over RMS): rot %.3f %.3f %.3f trans %.3f %.3f %.3f\n",
+              std::sqrt(s.rot_s2[0] / s.rot_b2[0]), std::sqrt(s.rot_s2[1] / s.rot_b2[1]), std::sqrt(s.rot_s2[2] / s.rot_b2[2]),
+              std::sqrt(s.trans_s2[0] / s.trans_b2[0]), std::sqrt(s.trans_s2[1] / s.trans_b2[1]),
+              std::sqrt(s.trans_s2[2] / s.trans_b2[2]));
 }
 
 }  // namespace
@@ -253,6 +272,37 @@ TEST(Sweeps, OffsetAndHandEyeOverSeeds) {
   EXPECT_LT(tau_rms, 3.0);
   EXPECT_GT(z, 0.75);
   EXPECT_LT(z, 1.30);
+}
+
+// On a straight path at constant speed (the engine's model) the reported
+// sigma is the Cramer-Rao bound of the sweep data (SweepBound, independent
+// of the engine) within a few per cent on every axis, over 24 seeds: a
+// sigma 15 % off in either direction fails, whatever the draws. The errors
+// over their sigma, pooled over the six axes (144 draws, 6 % spread of
+// their own), lie within [0.80, 1.20]. Measured over 400 seeds
+// (scripts/sweep-study with RIPPLE=0 BOW=0 JITTER=0): sigma over the bound
+// 1.03-1.07 per axis, error over sigma 0.97-1.09.
+TEST(Sweeps, SigmaIsTheBoundOnAStraightPath) {
+  Spread s;
+  for (std::uint64_t seed = 3000; seed < 3024; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, true, true));
+  EXPECT_EQ(s.ok, s.n);
+  const double n = s.ok;
+  double pooled = 0;
+  for (int a = 0; a < 3; ++a) {
+    const double rot = std::sqrt(s.rot_s2[a] / s.rot_b2[a]);
+    const double trans = std::sqrt(s.trans_s2[a] / s.trans_b2[a]);
+    std::printf("axis %d: sigma over the bound rotation %.3f translation %.3f\n", a, rot, trans);
+    EXPECT_GT(rot, 0.95);
+    EXPECT_LT(rot, 1.12);
+    EXPECT_GT(trans, 0.95);
+    EXPECT_LT(trans, 1.12);
+    pooled += s.rot_z2[a] + s.trans_z2[a];
+  }
+  const double z = std::sqrt(pooled / (6 * n));
+  std::printf("hand-eye error/sigma %.3f, tau rms %.2f us\n", z, std::sqrt(s.tau_err2 / n));
+  EXPECT_GT(z, 0.80);
+  EXPECT_LT(z, 1.20);
+  EXPECT_LT(std::sqrt(s.tau_err2 / n), 3.0);
 }
 
 // Sweeps that all move away from their plates cannot tell the offset from
