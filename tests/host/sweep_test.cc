@@ -90,7 +90,12 @@ Eigen::Matrix<double, 6, 6> SweepBound(const SweepCell& cell, const std::vector<
   const sim::Scene& truth = cell.scene().cell;
   const int stations = static_cast<int>(truth.station_count);
   const int p = 6 + 3 * stations + 1;
-  Eigen::MatrixXd fisher = Eigen::MatrixXd::Zero(p, p);
+  // Sized at run time within a fixed bound: the library's EIGEN_NO_MALLOC
+  // holds in the tests too.
+  constexpr int kMaxP = 6 + 3 * static_cast<int>(kMaxStations) + 1;
+  using Params = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxP, 1>;
+  using Square = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxP, kMaxP>;
+  Square fisher = Square::Zero(p, p);
   const double tau = cell.config().time_offset_us * 1e-6;
   const sim::SensorNoise& noise = cell.config().noise;
   std::vector<ProfilePoint<double>> points(noise.points);
@@ -114,7 +119,7 @@ Eigen::Matrix<double, 6, 6> SweepBound(const SweepCell& cell, const std::vector<
       const Vec3<double> b1 = normal.cross(e).normalized();
       tangents << b1, normal.cross(b1);
     }
-    auto b_at = [&](const Eigen::VectorXd& dp) {
+    auto b_at = [&](const Params& dp) {
       Transform<double> he = truth.flange_T_sensor;
       he.rotation = he.rotation * ExpSO3<double>(Vec3<double>(dp.head<3>()));
       he.translation += dp.segment<3>(3);
@@ -122,21 +127,21 @@ Eigen::Matrix<double, 6, 6> SweepBound(const SweepCell& cell, const std::vector<
       const Transform<double> pose = cell.TruePose(static_cast<double>(info.t_us) * 1e-6 + tau + dp(p - 1));
       return LineOf(pose, he, nn, truth.planes[s].offset + dp(8 + 3 * s));
     };
-    Eigen::MatrixXd jb(2, p);
+    Eigen::Matrix<double, 2, Eigen::Dynamic, 0, 2, kMaxP> jb(2, p);
     for (int k = 0; k < p; ++k) {
-      Eigen::VectorXd dp = Eigen::VectorXd::Zero(p);
+      Params dp = Params::Zero(p);
       dp(k) = k == p - 1 ? 1e-7 : h;
       const Eigen::Vector2d plus = b_at(dp);
       dp(k) = -dp(k);
       jb.col(k) = (plus - b_at(dp)) / (2 * std::abs(dp(k)));
     }
-    const Eigen::Vector2d b = b_at(Eigen::VectorXd::Zero(p));
+    const Eigen::Vector2d b = b_at(Params::Zero(p));
     const double var = noise.sigma_z * noise.sigma_z + b(0) * b(0) * noise.sigma_x * noise.sigma_x;
     Eigen::Matrix2d hth;
     hth << sxx, sx, sx, n;
     fisher += jb.transpose() * (hth / var) * jb;
   }
-  const Eigen::MatrixXd full = fisher.inverse();
+  const Square full = fisher.inverse();
   Eigen::Matrix<double, 6, 6> out = full.topLeftCorner<6, 6>();
   Eigen::Matrix<double, 6, 6> t = Eigen::Matrix<double, 6, 6>::Identity();
   t.topLeftCorner<3, 3>() = truth.flange_T_sensor.rotation;
