@@ -23,7 +23,7 @@ using namespace planecal;
 
 class CheckingSink : public tool::RecordSink {
  public:
-  bool OnRecord(const tool::Record& r, const tool::SessionMeta& /*meta*/, Span<const ProfilePoint<double>> points,
+  bool OnRecord(const tool::Record& r, const tool::SessionMeta& /*meta*/, Span<const ProfilePoint<double>> /*points*/,
                 Span<const double> joints) override {
     if (r.line <= last_line_) std::abort();  // one record a line, in order
     last_line_ = r.line;
@@ -36,13 +36,11 @@ class CheckingSink : public tool::RecordSink {
     for (const double q : joints) {
       if (!std::isfinite(q)) std::abort();
     }
-    points_ += points.size();
     return true;
   }
 
  private:
   std::size_t last_line_ = 0;
-  std::size_t points_ = 0;
 };
 
 }  // namespace
