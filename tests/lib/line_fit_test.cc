@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <type_traits>
 
 #include "planecal_sim/profile_sim.h"
 #include "ptest.h"
@@ -101,6 +102,44 @@ void CheckExactLine() {
 }
 PTEST(LineFit, ExactLineFloat) { CheckExactLine<float>(); }
 PTEST(LineFit, ExactLineDouble) { CheckExactLine<double>(); }
+
+// The TLS normal for lines at every slope the fit accepts, summed in frames
+// at every angle to them (the moments' axis anywhere from along the line to
+// across it, where the half-angle formulas switch branch): the true normal,
+// and in double the small eigenvalue the points' offsets across the line
+// give (float keeps it only in a frame along the line, which the fits use).
+template <typename S>
+void CheckNormalInEveryFrame(double tolerance) {
+  const double kPi = 3.14159265358979323846;
+  for (int line_deg = -80; line_deg <= 80; line_deg += 8) {
+    const double phi = line_deg * kPi / 180.0;
+    const double dx = std::cos(phi), dz = std::sin(phi);  // the line's direction
+    for (int frame_deg = 0; frame_deg < 360; frame_deg += 15) {
+      const double alpha = (line_deg + frame_deg) * kPi / 180.0;
+      Moments<S> m(Vec2<S>(static_cast<S>(std::cos(alpha)), static_cast<S>(std::sin(alpha))));
+      // Points t along the line and +-0.01 mm across it; the variance
+      // expected is that of the offsets about their own regression on t.
+      double st = 0, sa = 0, stt = 0, sta = 0, saa = 0;
+      for (int i = 0; i <= 40; ++i) {
+        const double t = -20.0 + i;
+        const double across = (i % 2 == 0 ? 0.01 : -0.01);
+        m.Add(static_cast<S>(3.0 + t * dx - across * dz), static_cast<S>(150.0 + t * dz + across * dx));
+        st += t, sa += across, stt += t * t, sta += t * across, saa += across * across;
+      }
+      const double ctt = stt - st * st / 41, cta = sta - st * sa / 41, caa = saa - sa * sa / 41;
+      const double expected_variance = (caa - cta * cta / ctt) / 41;
+      const Result<LineEstimate<S>> fit = FitLine(m);
+      PASSERT_TRUE(fit.ok());
+      PEXPECT_NEAR(static_cast<double>(fit->line.normal.x()), -dz, tolerance);
+      PEXPECT_NEAR(static_cast<double>(fit->line.normal.y()), dx, tolerance);
+      if (std::is_same_v<S, double>) {
+        PEXPECT_NEAR(static_cast<double>(fit->residual_variance), expected_variance, 1e-12);
+      }
+    }
+  }
+}
+PTEST(LineFit, NormalInEveryFrameFloat) { CheckNormalInEveryFrame<float>(2e-6); }
+PTEST(LineFit, NormalInEveryFrameDouble) { CheckNormalInEveryFrame<double>(1e-13); }
 
 // Robust fit with outliers: the error statistic is the RMS over seeds of the
 // angle error, which must stay within 1.5x of the noise prediction for the

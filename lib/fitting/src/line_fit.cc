@@ -10,7 +10,6 @@
 
 #include "planecal/scalar.h"
 #include "small_matrix.h"
-#include "trig.h"
 
 namespace planecal {
 namespace {
@@ -55,7 +54,6 @@ template <typename S, bool kGateIsFrame>
 #else
   constexpr std::size_t kBlock = 256;
 #endif
-  constexpr S kMax = std::numeric_limits<S>::max();
   FrameSums<S> out;
   for (std::size_t begin = 0; begin < n; begin += kBlock) {
     const std::size_t end = n - begin > kBlock ? begin + kBlock : n;
@@ -70,7 +68,9 @@ template <typename S, bool kGateIsFrame>
       // Non-finite points give NaN or Inf and fail both tests; only values
       // are selected, nothing branches: bitwise on purpose (&& would be
       // kept as control flow and GCC would not vectorise).
-      const int ok = static_cast<int>(std::abs(dx) <= kMax) & static_cast<int>(std::abs(dz) <= kMax);
+      // d - d is 0 for a finite d and NaN otherwise: both finite when the
+      // two differences are equal (three operations, not five).
+      const int ok = static_cast<int>(dx - dx == dz - dz);
       const int in = ok & static_cast<int>(std::abs(dist) < band);
       const S u = in != 0 ? u0 : S(0);
       const S v = in != 0 ? v0 : S(0);
@@ -187,7 +187,7 @@ Vec2<S> Direction(const Line<S>& line) {
 // rounding (checked against it in double for k from 0.1 to 8). Beyond k = 8
 // the factor is 1 to double precision.
 template <typename S>
-S TruncatedVarianceFactor(S k) {
+constexpr S TruncatedVarianceSeries(S k) {
   if (!(k > S(0)) || k > S(8)) return S(1);
   S sum = S(0);
   S term = S(1);
@@ -197,6 +197,15 @@ S TruncatedVarianceFactor(S k) {
   }
   const S factor = S(1) - S(1) / sum;
   return factor > S(0.05) ? factor : S(0.05);
+}
+
+// The series is a chain of some 25 divisions at the default 3 sigmas; that
+// band's factor is the compiler's (the same operations, the same rounding).
+template <typename S>
+S TruncatedVarianceFactor(S k) {
+  constexpr S kDefaultBand = RobustFitConfig<S>().band_sigmas;
+  constexpr S kDefaultFactor = TruncatedVarianceSeries(kDefaultBand);
+  return k == kDefaultBand ? kDefaultFactor : TruncatedVarianceSeries(k);
 }
 
 template <typename S>
@@ -275,8 +284,9 @@ float BucketMiddle(std::uint32_t bucket) { return FloatOf((bucket << kBucketShif
 #if defined(PLANECAL_SELECT_BY_BISECTION)
 // The bucket of the k-th smallest of the non-negative a[0, n) (k < n; +inf
 // allowed, no NaN), known to lie in [0, last]: a search over the buckets,
-// each pass SIMD counts of the values in or below three probe buckets. About
-// 7 passes over n, which on a wide vector unit beats a quickselect's scalar
+// each pass SIMD counts of the values in or below three probe buckets: 8
+// passes over n for the whole range, 2 to 4 for the usual improvement of a
+// few percent, which on a wide vector unit beats a quickselect's scalar
 // partitions; the same bucket as the exact k-th smallest has.
 template <std::uint32_t kFixedN>
 [[gnu::always_inline]] inline std::uint32_t SelectKthBucket(float* a, std::uint32_t n_given, std::uint32_t k,
@@ -285,12 +295,20 @@ template <std::uint32_t kFixedN>
   std::uint32_t lo = 0;
   std::uint32_t hi = last;  // the answer lies in [lo, hi]
   // Four ways at a time: three counts in one pass over a, two bits a pass.
+  // The first pass probes 4, 16 and 64 buckets below the top instead (a
+  // sixteenth, a quarter and a whole octave): a hypothesis that beats the
+  // best usually beats it by a few percent, and a bracket that narrow takes
+  // one to three passes more, not the six of the whole range.
   constexpr std::uint32_t kLowBits = (1u << kBucketShift) - 1u;
+  bool top = true;
   while (lo < hi) {
     const std::uint32_t quarter = (hi - lo) / 4;
-    const std::uint32_t b1 = lo + quarter;
-    const std::uint32_t b2 = b1 + quarter;
-    const std::uint32_t b3 = b2 + quarter;  // below hi <= the bucket of +inf: finite tops
+    const std::uint32_t below_top[3] = {hi - lo > 64 ? hi - 64 : lo, hi - lo > 16 ? hi - 16 : lo,
+                                        hi - lo > 4 ? hi - 4 : lo};
+    const std::uint32_t b1 = top ? below_top[0] : lo + quarter;
+    const std::uint32_t b2 = top ? below_top[1] : b1 + quarter;
+    const std::uint32_t b3 = top ? below_top[2] : b2 + quarter;  // below hi <= the bucket of +inf: finite tops
+    top = false;
     const float t1 = FloatOf((b1 << kBucketShift) | kLowBits);  // the buckets' largest values
     const float t2 = FloatOf((b2 << kBucketShift) | kLowBits);
     const float t3 = FloatOf((b3 << kBucketShift) | kLowBits);
@@ -449,6 +467,37 @@ template <typename S>
   return low > hold - 1 ? hold - 1 : low;
 }
 
+// The step scan's places: one every max(1, floor(n / 256)) points, fewer
+// than 512 for any n (256 + ceil(r / s) for n = 256 s + r).
+constexpr std::size_t kMaxStepPlaces = 512;
+constexpr std::int32_t kStepHoldUnits = 64;  // 4 sigmas of 16 units
+
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+// StepUnits at every stride-th point, into out (kMaxStepPlaces): the units
+// fit an int8_t. Not templates, for target_clones.
+template <typename S>
+[[gnu::always_inline]] inline void StepUnitsKernel(const ProfilePoint<S>* points, std::size_t n, std::size_t stride,
+                                                  S nx, S nz, S offset, S to_units, S far, std::int8_t* out) {
+  Line<S> line;
+  line.normal = Vec2<S>(nx, nz);
+  line.offset = offset;
+  const std::size_t places = (n + stride - 1) / stride;
+#pragma omp simd
+  for (std::size_t k = 0; k < places; ++k) {
+    out[k] = static_cast<std::int8_t>(StepUnits(line, points[k * stride], to_units, far, kStepHoldUnits));
+  }
+}
+PLANECAL_WIDE_VECTORS void StepUnitsAt(const ProfilePoint<float>* points, std::size_t n, std::size_t stride, float nx,
+                                       float nz, float offset, float to_units, float far, std::int8_t* out) {
+  StepUnitsKernel<float>(points, n, stride, nx, nz, offset, to_units, far, out);
+}
+PLANECAL_WIDE_VECTORS void StepUnitsAt(const ProfilePoint<double>* points, std::size_t n, std::size_t stride,
+                                       double nx, double nz, double offset, double to_units, double far,
+                                       std::int8_t* out) {
+  StepUnitsKernel<double>(points, n, stride, nx, nz, offset, to_units, far, out);
+}
+#endif
+
 // Fewest subsample points off the first line that can make a competing
 // surface.
 constexpr std::uint32_t kMinCompetitorPoints = 8;
@@ -544,9 +593,24 @@ Result<LineEstimate<S>> FitLine(const Moments<S>& moments) {
   const S lambda_max = trace / S(2) + radius;
   // The small eigenvalue as det / lambda_max: no cancellation of large terms.
   const S lambda_min = std::max(S(0), (cuu * cvv - cuv * cuv) / lambda_max);
-  const S theta = S(0.5) * std::atan2(S(2) * cuv, cuu - cvv);
-  S st, ct;
-  detail::SinCos(theta, &st, &ct);
+  // The major axis at angle theta to the frame's, tan(2 theta) =
+  // 2 cuv / (cuu - cvv), theta in (-pi/2, pi/2]: its cosine and sine from
+  // those of 2 theta (half_diff and cuv over radius) by the half-angle
+  // formulas, each taken where it does not cancel. No trigonometry: on a
+  // Cortex-M4 the float sine's argument reduction runs in software double.
+  S ct = S(1), st = S(0);  // isotropic scatter (radius 0): the frame's axis
+  if (radius > S(0)) {
+    const S cos2 = half_diff / radius;
+    const S sin2 = cuv / radius;
+    if (cos2 >= S(0)) {
+      ct = std::sqrt((S(1) + cos2) / S(2));
+      st = sin2 / (S(2) * ct);
+    } else {
+      st = std::sqrt((S(1) - cos2) / S(2));
+      st = sin2 < S(0) ? -st : st;  // 2 theta = pi for sin2 = +0: theta = pi/2
+      ct = sin2 / (S(2) * st);
+    }
+  }
   const Vec2<S>& a = moments.axis();
   const Vec2<S> direction(a.x() * ct - a.y() * st, a.y() * ct + a.x() * st);
   Vec2<S> normal(-direction.y(), direction.x());
@@ -658,25 +722,50 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   // chain of dependent updates per point, as Moments::Add would have.
   const Vec2<S> axis0 = Direction(best_line);
   FrameSums<S> sub_sums;
-  const auto add = [&](S x, S z) {
-    const S dx = x - best_anchor.x();
-    const S dz = z - best_anchor.y();
-    const S distance = best_line.normal.x() * dx + best_line.normal.y() * dz;
-    // Branch-free (the outliers would make a branch mispredict): points
-    // outside the band add zeros; selects, not products, so NaN adds none.
-    const bool inside = std::abs(distance) < band0;
-    const S v = inside ? distance : S(0);
-    const S u = inside ? axis0.x() * dx + axis0.y() * dz : S(0);
-    sub_sums.count += inside ? S(1) : S(0);
-    sub_sums.su += u;
-    sub_sums.sv += v;
-    sub_sums.suu += u * u;
-    sub_sums.suv += u * v;
-    sub_sums.svv += v * v;
-  };
   if constexpr (std::is_same_v<S, float>) {
-    for (std::uint32_t i = 0; i < m; ++i) add(sub_x[i], sub_z[i]);
-  } else {
+    // The copy's two arrays: the same sums as a SIMD reduction.
+    const float ax = best_anchor.x(), az = best_anchor.y();
+    const float nx = best_line.normal.x(), nz = best_line.normal.y();
+    const float ux = axis0.x(), uz = axis0.y();
+    float count = 0.0f, su = 0.0f, sv = 0.0f, suu = 0.0f, suv = 0.0f, svv = 0.0f;
+#pragma omp simd reduction(+ : count, su, sv, suu, suv, svv)
+    for (std::uint32_t i = 0; i < m; ++i) {
+      const float dx = sub_x[i] - ax;
+      const float dz = sub_z[i] - az;
+      const float distance = nx * dx + nz * dz;
+      const bool inside = std::abs(distance) < band0;
+      const float v = inside ? distance : 0.0f;
+      const float u = inside ? ux * dx + uz * dz : 0.0f;
+      count += inside ? 1.0f : 0.0f;
+      su += u;
+      sv += v;
+      suu += u * u;
+      suv += u * v;
+      svv += v * v;
+    }
+    sub_sums.count = count;
+    sub_sums.su = su;
+    sub_sums.sv = sv;
+    sub_sums.suu = suu;
+    sub_sums.suv = suv;
+    sub_sums.svv = svv;
+  } else {  // the double build's, point by point
+    const auto add = [&](S x, S z) {
+      const S dx = x - best_anchor.x();
+      const S dz = z - best_anchor.y();
+      const S distance = best_line.normal.x() * dx + best_line.normal.y() * dz;
+      // Branch-free (the outliers would make a branch mispredict): points
+      // outside the band add zeros; selects, not products, so NaN adds none.
+      const bool inside = std::abs(distance) < band0;
+      const S v = inside ? distance : S(0);
+      const S u = inside ? axis0.x() * dx + axis0.y() * dz : S(0);
+      sub_sums.count += inside ? S(1) : S(0);
+      sub_sums.su += u;
+      sub_sums.sv += v;
+      sub_sums.suu += u * u;
+      sub_sums.suv += u * v;
+      sub_sums.svv += v * v;
+    };
     ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) { add(points[idx].x, points[idx].z); });
   }
   const Moments<S> sub_moments = MomentsFromSums(sub_sums, best_anchor, axis0);
@@ -698,17 +787,14 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   // a profile where no line holds enough points is kTooFewInliers.
   bool competing = false;
   if (config.competitor_ratio < S(1)) {
-    std::uint32_t on = 0;
     std::uint32_t off = 0;
-    for (std::uint32_t i = 0; i < m; ++i) {
-      if (std::abs(line1.Distance(static_cast<S>(sub_x[i]), static_cast<S>(sub_z[i]))) < band1) {
-        ++on;
-      } else {
-        sub_x[off] = sub_x[i];
-        sub_z[off] = sub_z[i];
-        ++off;
-      }
+    for (std::uint32_t i = 0; i < m; ++i) {  // branch-free: every point is copied, off advances past the far ones
+      const bool near = std::abs(line1.Distance(static_cast<S>(sub_x[i]), static_cast<S>(sub_z[i]))) < band1;
+      sub_x[off] = sub_x[i];
+      sub_z[off] = sub_z[i];
+      off += near ? 0u : 1u;
     }
+    const std::uint32_t on = m - off;
     const S needed_support = std::max(config.competitor_ratio * static_cast<S>(on), S(kMinCompetitorPoints));
     if (static_cast<S>(off) >= needed_support) {
       const Hypothesis second = ConsensusSearch(sub_x, sub_z, off);
@@ -818,14 +904,27 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     // range; NaN fails the test.
     const S far = std::min(S(4) * fit.band * to_units, S(1 << 20));
     constexpr std::int32_t kStepHold = 4 * kStepUnit;  // a residual counts 4 sigmas at most
+    static_assert(kStepHold == kStepHoldUnits, "the host's units buffer holds +-4 sigmas");
     // Kadane's scan for each side, branch-free (the restarts follow the
     // noise, which a branch predictor cannot): a running sum that restarts
     // at 0 where it fell to 0, its largest value and where that was. Where
     // the stretch began is found afterwards, walking back from its end.
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+    // On the host the places' units first, in one vectorised pass (the
+    // scan below is a chain of dependent steps that cannot be).
+    std::int8_t units[kMaxStepPlaces];
+    StepUnitsAt(points.data(), n, stride, fit.line.normal.x(), fit.line.normal.y(), fit.line.offset, to_units, far,
+                units);
+    const auto units_at = [&](std::size_t place, std::size_t /*idx*/) -> std::int32_t { return units[place]; };
+#else
+    const auto units_at = [&](std::size_t /*place*/, std::size_t idx) {
+      return StepUnits(fit.line, points[idx], to_units, far, kStepHold);
+    };
+#endif
     std::int32_t run_up = 0, run_down = 0, best_up = 0, best_down = 0;
     std::size_t end_up = 0, end_down = 0;
-    for (std::size_t idx = 0; idx < n; idx += stride) {
-      const std::int32_t z = StepUnits(fit.line, points[idx], to_units, far, kStepHold);
+    for (std::size_t place = 0, idx = 0; idx < n; ++place, idx += stride) {
+      const std::int32_t z = units_at(place, idx);
       run_up = std::max<std::int32_t>(run_up, 0) + z - kStepDrift;
       run_down = std::max<std::int32_t>(run_down, 0) - z - kStepDrift;
       end_up = run_up > best_up ? idx : end_up;
@@ -841,7 +940,7 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     // the end first reaches the largest sum.
     std::size_t best_lo = best_hi - 1;
     for (std::int32_t sum = 0;; best_lo -= stride) {
-      const std::int32_t z = StepUnits(fit.line, points[best_lo], to_units, far, kStepHold);
+      const std::int32_t z = units_at(best_lo / stride, best_lo);  // stride points are places: exact
       sum += (up ? z : -z) - kStepDrift;
       if (sum >= best_sum || best_lo < stride) break;
     }
