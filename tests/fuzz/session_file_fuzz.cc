@@ -23,7 +23,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   options.as_json = true;
   options.log = false;
   const std::unique_ptr<tool::ByteSource> in = tool::MemoryBytes(text);
-  const int code = tool::CalibrateSource(*in, options, out);
+  static tool::SessionRun run;  // reused: a fresh session on the same storage each input
+  const int code = tool::CalibrateSource(*in, options, out, &run);
   if (code != tool::kExitOk && code != tool::kExitBadInput && code != tool::kExitUndetermined) std::abort();
   const nlohmann::json j = nlohmann::json::parse(out.str(), nullptr, false);
   if (j.is_discarded() || !j.is_object() || !j.contains("status")) std::abort();

@@ -219,12 +219,13 @@ int Calibrate(const std::string& path, const CalibrateOptions& options, std::ost
   return CalibrateSource(*in, options, out);
 }
 
-int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostream& out) {
+int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostream& out, SessionRun* scratch) {
   const bool as_json = options.as_json;
   if (!(options.max_std_deg >= 0.0) || !(options.max_std_mm >= 0.0)) {
     return Fail(out, as_json, kExitBadInput, "bad_input", "--max-std-deg and --max-std-mm must be 0 or more");
   }
-  SessionRun run;
+  SessionRun own;
+  SessionRun& run = scratch != nullptr ? *scratch : own;
   SessionConfig<double> config;
   config.engine.max_rotation_sigma = options.max_std_deg / kRadToDeg;
   config.engine.max_translation_sigma = options.max_std_mm;

@@ -65,7 +65,10 @@ bool ReadCalibration(const std::string& path, Transform<double>* out, std::strin
 // calibrate: streams the session file (plain, gzip or zstd) or bytes
 // through the library and prints the result. Returns the contract's exit status.
 int Calibrate(const std::string& path, const CalibrateOptions& options, std::ostream& out);
-int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostream& out);
+// scratch, when given, holds the run and is reused from call to call (its
+// 0.9 MB of pending slots and the session are not built again).
+int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostream& out,
+                    SessionRun* scratch = nullptr);
 
 // verify: the flatness of each plate under a calibration.
 int Verify(const std::string& calibration_path, const std::string& session_path, std::ostream& out);

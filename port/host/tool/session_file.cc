@@ -6,6 +6,8 @@
 #include <charconv>
 #include <cmath>
 #include <cstring>
+#include <memory>
+#include <new>
 #include <string_view>
 
 namespace planecal::tool {
@@ -333,10 +335,20 @@ class SessionFeeder final : public RecordSink {
 
 bool RunSession(ByteSource& in, SessionRun* run, ReadError* error, const SessionConfig<double>& config,
                 bool keep_uses) {
-  run->pending.assign(kPendingProfiles, PendingProfile<double>());
+  // A run used again (the fuzz targets run thousands a second) keeps its
+  // storage: the session writes every field of a pending slot before it
+  // reads one, so the slots need no clearing, and the new session is built
+  // where the last one was.
+  if (run->pending.size() != kPendingProfiles) run->pending.assign(kPendingProfiles, PendingProfile<double>());
   run->uses.clear();
-  run->session = std::make_unique<Session<double>>(
-      Span<PendingProfile<double>>(run->pending.data(), run->pending.size()), config);
+  const Span<PendingProfile<double>> slots(run->pending.data(), run->pending.size());
+  if (run->session == nullptr) {
+    run->session = std::make_unique<Session<double>>(slots, config);
+  } else {
+    Session<double>* const storage = run->session.get();
+    storage->~Session<double>();
+    ::new (static_cast<void*>(storage)) Session<double>(slots, config);
+  }
   UseRecorder recorder(&run->uses);
   Session<double>& s = *run->session;
   if (keep_uses) s.set_observer(&recorder);

@@ -76,7 +76,8 @@ struct ProfileUse {
 // capacity_exceeded.
 inline constexpr std::size_t kPendingProfiles = 4096;
 
-// A session after all records went through the library.
+// A session after all records went through the library. RunSession may be
+// given the same run again: it reuses the storage.
 struct SessionRun {
   std::unique_ptr<Session<double>> session;
   std::vector<PendingProfile<double>> pending;
