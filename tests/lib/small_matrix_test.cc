@@ -10,6 +10,7 @@
 #include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
+#include <type_traits>
 #include <cstdint>
 #include <limits>
 
@@ -204,7 +205,14 @@ void CheckSelectKthAgainstSorting() {
   // insertion-sort cut-off and beyond.
   for (std::uint32_t n : {1u, 2u, 7u, 8u, 9u, 33u, 128u}) {
     T values[128];
-    for (std::uint32_t i = 0; i < n; ++i) values[i] = static_cast<T>(std::floor(8.0 * std::sin(2.1 * i + 0.3)));
+    for (std::uint32_t i = 0; i < n; ++i) {
+      const double v = std::floor(8.0 * std::sin(2.1 * i + 0.3));
+      // Unsigned: the bit patterns of non-negative floats, some of them
+      // +inf's (0x7F800000) and NaN's (0x7FC00000) and above.
+      values[i] = std::is_unsigned_v<T> ? static_cast<T>(v + 8.0) + (i % 5 == 0 ? T(0x7F800000u) : T(0)) +
+                                              (i % 7 == 0 ? T(0x00400000u) : T(0))
+                                        : static_cast<T>(v);
+    }
     T sorted[128];
     for (std::uint32_t i = 0; i < n; ++i) sorted[i] = values[i];
     for (std::uint32_t i = 1; i < n; ++i) {
@@ -224,6 +232,7 @@ void CheckSelectKthAgainstSorting() {
 
 PTEST(SelectKth, MatchesSortingFloat) { CheckSelectKthAgainstSorting<float>(); }
 PTEST(SelectKth, MatchesSortingDouble) { CheckSelectKthAgainstSorting<double>(); }
+PTEST(SelectKth, MatchesSortingBits) { CheckSelectKthAgainstSorting<std::uint32_t>(); }
 
 PTEST(CholeskySolve, KnownSolutionsOfAWellAndAPoorlyConditionedSystem) {
   const Mat<6> q = Orthogonal<6>();

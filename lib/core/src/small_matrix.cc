@@ -167,6 +167,7 @@ template bool CholeskySolve<float>(float*, int, float*, int);
 template bool CholeskySolve<double>(double*, int, double*, int);
 template float SelectKth<float>(float*, std::uint32_t, std::uint32_t);
 template double SelectKth<double>(double*, std::uint32_t, std::uint32_t);
+template std::uint32_t SelectKth<std::uint32_t>(std::uint32_t*, std::uint32_t, std::uint32_t);
 
 }  // namespace detail
 }  // namespace planecal

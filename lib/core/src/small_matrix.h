@@ -36,7 +36,8 @@ bool CholeskySolve(T* a, int n, T* b, int nrhs);
 // The k-th smallest of a[0, n) (k < n, no NaN), a reordered. Quickselect
 // with a branch-free partition (std::nth_element's partition mispredicts
 // about every other comparison on random data) and a median-of-three
-// pivot; bounded work. Instantiated for float and double.
+// pivot; bounded work. Instantiated for float, double and std::uint32_t
+// (the bit patterns of non-negative floats).
 template <typename T>
 T SelectKth(T* a, std::uint32_t n, std::uint32_t k);
 

@@ -36,6 +36,17 @@ struct FrameSums {
 #define PLANECAL_WIDE_VECTORS
 #endif
 
+// The consensus search's residuals: floats for the host's SIMD search over
+// buckets; elsewhere their bit patterns (non-negative floats order as
+// their bits, and NaN's lie above +inf's), which a Cortex-M compares and
+// selects in its integer registers: its float compare takes a transfer of
+// the flags besides.
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+using Residual = float;
+#else
+using Residual = std::uint32_t;
+#endif
+
 // The hot loop. Points are valid when both coordinates are finite; they pass
 // when also |nx dx + nz dz| < band. Branch-free, and the sums are declared
 // a SIMD reduction (OpenMP simd, -fopenmp-simd: no runtime) so the compiler
@@ -127,9 +138,11 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 template <std::uint32_t kFixedM>
 [[gnu::always_inline]] inline std::uint32_t ScoreKernel(const float* sub_x, const float* sub_z, std::uint32_t m_given,
                                                        float xi, float zi, float nx, float nz, float best,
-                                                       std::uint32_t median, float* residual) {
+                                                       std::uint32_t median, Residual* residual) {
   constexpr std::uint32_t kChunk = 32;
   constexpr float kInf = std::numeric_limits<float>::infinity();
+  std::uint32_t best_bits = 0;
+  std::memcpy(&best_bits, &best, sizeof best_bits);
   const std::uint32_t m = kFixedM != 0 ? kFixedM : m_given;
   const std::uint32_t ruled_out = m - median;  // residuals at or above best that rule it out
   std::uint32_t below = 0;
@@ -143,10 +156,17 @@ template <std::uint32_t kFixedM>
 #pragma omp simd reduction(+ : chunk_below)
     for (std::uint32_t k = begin; k < end; ++k) {
       const float r = std::abs(nx * (sub_x[k] - xi) + nz * (sub_z[k] - zi));
-      // NaN (a double point beyond float's range) ranks as infinitely far:
-      // the median selection needs ordered values to make progress.
-      residual[k] = r < kInf ? r : kInf;
-      chunk_below += r < best ? 1u : 0u;
+      if constexpr (std::is_same_v<Residual, float>) {
+        // NaN (a double point beyond float's range) ranks as infinitely
+        // far: the median selection needs ordered values to make progress.
+        residual[k] = r < kInf ? r : kInf;
+        chunk_below += r < best ? 1u : 0u;
+      } else {  // the bits order NaN above +inf by themselves
+        std::uint32_t bits = 0;
+        std::memcpy(&bits, &r, sizeof bits);
+        residual[k] = bits;
+        chunk_below += bits < best_bits ? 1u : 0u;
+      }
     }
     below += chunk_below;
     if (end == m || end - below >= ruled_out) return below;  // when it stops early, below <= median
@@ -338,9 +358,9 @@ template <std::uint32_t kFixedN>
 // Elsewhere (a Cortex-M has no vector unit) the exact quickselect of
 // small_matrix.h, then its bucket: the same bucket.
 template <std::uint32_t kFixedN>
-std::uint32_t SelectKthBucket(float* a, std::uint32_t n, std::uint32_t k, std::uint32_t /*last*/) {
+std::uint32_t SelectKthBucket(std::uint32_t* a, std::uint32_t n, std::uint32_t k, std::uint32_t /*last*/) {
   static_assert(kFixedN == 0, "one instance on a Cortex-M");
-  return BitsOf(detail::SelectKth<float>(a, n, k)) >> kBucketShift;
+  return detail::SelectKth<std::uint32_t>(a, n, k) >> kBucketShift;
 }
 #endif
 
@@ -358,7 +378,7 @@ template <std::uint32_t kFixedM>
   // The arrays' length: m, or kFixedM with NaN after the m points (their
   // residuals are +inf: never below a best, always above a median).
   const std::uint32_t n = kFixedM != 0 ? kFixedM : m;
-  float residual[kRobustSubsample];
+  Residual residual[kRobustSubsample];
   const std::uint32_t median = m / 2;
   float best = std::numeric_limits<float>::infinity();  // the best median bucket's edge
   Hypothesis out;
