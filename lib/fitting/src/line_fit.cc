@@ -69,6 +69,30 @@ template <typename S, bool kGateIsFrame>
   for (std::size_t begin = 0; begin < n; begin += kBlock) {
     const std::size_t end = n - begin > kBlock ? begin + kBlock : n;
     S valid = S(0), count = S(0), su = S(0), sv = S(0), suu = S(0), suv = S(0), svv = S(0);
+#if defined(__ARM_ARCH_PROFILE) && (__ARM_ARCH_PROFILE == 'M')
+    // A Cortex-M has no vector unit and no select for floats: the same sums
+    // in the same order with branches, the rejected points skipped instead
+    // of adding zeros. A point that is not finite has an infinite or NaN
+    // distance (0 inf is NaN) and never passes the gate.
+    for (std::size_t i = begin; i < end; ++i) {
+      const S dx = points[i].x - x0;
+      const S dz = points[i].z - z0;
+      const S v0 = c * dz - s * dx;
+      const S dist = kGateIsFrame ? v0 : nx * dx + nz * dz;
+      if (std::abs(dist) < band) {
+        const S u = c * dx + s * dz;
+        valid += S(1);
+        count += S(1);
+        su += u;
+        sv += v0;
+        suu += u * u;
+        suv += u * v0;
+        svv += v0 * v0;
+      } else if (dx - dx == dz - dz) {
+        valid += S(1);
+      }
+    }
+#else
 #pragma omp simd reduction(+ : valid, count, su, sv, suu, suv, svv)
     for (std::size_t i = begin; i < end; ++i) {
       const S dx = points[i].x - x0;
@@ -93,6 +117,7 @@ template <typename S, bool kGateIsFrame>
       suv += u * v;
       svv += v * v;
     }
+#endif
     out.valid += valid;
     out.count += count;
     out.su += su;
