@@ -160,8 +160,17 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // every 32 points. kFixedM, when not 0, is the arrays' length known at
 // compile time, passed as m (points past the real ones are NaN, +inf
 // residuals): whole vectors, no remainder loops, no early stop.
+// Inlined into the host's cloned search; on a Cortex-M a call of its own,
+// so that its loop has the core registers to itself (inlined, -Os kept the
+// best median and two of the array pointers on the stack: 17 instructions
+// a point instead of 13).
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+#define PLANECAL_SCORE_INLINING [[gnu::always_inline]] inline
+#else
+#define PLANECAL_SCORE_INLINING [[gnu::noinline]]
+#endif
 template <std::uint32_t kFixedM>
-[[gnu::always_inline]] inline std::uint32_t ScoreKernel(const float* sub_x, const float* sub_z, std::uint32_t m_given,
+PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const float* sub_z, std::uint32_t m_given,
                                                        float xi, float zi, float nx, float nz, float best,
                                                        std::uint32_t median, Residual* residual) {
   constexpr std::uint32_t kChunk = 32;
@@ -962,7 +971,9 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
                 units);
     const auto units_at = [&](std::size_t place, std::size_t /*idx*/) -> std::int32_t { return units[place]; };
 #else
-    const auto units_at = [&](std::size_t /*place*/, std::size_t idx) {
+    // Inlined into the scan (-Os made it a call a place, which reloaded the
+    // line from the closure each time).
+    const auto units_at = [&](std::size_t /*place*/, std::size_t idx) __attribute__((always_inline)) {
       return StepUnits(fit.line, points[idx], to_units, far, kStepHold);
     };
 #endif
