@@ -193,12 +193,15 @@ PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const floa
       if constexpr (std::is_same_v<Residual, float>) {
         // NaN (a double point beyond float's range) ranks as infinitely
         // far: the median selection needs ordered values to make progress.
-        residual[k] = r < kInf ? r : kInf;
+        // (The casts are no-ops: each branch stores the type it computes.
+        // Clang checks the discarded one too, Residual not being a
+        // template parameter.)
+        residual[k] = static_cast<Residual>(r < kInf ? r : kInf);
         chunk_below += r < best ? 1u : 0u;
       } else {  // the bits order NaN above +inf by themselves
         std::uint32_t bits = 0;
         std::memcpy(&bits, &r, sizeof bits);
-        residual[k] = bits;
+        residual[k] = static_cast<Residual>(bits);
         chunk_below += bits < best_bits ? 1u : 0u;
       }
     }
