@@ -66,7 +66,7 @@ bool ReadCalibration(const std::string& path, Transform<double>* out, std::strin
 // through the library and prints the result. Returns the contract's exit status.
 int Calibrate(const std::string& path, const CalibrateOptions& options, std::ostream& out);
 // scratch, when given, holds the run and is reused from call to call (its
-// 0.9 MB of pending slots and the session are not built again).
+// 0.75 MB of pending slots and the session are not built again).
 int CalibrateSource(ByteSource& in, const CalibrateOptions& options, std::ostream& out,
                     SessionRun* scratch = nullptr);
 
