@@ -15,3 +15,10 @@ target_include_directories(planecal_sim PUBLIC
 target_link_libraries(planecal_sim PUBLIC planecal PRIVATE $<BUILD_INTERFACE:planecal_test_warnings>)
 install(TARGETS planecal_sim EXPORT planecal-targets)
 install(DIRECTORY include/planecal_sim DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+
+# The scripted test doubles alone (planecal_sim/scripted.h, header-only), for
+# programs that need no simulation: the fuzz build links this instead of
+# compiling the simulation's sources.
+add_library(planecal_sim_scripted INTERFACE)
+target_include_directories(planecal_sim_scripted INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(planecal_sim_scripted INTERFACE planecal)

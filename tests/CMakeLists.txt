@@ -45,10 +45,23 @@ else()
     set_target_properties(${name} PROPERTIES SUFFIX .elf)
   endfunction()
 
-  planecal_target_image(target_tests ${PLANECAL_FREESTANDING_TESTS} support/target_main.cc)
-  # Exit 0 alone is not enough: the runner must also report tests run.
-  add_test(NAME target_tests
-    COMMAND ${expect} 0 "^[1-9][0-9]* passed, 0 failed$" ${run} 300 $<TARGET_FILE:target_tests>)
+  # The freestanding tests, compiled once, in two images that each run every
+  # other registered test (PTEST_SHARD of PTEST_SHARDS, support/target_main.cc):
+  # QEMU runs on one core, and one image was the last minute of the preset's
+  # tests. A high cost makes ctest start them first.
+  add_library(target_test_objects OBJECT ${PLANECAL_FREESTANDING_TESTS})
+  target_include_directories(target_test_objects PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support ${PLANECAL_PRIVATE_INCLUDES})
+  target_link_libraries(target_test_objects PRIVATE planecal planecal_sim planecal_test_warnings)
+  set(target_test_shards 2)
+  math(EXPR last_shard "${target_test_shards} - 1")
+  foreach(shard RANGE ${last_shard})
+    planecal_target_image(target_tests_${shard} $<TARGET_OBJECTS:target_test_objects> support/target_main.cc)
+    target_compile_definitions(target_tests_${shard} PRIVATE PTEST_SHARD=${shard} PTEST_SHARDS=${target_test_shards})
+    # Exit 0 alone is not enough: the runner must also report tests run.
+    add_test(NAME target_tests_${shard}
+      COMMAND ${expect} 0 "^[1-9][0-9]* passed, 0 failed$" ${run} 300 $<TARGET_FILE:target_tests_${shard}>)
+    set_tests_properties(target_tests_${shard} PROPERTIES COST 1000)
+  endforeach()
 
   find_package(Python3 REQUIRED COMPONENTS Interpreter)
   # Instruction counts (scripts/target-bench): the image under QEMU's
@@ -68,6 +81,7 @@ else()
   endif()
   add_test(NAME demo_firmware
     COMMAND ${expect} 0 "${demo_sweep_line}" ${run} 300 $<TARGET_FILE:planecal_demo>)
+  set_tests_properties(demo_firmware PROPERTIES COST 500)
 
   # Worst-case stack of every public entry point from GCC's call graph
   # (scripts/stack_bound.py, docs/reliability.md), held to a budget.
@@ -123,56 +137,63 @@ set(PLANECAL_ALL_INCLUDE_FLAGS)
 foreach(dir core fitting engine session storage)
   list(APPEND PLANECAL_ALL_INCLUDE_FLAGS -I${PROJECT_SOURCE_DIR}/lib/${dir}/include)
 endforeach()
-# An impossible configuration does not compile: each case must stop at the
-# static_assert that names it (and the defaults must compile).
-set(config_cases
-  "captures_below_six|-DPLANECAL_MAX_CAPTURES=3|PLANECAL_MAX_CAPTURES must be in"
-  "captures_above_65535|-DPLANECAL_MAX_CAPTURES=70000|PLANECAL_MAX_CAPTURES must be in"
-  "no_stations|-DPLANECAL_MAX_STATIONS=0|PLANECAL_MAX_STATIONS must be in"
-  "stations_beyond_captures|-DPLANECAL_MAX_CAPTURES=8 -DPLANECAL_MAX_STATIONS=9|cannot exceed PLANECAL_MAX_CAPTURES"
-  "eight_dh_joints|-DPLANECAL_MAX_DH_JOINTS=8|PLANECAL_MAX_DH_JOINTS must be in"
-  "tiny_profiles|-DPLANECAL_MAX_PROFILE_POINTS=4|PLANECAL_MAX_PROFILE_POINTS must be in"
-  "tiny_subsample|-DPLANECAL_ROBUST_SUBSAMPLE=8|PLANECAL_ROBUST_SUBSAMPLE must be in"
-  "one_pose_in_history|-DPLANECAL_POSE_HISTORY=1|PLANECAL_POSE_HISTORY must be in"
-  "sweeps_beyond_captures|-DPLANECAL_MAX_CAPTURES=8 -DPLANECAL_MAX_STATIONS=4 -DPLANECAL_MAX_SWEEPS=9|PLANECAL_MAX_SWEEPS must be in")
-foreach(c IN LISTS config_cases)
-  string(REPLACE "|" ";" parts "${c}")
-  list(GET parts 0 name)
-  list(GET parts 1 defines)
-  list(GET parts 2 message)
-  separate_arguments(defines)
-  add_test(NAME config_rejects_${name} COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only
-    ${PLANECAL_ALL_INCLUDE_FLAGS} -isystem ${EIGEN3_INCLUDE_DIR} ${defines}
-    ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
-  set_tests_properties(config_rejects_${name} PROPERTIES PASS_REGULAR_EXPRESSION "${message}")
-endforeach()
-add_test(NAME config_defaults_compile COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only
-  ${PLANECAL_ALL_INCLUDE_FLAGS} -isystem ${EIGEN3_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
+# Compile-time checks: they run the compiler alone, without the build's
+# flags, so a second build with the same compiler repeats them exactly; the
+# host-release and cortex-m7 presets turn them off (host and cortex-m4f run
+# them).
+option(PLANECAL_COMPILE_CHECKS "Test that impossible settings and API misuse do not compile" ON)
+if(PLANECAL_COMPILE_CHECKS)
+  # An impossible configuration does not compile: each case must stop at the
+  # static_assert that names it (and the defaults must compile).
+  set(config_cases
+    "captures_below_six|-DPLANECAL_MAX_CAPTURES=3|PLANECAL_MAX_CAPTURES must be in"
+    "captures_above_65535|-DPLANECAL_MAX_CAPTURES=70000|PLANECAL_MAX_CAPTURES must be in"
+    "no_stations|-DPLANECAL_MAX_STATIONS=0|PLANECAL_MAX_STATIONS must be in"
+    "stations_beyond_captures|-DPLANECAL_MAX_CAPTURES=8 -DPLANECAL_MAX_STATIONS=9|cannot exceed PLANECAL_MAX_CAPTURES"
+    "eight_dh_joints|-DPLANECAL_MAX_DH_JOINTS=8|PLANECAL_MAX_DH_JOINTS must be in"
+    "tiny_profiles|-DPLANECAL_MAX_PROFILE_POINTS=4|PLANECAL_MAX_PROFILE_POINTS must be in"
+    "tiny_subsample|-DPLANECAL_ROBUST_SUBSAMPLE=8|PLANECAL_ROBUST_SUBSAMPLE must be in"
+    "one_pose_in_history|-DPLANECAL_POSE_HISTORY=1|PLANECAL_POSE_HISTORY must be in"
+    "sweeps_beyond_captures|-DPLANECAL_MAX_CAPTURES=8 -DPLANECAL_MAX_STATIONS=4 -DPLANECAL_MAX_SWEEPS=9|PLANECAL_MAX_SWEEPS must be in")
+  foreach(c IN LISTS config_cases)
+    string(REPLACE "|" ";" parts "${c}")
+    list(GET parts 0 name)
+    list(GET parts 1 defines)
+    list(GET parts 2 message)
+    separate_arguments(defines)
+    add_test(NAME config_rejects_${name} COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only
+      ${PLANECAL_ALL_INCLUDE_FLAGS} -isystem ${EIGEN3_INCLUDE_DIR} -DPLANECAL_CONFIG_ONLY ${defines}
+      ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
+    set_tests_properties(config_rejects_${name} PROPERTIES PASS_REGULAR_EXPRESSION "${message}")
+  endforeach()
+  add_test(NAME config_defaults_compile COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only
+    ${PLANECAL_ALL_INCLUDE_FLAGS} -isystem ${EIGEN3_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/support/config_check.cc)
 
-# API misuse does not compile (tests/support/misuse_check.cc), with the math's
-# include path only (so the HAL case shows the math cannot reach the HAL).
-set(math_include_flags)
-foreach(dir core fitting engine)
-  list(APPEND math_include_flags -I${PROJECT_SOURCE_DIR}/lib/${dir}/include)
-endforeach()
-set(misuse_cases
-  "dropped_status|MISUSE_DROPPED_STATUS|ignoring returned value of type.*planecal::Status"
-  "dropped_result|MISUSE_DROPPED_RESULT|ignoring returned value of type.*planecal::Result"
-  "span_to_base|MISUSE_SPAN_TO_BASE|could not convert|conversion from"
-  "span_drops_const|MISUSE_SPAN_DROPS_CONST|could not convert|conversion from"
-  "math_includes_hal|MISUSE_MATH_INCLUDES_HAL|planecal/hal.h: No such file")
-foreach(c IN LISTS misuse_cases)
-  string(REPLACE "|" ";" parts "${c}")
-  list(GET parts 0 name)
-  list(GET parts 1 define)
-  list(SUBLIST parts 2 -1 messages)
-  string(JOIN "|" message ${messages})
-  add_test(NAME api_rejects_${name} COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only -Werror=unused-result
-    ${math_include_flags} -isystem ${EIGEN3_INCLUDE_DIR} -D${define} ${CMAKE_CURRENT_SOURCE_DIR}/support/misuse_check.cc)
-  set_tests_properties(api_rejects_${name} PROPERTIES PASS_REGULAR_EXPRESSION "${message}")
-endforeach()
-add_test(NAME api_allowed_uses_compile COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only -Wall -Werror
-  ${math_include_flags} -isystem ${EIGEN3_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/support/misuse_check.cc)
+  # API misuse does not compile (tests/support/misuse_check.cc), with the math's
+  # include path only (so the HAL case shows the math cannot reach the HAL).
+  set(math_include_flags)
+  foreach(dir core fitting engine)
+    list(APPEND math_include_flags -I${PROJECT_SOURCE_DIR}/lib/${dir}/include)
+  endforeach()
+  set(misuse_cases
+    "dropped_status|MISUSE_DROPPED_STATUS|ignoring returned value of type.*planecal::Status"
+    "dropped_result|MISUSE_DROPPED_RESULT|ignoring returned value of type.*planecal::Result"
+    "span_to_base|MISUSE_SPAN_TO_BASE|could not convert|conversion from"
+    "span_drops_const|MISUSE_SPAN_DROPS_CONST|could not convert|conversion from"
+    "math_includes_hal|MISUSE_MATH_INCLUDES_HAL|planecal/hal.h: No such file")
+  foreach(c IN LISTS misuse_cases)
+    string(REPLACE "|" ";" parts "${c}")
+    list(GET parts 0 name)
+    list(GET parts 1 define)
+    list(SUBLIST parts 2 -1 messages)
+    string(JOIN "|" message ${messages})
+    add_test(NAME api_rejects_${name} COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only -Werror=unused-result
+      ${math_include_flags} -isystem ${EIGEN3_INCLUDE_DIR} -D${define} ${CMAKE_CURRENT_SOURCE_DIR}/support/misuse_check.cc)
+    set_tests_properties(api_rejects_${name} PROPERTIES PASS_REGULAR_EXPRESSION "${message}")
+  endforeach()
+  add_test(NAME api_allowed_uses_compile COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fsyntax-only -Wall -Werror
+    ${math_include_flags} -isystem ${EIGEN3_INCLUDE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/support/misuse_check.cc)
+endif()
 
 option(PLANECAL_BUILD_BENCH "Build the Google Benchmark programs" OFF)
 if(PLANECAL_BUILD_BENCH AND NOT PLANECAL_TARGET_BUILD)
@@ -238,4 +259,10 @@ if(NOT PLANECAL_TARGET_BUILD)
   target_link_libraries(sweep_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
     planecal_test_warnings)
   gtest_discover_tests(sweep_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endif()
+
+# After every gtest_discover_tests above: the long tests' costs, so that a
+# clean build's ctest starts them first (tests/support/test_costs.cmake).
+if(NOT PLANECAL_TARGET_BUILD)
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_SOURCE_DIR}/support/test_costs.cmake)
 endif()

@@ -18,7 +18,7 @@ find_package(zstd REQUIRED)
 # top of a calibration (report, spheres, plan).
 add_library(planecal_tool_io STATIC tool/byte_stream.cc tool/session_file.cc tool/commands.cc tool/pose_formats.cc tool/import.cc)
 target_include_directories(planecal_tool_io PUBLIC tool)
-target_link_libraries(planecal_tool_io PUBLIC planecal planecal_port_host PRIVATE planecal_sim nlohmann_json::nlohmann_json yaml-cpp ZLIB::ZLIB zstd::libzstd_shared
+target_link_libraries(planecal_tool_io PUBLIC planecal planecal_port_host PRIVATE nlohmann_json::nlohmann_json yaml-cpp ZLIB::ZLIB zstd::libzstd_shared
   planecal_test_warnings)
 add_library(planecal_tool_core STATIC tool/report.cc tool/spheres.cc tool/plan_command.cc)
 target_link_libraries(planecal_tool_core PUBLIC planecal_tool_io PRIVATE planecal_sim nlohmann_json::nlohmann_json

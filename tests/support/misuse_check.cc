@@ -1,9 +1,15 @@
 // Compile-only probes of API misuse: each case, selected by a -D, must fail
 // to compile with the diagnostic tests/CMakeLists.txt names (and the file
 // with no case selected must compile).
+// The span and HAL cases include only what they probe (no Eigen: each
+// compile takes a tenth of a second instead of seconds).
+#if defined(MISUSE_SPAN_TO_BASE) || defined(MISUSE_SPAN_DROPS_CONST)
+#include "planecal/span.h"
+#elif !defined(MISUSE_MATH_INCLUDES_HAL)
 #include "planecal/engine.h"
 #include "planecal/span.h"
 #include "planecal/status.h"
+#endif
 
 namespace {
 struct Base {

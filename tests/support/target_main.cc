@@ -33,10 +33,27 @@ void FailNear(const char* file, int line, const char* what, double a, double b, 
 
 }  // namespace ptest
 
+// An image may run a share of the tests (the build links the same test
+// objects into PTEST_SHARDS images, which QEMU runs side by side). Test k
+// goes to shard (k + k / PTEST_SHARDS) mod PTEST_SHARDS: each run of
+// PTEST_SHARDS consecutive tests is dealt out once, rotated by one from the
+// run before, so a test's float and double twins (registered one after the
+// other; double costs far more on an M4F) do not all land in one shard.
+#ifndef PTEST_SHARDS
+#define PTEST_SHARDS 1
+#define PTEST_SHARD 0
+#endif
+static_assert(PTEST_SHARD >= 0 && PTEST_SHARD < PTEST_SHARDS, "PTEST_SHARD must be in [0, PTEST_SHARDS)");
+
 int main() {
   int passed = 0;
   int failed = 0;
-  for (ptest::TestCase* t = ptest::g_first; t != nullptr; t = t->next) {
+  int place = 0;
+  std::printf("shard %d of %d\n", PTEST_SHARD + 1, PTEST_SHARDS);
+  for (ptest::TestCase* t = ptest::g_first; t != nullptr; t = t->next, ++place) {
+    if ((place + place / PTEST_SHARDS) % PTEST_SHARDS != PTEST_SHARD) {
+      continue;
+    }
     std::printf("[ RUN      ] %s.%s\n", t->suite, t->name);
     ptest::g_failed = false;
     t->function();
