@@ -122,14 +122,18 @@ endif()
 if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   set(consumer ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.sh)
   if(PLANECAL_TARGET_BUILD)
-    add_test(NAME consumer_package COMMAND ${consumer} ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/consumer
+    add_test(NAME consumer_package COMMAND ${consumer} package ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/consumer
       ${CMAKE_TOOLCHAIN_FILE} ${PLANECAL_QEMU_RUNNER} ${PLANECAL_QEMU_MACHINE} ${PLANECAL_TARGET_CPU})
   else()
-    add_test(NAME consumer_package COMMAND ${consumer} ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/consumer)
+    add_test(NAME consumer_package COMMAND ${consumer} package ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/consumer)
+    # The vendored build configured and the consumer compiled against its
+    # targets; `run.sh vendored` builds the library too and runs it (230 CPU
+    # seconds, a tenth of CI's: not here).
+    add_test(NAME consumer_vendored
+      COMMAND ${consumer} vendored-compile ${PROJECT_BINARY_DIR} ${PROJECT_BINARY_DIR}/consumer_vendored)
   endif()
-  # The longest single test (it compiles the library twice): a high cost
-  # makes ctest start it first, so it runs beside the others instead of
-  # after them on a clean build that has no timing data yet.
+  # A high cost makes ctest start it first, beside the others, on a clean
+  # build that has no timing data yet.
   set_tests_properties(consumer_package PROPERTIES TIMEOUT 600 COST 10000)
 endif()
 

@@ -1,13 +1,14 @@
 // The small dense routines of lib/core/src/small_matrix.h: the Jacobi
-// eigen-decomposition against matrices built from known eigenpairs and
-// against Eigen's JacobiSVD, the Cholesky solve against known solutions.
+// eigen-decomposition against matrices built from known eigenpairs and by
+// its residuals (a full orthonormal set of eigenvectors, each A v = lambda v
+// to the tolerance, fixes the whole spectrum), the Cholesky solve against
+// known solutions.
 #include "small_matrix.h"
 
 #include "engine_terms.h"
 #include "trig.h"
 
 #include <Eigen/Core>
-#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <type_traits>
@@ -78,7 +79,7 @@ PTEST(SymmetricEigen, FloatKnownSpectrum) {
   for (int k = 0; k < 4; ++k) PEXPECT_NEAR((a * v.col(k) - values(k) * v.col(k)).norm(), 0.0f, 3e-6f);
 }
 
-PTEST(SymmetricEigen, LiftedSizeMatchesJacobiSvd) {
+PTEST(SymmetricEigen, LiftedSizeWithAnExactNullVector) {
   // The line-direction initialiser's case: 18 x 18, a sum of outer products
   // of rank 17 (one exact null vector), singular values spanning decades.
   constexpr int kN = 18;
@@ -96,9 +97,11 @@ PTEST(SymmetricEigen, LiftedSizeMatchesJacobiSvd) {
   Mat<kN> v;
   Vec<kN> values;
   PEXPECT_TRUE(detail::SymmetricEigen(work.data(), kN, v.data(), values.data()));
+  // Orthonormal vectors with residuals within 1e-14 of the largest entry:
+  // each value is that close to an eigenvalue and together they are the
+  // spectrum (an 18 x 18 JacobiSVD as a second opinion cost a quarter of
+  // this file's compile time in every preset).
   CheckDecomposition<kN>(a, values, v, 1e-14);
-  const Eigen::JacobiSVD<Mat<kN>> svd(a);
-  for (int k = 0; k < kN; ++k) PEXPECT_NEAR(values(k), svd.singularValues()(k), 1e-13 * values(0));
   PEXPECT_LT(std::fabs(values(kN - 1)), 1e-14 * values(0));
   PEXPECT_NEAR(std::fabs(v.col(kN - 1).dot(null)), 1.0, 1e-10);
   // Without vectors: the same values, digit for digit.
