@@ -643,7 +643,9 @@ int Plan(const PlanOptions& o, std::ostream& out) {
   const std::size_t min_redundancy = config.min_redundancy;
   // Only a solve that does not stand gets the ranking terms (score uses
   // them for nothing else).
-  auto predict = [&](Engine<double>* e) {
+  // check_start false leaves out --next's initialiser check (the caller
+  // makes it where it matters).
+  auto predict = [&](Engine<double>* e, bool check_start = true) {
     PlanPrediction p;
     const long redundancy = 2 * static_cast<long>(e->capture_count()) - 6 - 3 * static_cast<long>(e->station_count());
     if (redundancy >= static_cast<long>(min_redundancy)) {
@@ -656,7 +658,7 @@ int Plan(const PlanOptions& o, std::ostream& out) {
       p.status = e->Refine(&p.cal);
       // --next: the recorded captures are real, so the recording's solve
       // must also start; where its initialisers cannot, it does not stand.
-      if (next && p.status == Status::kOk) {
+      if (next && check_start && p.status == Status::kOk) {
         Calibration<double> start;
         const Status init = e->Initialise(&start);
         if (init != Status::kOk) p.status = init;
@@ -776,6 +778,21 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     // Of the cell's candidates, 60 drawn at random (--next: 240, for its few
     // steps); with --next, every move of a recorded orientation as well.
     const std::size_t draws = next ? 240 : 60;
+    // --next with a solve that stands: whether the recording's solve can
+    // start (its initialisers: nine tenths of the time when made for every
+    // candidate) is checked only for the candidates the walk below reaches.
+    // One that cannot start scores as refused, above `now`, so it would not
+    // be among the better ones: skipping it there is the same plan.
+    const bool defer_start = next && current.status == Status::kOk;
+    auto starts = [&](std::size_t i) {
+      *trial = *engine;
+      if (AddPlannedCapture<double>(planned(candidates[i]), cell.flange_T_sensor, cell.plates[candidates[i].plate].plane,
+                                    trial.get()) != Status::kOk) {
+        return false;
+      }
+      Calibration<double> start;
+      return trial->Initialise(&start) == Status::kOk;
+    };
     std::size_t tried = 0;
     for (std::size_t k = 0; k < order.size(); ++k) {
       const std::size_t i = order[k];
@@ -786,7 +803,7 @@ int Plan(const PlanOptions& o, std::ostream& out) {
                                     trial.get()) != Status::kOk) {
         continue;
       }
-      const double s = score(predict(trial.get()));
+      const double s = score(predict(trial.get(), !defer_start));
       if (s < now) better.emplace_back(s, i);
     }
     // The best that the arm reaches (and, with --next, that stands with
@@ -795,6 +812,7 @@ int Plan(const PlanOptions& o, std::ostream& out) {
                      [](const auto& a, const auto& b) { return a.first < b.first; });
     std::size_t best_i = candidates.size();
     for (const auto& [s, i] : better) {
+      if (defer_start && s < 0.5 * kRefused && !starts(i)) continue;
       if (!Reach(cell, i, &candidates[i])) {
         used[i] = true;
         continue;
