@@ -45,8 +45,8 @@ else()
     set_target_properties(${name} PROPERTIES SUFFIX .elf)
   endfunction()
 
-  # The freestanding tests, compiled once, in two images that each run every
-  # other registered test (PTEST_SHARD of PTEST_SHARDS, support/target_main.cc):
+  # The freestanding tests, compiled once, in two images that each run half
+  # of them (PTEST_SHARD of PTEST_SHARDS, support/target_main.cc deals them):
   # QEMU runs on one core, and one image was the last minute of the preset's
   # tests. A high cost makes ctest start them first.
   add_library(target_test_objects OBJECT ${PLANECAL_FREESTANDING_TESTS})
@@ -263,10 +263,8 @@ if(NOT PLANECAL_TARGET_BUILD)
   target_link_libraries(sweep_test PRIVATE planecal planecal_sim planecal_port_host GTest::gtest_main
     planecal_test_warnings)
   gtest_discover_tests(sweep_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
-endif()
 
-# After every gtest_discover_tests above: the long tests' costs, so that a
-# clean build's ctest starts them first (tests/support/test_costs.cmake).
-if(NOT PLANECAL_TARGET_BUILD)
+  # After every gtest_discover_tests above: the long tests' costs, so that a
+  # clean build's ctest starts them first (tests/support/test_costs.cmake).
   set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_SOURCE_DIR}/support/test_costs.cmake)
 endif()

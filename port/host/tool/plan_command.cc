@@ -784,25 +784,22 @@ int Plan(const PlanOptions& o, std::ostream& out) {
     // One that cannot start scores as refused, above `now`, so it would not
     // be among the better ones: skipping it there is the same plan.
     const bool defer_start = next && current.status == Status::kOk;
-    auto starts = [&](std::size_t i) {
+    // trial: the plan so far and candidate i.
+    auto trial_with = [&](std::size_t i) {
       *trial = *engine;
-      if (AddPlannedCapture<double>(planned(candidates[i]), cell.flange_T_sensor, cell.plates[candidates[i].plate].plane,
-                                    trial.get()) != Status::kOk) {
-        return false;
-      }
+      return AddPlannedCapture<double>(planned(candidates[i]), cell.flange_T_sensor,
+                                       cell.plates[candidates[i].plate].plane, trial.get()) == Status::kOk;
+    };
+    auto starts = [&](std::size_t i) {
       Calibration<double> start;
-      return trial->Initialise(&start) == Status::kOk;
+      return trial_with(i) && trial->Initialise(&start) == Status::kOk;
     };
     std::size_t tried = 0;
     for (std::size_t k = 0; k < order.size(); ++k) {
       const std::size_t i = order[k];
       if (used[i]) continue;
       if (i < first_move && ++tried > draws) continue;
-      *trial = *engine;
-      if (AddPlannedCapture<double>(planned(candidates[i]), cell.flange_T_sensor, cell.plates[candidates[i].plate].plane,
-                                    trial.get()) != Status::kOk) {
-        continue;
-      }
+      if (!trial_with(i)) continue;
       const double s = score(predict(trial.get(), !defer_start));
       if (s < now) better.emplace_back(s, i);
     }
