@@ -19,6 +19,7 @@ using sim::SweepCell;
 using sim::SweepConfig;
 using sim::SweepScene;
 
+
 struct SweepRun {
   Status fed = Status::kOk;
   Status solved = Status::kOk;
@@ -171,6 +172,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   if (const char* e = std::getenv("BOW")) config.path_bow_mm = std::atof(e);
   if (const char* e = std::getenv("ACCEL")) config.accel_mm_s2 = std::atof(e);
   if (const char* e = std::getenv("JITTER")) config.pose_jitter_us = std::atoi(e);
+  if (const char* e = std::getenv("POSE_SIGMA")) config.pose_sigma_mm = std::atof(e);
   if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()) != Status::kOk) return false;
   // CELLSEED: other noise draws on the same scene and path.
   const std::uint64_t cell_seed = std::getenv("CELLSEED") ? seed + std::strtoull(std::getenv("CELLSEED"), nullptr, 10) : seed;
@@ -454,29 +456,33 @@ TEST(Sweeps, FloatMatchesDouble) {
 namespace planecal {
 namespace {
 
-// Robot time for the same sigma (scripts/sweep-study): the seed's
-// stop-and-go protocol (7 plates x 10 still poses, 5 profiles of 640 points
-// a pose) against a sweep protocol (3 plates x 2 orientations x 4 sweeps of
-// 20 mm at 100 mm/s, 400 points a profile at 500 Hz), both timed with the
-// sweep simulation's motion: 200 mm/s or 1 rad/s between poses, 0.1 s still
-// before and after each, profiles at 500 Hz.
-TEST(Sweeps, DISABLED_ProtocolTime) {
-  const int seeds = std::getenv("SEEDS") ? std::atoi(std::getenv("SEEDS")) : 10;
-  double seed_time = 0, sweep_time = 0, seed_rot = 0, seed_trans = 0, sweep_rot = 0, sweep_trans = 0;
-  int n = 0;
+// Robot time for the same sigma: the seed's stop-and-go protocol (7 plates
+// x 10 still poses, 5 profiles of 640 points a pose) against a sweep
+// protocol (plates x orientations x 4 sweeps of length_mm at 100 mm/s, 400
+// points a profile at 500 Hz), both timed with the sweep simulation's
+// motion: 200 mm/s or 1 rad/s between poses, 0.1 s still before and after
+// each still pose, 0.02 s at each end of a sweep, profiles at 500 Hz. Means
+// over the seeds of the robot time and of each solve's weakest sigmas.
+struct ProtocolTimes {
+  double seed_time = 0, sweep_time = 0;
+  double seed_rot = 0, seed_trans = 0, sweep_rot = 0, sweep_trans = 0;  // rad, mm
+};
+
+ProtocolTimes MeasureProtocolTimes(int seeds, std::size_t plates, std::size_t orientations, double length_mm) {
+  ProtocolTimes out;
   for (int k = 0; k < seeds; ++k) {
     sim::Rng rng(500 + static_cast<std::uint64_t>(k));
     auto still = std::make_unique<sim::Scene>();
-    ASSERT_EQ(sim::MakeSeedProtocolScene(rng, 7, still.get()), Status::kOk);
+    EXPECT_EQ(sim::MakeSeedProtocolScene(rng, 7, still.get()), Status::kOk);
     sim::SensorNoise noise;
     noise.points = 640;
     std::vector<ProfilePoint<double>> buffer(noise.points);
     auto engine = std::make_unique<Engine<double>>();
-    ASSERT_EQ(sim::FeedScene<double>(*still, noise, 5, rng, Span<ProfilePoint<double>>(buffer.data(), buffer.size()),
+    EXPECT_EQ(sim::FeedScene<double>(*still, noise, 5, rng, Span<ProfilePoint<double>>(buffer.data(), buffer.size()),
                                      engine.get()),
               Status::kOk);
     Calibration<double> cal;
-    ASSERT_EQ(engine->Solve(&cal), Status::kOk);
+    EXPECT_EQ(engine->Solve(&cal), Status::kOk);
     double t = 0.1;
     for (std::size_t j = 0; j < still->capture_count; ++j) {
       if (j > 0) {
@@ -487,35 +493,46 @@ TEST(Sweeps, DISABLED_ProtocolTime) {
       }
       t += 5 * 0.002;
     }
-    seed_time += t + 0.1;
-    seed_rot += cal.weakest_rotation_sigma;
-    seed_trans += cal.weakest_translation_sigma;
+    out.seed_time += (t + 0.1) / seeds;
+    out.seed_rot += cal.weakest_rotation_sigma / seeds;
+    out.seed_trans += cal.weakest_translation_sigma / seeds;
 
     auto scene = std::make_unique<SweepScene>();
     SweepConfig config;
     config.noise.points = 400;
     config.speed_mm_s = 100;
-    config.length_mm = 20;
+    config.length_mm = length_mm;
     config.dwell_s = 0.02;  // a sweep needs no settling: its ramps are the profiler's to reject
     config.ripple = 0.002;
     config.path_bow_mm = 0.005;
-    const std::size_t orientations = std::getenv("ORIENTATIONS") ? std::atoi(std::getenv("ORIENTATIONS")) : 3;
-    ASSERT_EQ(sim::MakeSweepScene(rng, 3, orientations, config.length_mm, scene.get()), Status::kOk);
+    EXPECT_EQ(sim::MakeSweepScene(rng, plates, orientations, config.length_mm, scene.get()), Status::kOk);
     SweepCell cell(*scene, config, 500 + static_cast<std::uint64_t>(k));
     SessionConfig<double> sc;
     sc.sweeps = true;
     SweepRun run;
     RunSweeps(cell, sc, &run);
-    ASSERT_EQ(run.solved, Status::kOk) << StatusName(run.solved) << " sweeps " << run.sweeps;
-    sweep_time += cell.duration_s();
-    sweep_rot += run.cal.weakest_rotation_sigma;
-    sweep_trans += run.cal.weakest_translation_sigma;
-    ++n;
+    EXPECT_EQ(run.solved, Status::kOk) << StatusName(run.solved) << " sweeps " << run.sweeps;
+    out.sweep_time += cell.duration_s() / seeds;
+    out.sweep_rot += run.cal.weakest_rotation_sigma / seeds;
+    out.sweep_trans += run.cal.weakest_translation_sigma / seeds;
   }
-  std::printf("stop-and-go: %.1f s robot time, weakest sigma %.5f deg / %.4f mm\n", seed_time / n,
-              57.29578 * seed_rot / n, seed_trans / n);
-  std::printf("sweeps:      %.1f s robot time, weakest sigma %.5f deg / %.4f mm\n", sweep_time / n,
-              57.29578 * sweep_rot / n, sweep_trans / n);
+  std::printf("stop-and-go: %.1f s robot time, weakest sigma %.5f deg / %.4f mm\n", out.seed_time,
+              57.29578 * out.seed_rot, out.seed_trans);
+  std::printf("sweeps (%zu plates x %zu orientations x 4 of %.0f mm): %.1f s robot time, weakest sigma %.5f deg / "
+              "%.4f mm\n",
+              plates, orientations, length_mm, out.sweep_time, 57.29578 * out.sweep_rot, out.sweep_trans);
+  return out;
+}
+
+// scripts/sweep-study: SEEDS, and PLATES, ORIENTATIONS and LENGTH_MM the
+// sweep protocol (3 x 3 x 4 sweeps of 20 mm unless set).
+TEST(Sweeps, DISABLED_ProtocolTime) {
+  const auto env = [](const char* name, double fallback) {
+    return std::getenv(name) ? std::atof(std::getenv(name)) : fallback;
+  };
+  MeasureProtocolTimes(static_cast<int>(env("SEEDS", 10)), static_cast<std::size_t>(env("PLATES", 3)),
+                       static_cast<std::size_t>(env("ORIENTATIONS", 3)),
+                       env("LENGTH_MM", 20));
 }
 
 }  // namespace
