@@ -73,25 +73,35 @@ template <typename S, bool kGateIsFrame>
     // A Cortex-M has no vector unit and no select for floats: the same sums
     // in the same order with branches, the rejected points skipped instead
     // of adding zeros. A point that is not finite has an infinite or NaN
-    // distance (0 inf is NaN) and never passes the gate.
-    for (std::size_t i = begin; i < end; ++i) {
-      const S dx = points[i].x - x0;
-      const S dz = points[i].z - z0;
+    // distance (0 inf is NaN) and never passes the gate. The counts are
+    // integers, the valid ones outside the band apart (an inlier adds to
+    // one count, not two); the loop runs on a pointer to its end (one
+    // compare and branch a point: a counted for loop took four more
+    // instructions at -Os).
+    std::uint32_t inside = 0;
+    std::uint32_t outside = 0;
+    const ProfilePoint<S>* p = points + begin;
+    const ProfilePoint<S>* const stop = points + end;
+    do {
+      const S dx = p->x - x0;
+      const S dz = p->z - z0;
       const S v0 = c * dz - s * dx;
       const S dist = kGateIsFrame ? v0 : nx * dx + nz * dz;
       if (std::abs(dist) < band) {
         const S u = c * dx + s * dz;
-        valid += S(1);
-        count += S(1);
+        ++inside;
         su += u;
         sv += v0;
         suu += u * u;
         suv += u * v0;
         svv += v0 * v0;
       } else if (dx - dx == dz - dz) {
-        valid += S(1);
+        ++outside;
       }
-    }
+      ++p;
+    } while (p != stop);
+    count = static_cast<S>(inside);
+    valid = static_cast<S>(inside + outside);
 #else
 #pragma omp simd reduction(+ : valid, count, su, sv, suu, suv, svv)
     for (std::size_t i = begin; i < end; ++i) {
@@ -130,14 +140,14 @@ template <typename S, bool kGateIsFrame>
 }
 
 // Not templates: clang's target_clones takes only plain functions.
-// On the host the first fit's gate, whose frame is its line's, has a kernel
-// of its own; a Cortex-M keeps one kernel (flash).
+// A gate whose normal is the frame's v axis (the robust fit's passes and a
+// capture's chunks: their moments' frame is their gate's line) has a
+// kernel of its own, which takes the distance as v (two instructions a
+// point less on a Cortex-M).
 template <typename S>
 [[gnu::always_inline]] inline FrameSums<S> AccumulateFrameAny(const ProfilePoint<S>* points, std::size_t n, S x0, S z0,
                                                              S c, S s, S nx, S nz, S band) {
-#if defined(PLANECAL_SELECT_BY_BISECTION)
   if (nx == -s && nz == c) return AccumulateFrameKernel<S, true>(points, n, x0, z0, c, s, nx, nz, band);
-#endif
   return AccumulateFrameKernel<S, false>(points, n, x0, z0, c, s, nx, nz, band);
 }
 PLANECAL_WIDE_VECTORS FrameSums<float> AccumulateFrame(const ProfilePoint<float>* points, std::size_t n, float x0,
