@@ -195,11 +195,19 @@ PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const floa
   // in one pass is cheaper than the checks: 8 AVX-512 vectors, one
   // reduction, no branch to mispredict.
   std::uint32_t end = kFixedM != 0 ? kFixedM : ruled_out;
+#if !defined(PLANECAL_SELECT_BY_BISECTION)
+  // A Cortex-M takes the line's offset once: three operations a point, not four.
+  const float offset = nx * xi + nz * zi;
+#endif
   for (;;) {
     std::uint32_t chunk_below = 0;
 #pragma omp simd reduction(+ : chunk_below)
     for (std::uint32_t k = begin; k < end; ++k) {
+#if defined(PLANECAL_SELECT_BY_BISECTION)
       const float r = std::abs(nx * (sub_x[k] - xi) + nz * (sub_z[k] - zi));
+#else
+      const float r = std::abs(nx * sub_x[k] + nz * sub_z[k] - offset);
+#endif
       if constexpr (std::is_same_v<Residual, float>) {
         // NaN (a double point beyond float's range) ranks as infinitely
         // far: the median selection needs ordered values to make progress.
