@@ -7,6 +7,9 @@
 #include <cstring>
 #include <limits>
 #include <type_traits>
+#if defined(__ARM_FEATURE_SAT)
+#include <arm_acle.h>
+#endif
 
 #include "planecal/scalar.h"
 #include "small_matrix.h"
@@ -538,6 +541,10 @@ template <typename S>
                                                     std::int32_t hold) {
   const S t = line.Distance(p.x, p.z) * to_units;
   const std::int32_t raw = std::abs(t) < far ? static_cast<std::int32_t>(t) : 0;
+#if defined(__ARM_FEATURE_SAT)
+  // The step scan's hold of 64 is a signed 7-bit saturation: one SSAT.
+  if (hold == 64) return __ssat(raw, 7);
+#endif
   const std::int32_t low = raw < -hold ? -hold : raw;
   return low > hold - 1 ? hold - 1 : low;
 }
