@@ -8,7 +8,7 @@ add_library(planecal_sim STATIC
   src/sweep_sim.cc
   src/cell.cc)
 add_library(planecal::sim ALIAS planecal_sim)
-set_target_properties(planecal_sim PROPERTIES EXPORT_NAME sim)
+set_target_properties(planecal_sim PROPERTIES EXPORT_NAME sim UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 3)
 target_include_directories(planecal_sim PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)

@@ -7,7 +7,7 @@ namespace planecal::sim {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-constexpr double kDeg = kPi / 180.0;
+constexpr double kDegree = kPi / 180.0;
 
 std::uint64_t SweepMix(std::uint64_t seed, std::uint64_t stream, std::uint64_t index) {
   return seed * 0x9E3779B97F4A7C15ull ^ (stream << 56) ^ (index * 0xD1B54A32D192ED03ull) ^ 0x5EEDull;
@@ -27,7 +27,7 @@ Status MakeSweepScene(Rng& rng, std::size_t stations, std::size_t orientations, 
   scene->count = 0;
   const Transform<double> sensor_T_flange = cell.flange_T_sensor.Inverse();
   for (std::size_t s = 0; s < stations; ++s) {
-    const Vec3<double> n = RandomPlateNormal(rng, stations == 1 ? 10 * kDeg : 35 * kDeg);
+    const Vec3<double> n = RandomPlateNormal(rng, stations == 1 ? 10 * kDegree : 35 * kDegree);
     Vec3<double> c(600, 0, 0);
     if (stations > 1) {
       c += Vec3<double>(rng.Uniform(-100, 100), rng.Uniform(-200, 200), rng.Uniform(-50, 50));
@@ -37,7 +37,7 @@ Status MakeSweepScene(Rng& rng, std::size_t stations, std::size_t orientations, 
     for (std::size_t o = 0; o < orientations; ++o) {
       const Vec3<double> shift(rng.Uniform(-20, 20), rng.Uniform(-20, 20), rng.Uniform(-20, 20));
       const Vec3<double> at = c + shift - n * n.dot(shift);
-      const Transform<double> base_T_sensor = RandomViewingSensor(rng, at, n, rng.Uniform(5, 35) * kDeg);
+      const Transform<double> base_T_sensor = RandomViewingSensor(rng, at, n, rng.Uniform(5, 35) * kDegree);
       const Transform<double> base_T_flange = base_T_sensor * sensor_T_flange;
       const Vec3<double> u1 = RandomInPlane(rng, n);
       const Vec3<double> u2 = n.cross(u1);

@@ -12,7 +12,7 @@
 namespace planecal {
 namespace {
 
-constexpr double kRadToDeg = 57.29577951308232;
+constexpr double kDegreesPerRadian = 57.29577951308232;
 
 sim::Scene g_cell_scene;
 ProfilePoint<double> g_buf_d[640];
@@ -58,7 +58,7 @@ void RunSeedCell(bool joints, std::int64_t latency_us, double max_rot_deg, doubl
   PEXPECT_EQ(session->engine().capture_count(), 77u);
   Calibration<S> cal;
   PASSERT_TRUE(session->Solve(&cal) == Status::kOk);
-  const double rot = kRadToDeg * RotationAngle<double>(cal.flange_T_sensor.rotation.template cast<double>(),
+  const double rot = kDegreesPerRadian * RotationAngle<double>(cal.flange_T_sensor.rotation.template cast<double>(),
                                                        g_cell_scene.flange_T_sensor.rotation);
   const double trans =
       (cal.flange_T_sensor.translation.template cast<double>() - g_cell_scene.flange_T_sensor.translation).norm();

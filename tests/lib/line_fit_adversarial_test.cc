@@ -19,19 +19,19 @@ using sim::Rng;
 
 #if defined(PTEST_HOST)
 // PLANECAL_LINE_SEEDS=200 for the measurement in docs/line-fitting.md.
-const int kSeeds = std::getenv("PLANECAL_LINE_SEEDS") != nullptr ? std::atoi(std::getenv("PLANECAL_LINE_SEEDS")) : 20;
+const int kSurfaceSeeds = std::getenv("PLANECAL_LINE_SEEDS") != nullptr ? std::atoi(std::getenv("PLANECAL_LINE_SEEDS")) : 20;
 #else
-constexpr int kSeeds = 3;  // the same corpus, fewer draws on the emulated core
+constexpr int kSurfaceSeeds = 3;  // the same corpus, fewer draws on the emulated core
 #endif
 
-ProfilePoint<double> g_points_d[3200];
-ProfilePoint<float> g_points_f[3200];
+ProfilePoint<double> g_surface_d[3200];
+ProfilePoint<float> g_surface_f[3200];
 
 // A profile: the plate z = 150 + slope x over x in [-25, 25] with noise
 // sigma, except the last `share` of it, which is a second surface starting
 // at the edge, offset by `offset` and tilted by `tilt` (dz/dx) from the
 // plate's line; every `period`-th point (0: none) is a spike of 0.5-8 mm.
-struct Scene {
+struct SurfaceScene {
   std::size_t points = 800;
   double slope = 0.25;
   double sigma = 0.02;
@@ -47,7 +47,7 @@ struct TrueLines {
 };
 
 template <typename S>
-TrueLines Generate(const Scene& scene, Rng& rng, Span<ProfilePoint<S>> out) {
+TrueLines Generate(const SurfaceScene& scene, Rng& rng, Span<ProfilePoint<S>> out) {
   const double edge = 25.0 - 50.0 * scene.share;
   TrueLines t{scene.slope, 150.0, scene.slope + scene.tilt, 150.0 + scene.offset - scene.tilt * edge};
   for (std::size_t i = 0; i < out.size(); ++i) {
@@ -91,11 +91,11 @@ struct Tally {
 };
 
 template <typename S>
-Tally Run(const Scene& scene, ProfilePoint<S>* storage, std::uint64_t seed0) {
+Tally Run(const SurfaceScene& scene, ProfilePoint<S>* storage, std::uint64_t seed0) {
   Tally tally;
   // The surface that holds most points (spikes aside) is the right answer.
   const bool other_wins = scene.share > 0.5;
-  for (int seed = 0; seed < kSeeds; ++seed) {
+  for (int seed = 0; seed < kSurfaceSeeds; ++seed) {
     Rng rng(seed0 + static_cast<std::uint64_t>(seed));
     Span<ProfilePoint<S>> pts(storage, scene.points);
     const TrueLines t = Generate(scene, rng, pts);
@@ -126,7 +126,7 @@ Tally Run(const Scene& scene, ProfilePoint<S>* storage, std::uint64_t seed0) {
 }
 
 template <typename S>
-void CheckScene(const Scene& scene, ProfilePoint<S>* storage, std::uint64_t seed0) {
+void CheckScene(const SurfaceScene& scene, ProfilePoint<S>* storage, std::uint64_t seed0) {
   const Tally t = Run<S>(scene, storage, seed0);
   PEXPECT_EQ(t.ok_wrong, 0);
   const double minority = scene.share < 0.5 ? scene.share : 1.0 - scene.share;
@@ -138,18 +138,18 @@ void CheckScene(const Scene& scene, ProfilePoint<S>* storage, std::uint64_t seed
 template <typename S>
 void CheckTwoSurfaces(ProfilePoint<S>* storage) {
   for (int split = 1; split <= 9; ++split) {
-    Scene parallel;
+    SurfaceScene parallel;
     parallel.share = 0.1 * split;
     parallel.offset = 25.0;
     CheckScene<S>(parallel, storage, 100u * static_cast<std::uint64_t>(split));
-    Scene tilted = parallel;
+    SurfaceScene tilted = parallel;
     tilted.offset = 3.0;
     tilted.tilt = -0.4;
     CheckScene<S>(tilted, storage, 7000u + 100u * static_cast<std::uint64_t>(split));
   }
 }
-PTEST(LineFitAdversarial, TwoSurfacesDouble) { CheckTwoSurfaces<double>(g_points_d); }
-PTEST(LineFitAdversarial, TwoSurfacesFloat) { CheckTwoSurfaces<float>(g_points_f); }
+PTEST(LineFitAdversarial, TwoSurfacesDouble) { CheckTwoSurfaces<double>(g_surface_d); }
+PTEST(LineFitAdversarial, TwoSurfacesFloat) { CheckTwoSurfaces<float>(g_surface_f); }
 
 // A step of 3-20 sigma beside the plate over 5-40 % of the profile, at 800
 // and 3,200 points.
@@ -161,7 +161,7 @@ void CheckSteps(ProfilePoint<S>* storage) {
   for (const std::size_t points : {800, 3200}) {
     for (double h : steps) {
       for (double share : shares) {
-        Scene scene;
+        SurfaceScene scene;
         scene.points = points;
         scene.share = share;
         scene.offset = h * scene.sigma;
@@ -171,7 +171,7 @@ void CheckSteps(ProfilePoint<S>* storage) {
     }
   }
 }
-PTEST(LineFitAdversarial, StepsDouble) { CheckSteps<double>(g_points_d); }
+PTEST(LineFitAdversarial, StepsDouble) { CheckSteps<double>(g_surface_d); }
 
 // The step check changes nothing on a clean profile: the same inliers with
 // it and without it.
@@ -180,9 +180,9 @@ void CheckCleanUntouched(ProfilePoint<S>* storage) {
   RobustFitConfig<S> off;
   off.min_step_points = 0;
   int same = 0, fits = 0;
-  for (int seed = 0; seed < 10 * kSeeds; ++seed) {
+  for (int seed = 0; seed < 10 * kSurfaceSeeds; ++seed) {
     Rng rng(90000u + static_cast<std::uint64_t>(seed));
-    Scene scene;
+    SurfaceScene scene;
     scene.slope = rng.Uniform(-1.0, 1.0);
     Span<ProfilePoint<S>> pts(storage, scene.points);
     Generate(scene, rng, pts);
@@ -193,11 +193,11 @@ void CheckCleanUntouched(ProfilePoint<S>* storage) {
     same += with->counts.inliers == without->counts.inliers ? 1 : 0;
   }
   PEXPECT_EQ(same, fits);
-  PEXPECT_GT(fits, 9 * kSeeds);
+  PEXPECT_GT(fits, 9 * kSurfaceSeeds);
 }
-PTEST(LineFitAdversarial, StepCheckLeavesCleanProfilesAloneDouble) { CheckCleanUntouched<double>(g_points_d); }
-PTEST(LineFitAdversarial, StepCheckLeavesCleanProfilesAloneFloat) { CheckCleanUntouched<float>(g_points_f); }
-PTEST(LineFitAdversarial, StepsFloat) { CheckSteps<float>(g_points_f); }
+PTEST(LineFitAdversarial, StepCheckLeavesCleanProfilesAloneDouble) { CheckCleanUntouched<double>(g_surface_d); }
+PTEST(LineFitAdversarial, StepCheckLeavesCleanProfilesAloneFloat) { CheckCleanUntouched<float>(g_surface_f); }
+PTEST(LineFitAdversarial, StepsFloat) { CheckSteps<float>(g_surface_f); }
 
 // A spike on every p-th point, p = 2..64, on 3,200 points (where the old
 // fixed subsample stride, 25, aliased with p = 25) and on 800: right or
@@ -207,7 +207,7 @@ void CheckPeriodicSpikes(ProfilePoint<S>* storage) {
   const std::size_t periods[] = {2, 3, 4, 5, 6, 7, 8, 10, 12, 16, 20, 24, 25, 32, 50, 64};
   for (std::size_t n : {std::size_t{800}, std::size_t{3200}}) {
     for (std::size_t p : periods) {
-      Scene scene;
+      SurfaceScene scene;
       scene.points = n;
       scene.period = p;
       const Tally t = Run<S>(scene, storage, 30000 + 10 * p + n);
@@ -218,8 +218,8 @@ void CheckPeriodicSpikes(ProfilePoint<S>* storage) {
     }
   }
 }
-PTEST(LineFitAdversarial, PeriodicSpikesDouble) { CheckPeriodicSpikes<double>(g_points_d); }
-PTEST(LineFitAdversarial, PeriodicSpikesFloat) { CheckPeriodicSpikes<float>(g_points_f); }
+PTEST(LineFitAdversarial, PeriodicSpikesDouble) { CheckPeriodicSpikes<double>(g_surface_d); }
+PTEST(LineFitAdversarial, PeriodicSpikesFloat) { CheckPeriodicSpikes<float>(g_surface_f); }
 
 }  // namespace
 }  // namespace planecal
