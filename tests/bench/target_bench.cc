@@ -160,9 +160,19 @@ int BenchSolve() {
   sim::SensorNoise noise;
   noise.points = 200;
   sim::Rng feed(43);
-  if (sim::FeedScene<S>(g_scene, noise, 1, feed, Span<ProfilePoint<S>>(Points<S>()[0], noise.points), &engine) !=
-      Status::kOk) {
-    return 1;
+  // Each capture from its outlier-free profile's plain moments, not the
+  // robust fit: the solve's input, and so its count, does not move when
+  // a change to the fit moves the lines at rounding level.
+  engine.Reset();
+  const Span<ProfilePoint<S>> profile(Points<S>()[0], noise.points);
+  for (std::size_t j = 0; j < g_scene.capture_count; ++j) {
+    if (sim::SimulateProfile<S>(g_scene, g_scene.captures[j], noise, feed, profile) != Status::kOk) return 1;
+    LineFit<S> fit;
+    fit.moments.AddPoints(Span<const ProfilePoint<S>>(profile.data(), profile.size()));
+    Transform<S> pose;
+    pose.rotation = g_scene.captures[j].base_T_flange.rotation.template cast<S>();
+    pose.translation = g_scene.captures[j].base_T_flange.translation.template cast<S>();
+    if (engine.AddCapture(g_scene.captures[j].station, pose, fit) != Status::kOk) return 1;
   }
   // Adding the captures again: the engine's share of closing a capture.
   Capture<S> saved[77];
