@@ -19,7 +19,6 @@ using sim::SweepCell;
 using sim::SweepConfig;
 using sim::SweepScene;
 
-
 struct SweepRun {
   Status fed = Status::kOk;
   Status solved = Status::kOk;

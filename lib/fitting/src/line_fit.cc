@@ -533,26 +533,33 @@ S BandFor(S sigma, const RobustFitConfig<S>& config) {
   return std::min(std::max(config.band_sigmas * sigma, config.min_band), config.max_band);
 }
 
+// The step scan's units: kStepUnit to a sigma, a residual held to
+// kStepHoldUnits (4 sigmas) either way.
+constexpr std::int32_t kStepUnit = 16;
+constexpr std::int32_t kStepHoldUnits = 4 * kStepUnit;
+
 // A point's residual from `line` in the step scan's integer units
-// (to_units a unit of length), held to [-hold, hold); 0 where it lies
-// `far` units or more off (a spike) or is not finite. far < 2^31.
+// (to_units a unit of length), held to [-kStepHoldUnits, kStepHoldUnits);
+// 0 where it lies `far` units or more off (a spike) or is not finite.
+// far < 2^31.
 template <typename S>
-[[gnu::always_inline]] inline std::int32_t StepUnits(const Line<S>& line, const ProfilePoint<S>& p, S to_units, S far,
-                                                    std::int32_t hold) {
+[[gnu::always_inline]] inline std::int32_t StepUnits(const Line<S>& line, const ProfilePoint<S>& p, S to_units,
+                                                    S far) {
   const S t = line.Distance(p.x, p.z) * to_units;
   const std::int32_t raw = std::abs(t) < far ? static_cast<std::int32_t>(t) : 0;
 #if defined(__ARM_FEATURE_SAT)
-  // The step scan's hold of 64 is a signed 7-bit saturation: one SSAT.
-  if (hold == 64) return __ssat(raw, 7);
+  // [-64, 64) is a signed 7-bit saturation: one SSAT.
+  static_assert(kStepHoldUnits == 64, "SSAT to 7 bits holds +-64 units");
+  return __ssat(raw, 7);
+#else
+  const std::int32_t low = raw < -kStepHoldUnits ? -kStepHoldUnits : raw;
+  return low > kStepHoldUnits - 1 ? kStepHoldUnits - 1 : low;
 #endif
-  const std::int32_t low = raw < -hold ? -hold : raw;
-  return low > hold - 1 ? hold - 1 : low;
 }
 
 // The step scan's places: one every max(1, floor(n / 256)) points, fewer
 // than 512 for any n (256 + ceil(r / s) for n = 256 s + r).
 constexpr std::size_t kMaxStepPlaces = 512;
-constexpr std::int32_t kStepHoldUnits = 64;  // 4 sigmas of 16 units
 
 #if defined(PLANECAL_SELECT_BY_BISECTION)
 // StepUnits at every stride-th point, into out (kMaxStepPlaces): the units
@@ -566,7 +573,7 @@ template <typename S>
   const std::size_t places = (n + stride - 1) / stride;
 #pragma omp simd
   for (std::size_t k = 0; k < places; ++k) {
-    out[k] = static_cast<std::int8_t>(StepUnits(line, points[k * stride], to_units, far, kStepHoldUnits));
+    out[k] = static_cast<std::int8_t>(StepUnits(line, points[k * stride], to_units, far));
   }
 }
 PLANECAL_WIDE_VECTORS void StepUnitsAt(const ProfilePoint<float>* points, std::size_t n, std::size_t stride, float nx,
@@ -974,7 +981,6 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     // stretch is left out and the passes run again. The sums run in
     // integers, kStepUnit to a sigma: on a Cortex-M4 a float compare and
     // select takes four instructions, an integer one two or three.
-    constexpr std::int32_t kStepUnit = 16;
     constexpr std::int32_t kStepDrift = kStepUnit;           // 1 sigma a place
     constexpr std::int32_t kStepThreshold = 10 * kStepUnit;  // 10 sigmas
     const std::size_t stride = n / (2 * slots) > 0 ? n / (2 * slots) : 1;
@@ -985,8 +991,6 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     // bound is at most 4 band_sigmas kStepUnit, so the conversion is in
     // range; NaN fails the test.
     const S far = std::min(S(4) * fit.band * to_units, S(1 << 20));
-    constexpr std::int32_t kStepHold = 4 * kStepUnit;  // a residual counts 4 sigmas at most
-    static_assert(kStepHold == kStepHoldUnits, "the host's units buffer holds +-4 sigmas");
     // Kadane's scan for each side, branch-free (the restarts follow the
     // noise, which a branch predictor cannot): a running sum that restarts
     // at 0 where it fell to 0, its largest value and where that was. Where
@@ -1002,7 +1006,7 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     // Inlined into the scan (-Os made it a call a place, which reloaded the
     // line from the closure each time).
     const auto units_at = [&](std::size_t /*place*/, std::size_t idx) __attribute__((always_inline)) {
-      return StepUnits(fit.line, points[idx], to_units, far, kStepHold);
+      return StepUnits(fit.line, points[idx], to_units, far);
     };
 #endif
     std::int32_t run_up = 0, run_down = 0, best_up = 0, best_down = 0;
