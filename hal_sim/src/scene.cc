@@ -9,7 +9,6 @@ namespace planecal::sim {
 namespace {
 
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
-constexpr double kStandoffMm = 150.0;
 
 // Three draws in a fixed order (function arguments are evaluated in an
 // unspecified order, which differs between compilers and targets).
@@ -77,6 +76,8 @@ Transform<double> RandomViewingSensor(Rng& rng, const Vec3<double>& at, const Ve
 }
 
 Vec3<double> RandomInPlane(Rng& rng, const Vec3<double>& normal) { return RandomOrthogonal(rng, normal); }
+
+Vec3<double> RandomDirection(Rng& rng) { return RandomUnit(rng); }
 
 Transform<double> SeedHandEye() {
   Mat3<double> printed;

@@ -16,7 +16,7 @@ std::uint64_t SweepMix(std::uint64_t seed, std::uint64_t stream, std::uint64_t i
 }  // namespace
 
 Status MakeSweepScene(Rng& rng, std::size_t stations, std::size_t orientations, double length_mm,
-                      SweepScene* scene, bool both_ways) {
+                      SweepScene* scene, const SweepLayout& layout) {
   if (stations == 0 || stations > kMaxStations || stations * orientations * 4 > kMaxSimSweeps) {
     return Status::kCapacityExceeded;
   }
@@ -34,16 +34,36 @@ Status MakeSweepScene(Rng& rng, std::size_t stations, std::size_t orientations, 
     }
     cell.planes[s].normal = n;
     cell.planes[s].offset = -n.dot(c);
+    Mat3<double> first_rotation = Mat3<double>::Identity();  // a plate's first orientation (short turns)
+    Vec3<double> first_axis = Vec3<double>::Zero();          // and the axis of its first turn
     for (std::size_t o = 0; o < orientations; ++o) {
       const Vec3<double> shift(rng.Uniform(-20, 20), rng.Uniform(-20, 20), rng.Uniform(-20, 20));
       const Vec3<double> at = c + shift - n * n.dot(shift);
-      const Transform<double> base_T_sensor = RandomViewingSensor(rng, at, n, rng.Uniform(5, 35) * kDegree);
+      Transform<double> base_T_sensor;
+      if (!layout.short_turns || o == 0) {
+        base_T_sensor = RandomViewingSensor(rng, at, n, rng.Uniform(5, layout.short_turns ? 20 : 35) * kDegree);
+        first_rotation = base_T_sensor.rotation;
+      } else {
+        // The first orientation turned 40-60 degrees about a random axis
+        // (the second turn's axis orthogonal to the first's), redrawn until
+        // the view (the sensor's z axis) is within 40 degrees of -n; the
+        // sensor views `at` from the standoff.
+        Mat3<double> r;
+        do {
+          Vec3<double> axis = RandomDirection(rng);
+          if (o >= 2) axis = (axis - first_axis * first_axis.dot(axis)).normalized();
+          if (o == 1) first_axis = axis;
+          r = ExpSO3<double>(rng.Uniform(40, 60) * kDegree * axis) * first_rotation;
+        } while (-n.dot(r.col(2)) < std::cos(40 * kDegree));
+        base_T_sensor.rotation = r;
+        base_T_sensor.translation = at - kStandoffMm * r.col(2);
+      }
       const Transform<double> base_T_flange = base_T_sensor * sensor_T_flange;
       const Vec3<double> u1 = RandomInPlane(rng, n);
       const Vec3<double> u2 = n.cross(u1);
       // Two sweeps away from the plate, two towards it; their midpoints
       // span three directions.
-      const double back = both_ways ? -0.8 : 0.8;
+      const double back = layout.both_ways ? -0.8 : 0.8;
       const Vec3<double> directions[4] = {(0.6 * u1 + 0.8 * n), (0.6 * u2 + back * n), (-0.6 * u1 + back * n),
                                           (-0.6 * u2 + 0.8 * n)};
       const Vec3<double> midpoints[4] = {Vec3<double>::Zero(), 6.0 * u1, 6.0 * u2, 6.0 * n};

@@ -172,7 +172,9 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   if (const char* e = std::getenv("ACCEL")) config.accel_mm_s2 = std::atof(e);
   if (const char* e = std::getenv("JITTER")) config.pose_jitter_us = std::atoi(e);
   if (const char* e = std::getenv("POSE_SIGMA")) config.pose_sigma_mm = std::atof(e);
-  if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()) != Status::kOk) return false;
+  sim::SweepLayout layout;
+  layout.short_turns = std::getenv("SHORT_TURNS") != nullptr && std::atoi(std::getenv("SHORT_TURNS")) != 0;
+  if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), layout) != Status::kOk) return false;
   // CELLSEED: other noise draws on the same scene and path.
   const std::uint64_t cell_seed = std::getenv("CELLSEED") ? seed + std::strtoull(std::getenv("CELLSEED"), nullptr, 10) : seed;
   SweepCell cell(*scene, config, cell_seed);
@@ -318,7 +320,7 @@ TEST(Sweeps, OneDirectionIsWeakGeometry) {
   sim::Rng rng(7);
   SweepConfig config;
   config.noise.points = 100;
-  ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), false), Status::kOk);
+  ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), sim::SweepLayout{false}), Status::kOk);
   SweepCell cell(*scene, config, 7);
   SessionConfig<double> sc;
   sc.sweeps = true;
@@ -461,13 +463,18 @@ namespace {
 // points a profile at 500 Hz), both timed with the sweep simulation's
 // motion: 200 mm/s or 1 rad/s between poses, 0.1 s still before and after
 // each still pose, 0.02 s at each end of a sweep, profiles at 500 Hz. Means
-// over the seeds of the robot time and of each solve's weakest sigmas.
+// over the seeds of the robot time and of each solve's weakest sigmas, and
+// the seeds whose sweep solve was refused or had a weakest sigma above the
+// stop-and-go solve's of the same seed.
 struct ProtocolTimes {
   double seed_time = 0, sweep_time = 0;
   double seed_rot = 0, seed_trans = 0, sweep_rot = 0, sweep_trans = 0;  // rad, mm
+  int refused = 0, larger_sigma = 0;
+  double worst_ratio = 0;  // the largest of a seed's sweep sigma over its stop-and-go sigma
 };
 
-ProtocolTimes MeasureProtocolTimes(int seeds, std::size_t plates, std::size_t orientations, double length_mm) {
+ProtocolTimes MeasureProtocolTimes(int seeds, std::size_t plates, std::size_t orientations, double length_mm,
+                                   bool short_turns) {
   ProtocolTimes out;
   for (int k = 0; k < seeds; ++k) {
     sim::Rng rng(500 + static_cast<std::uint64_t>(k));
@@ -504,34 +511,72 @@ ProtocolTimes MeasureProtocolTimes(int seeds, std::size_t plates, std::size_t or
     config.dwell_s = 0.02;  // a sweep needs no settling: its ramps are the profiler's to reject
     config.ripple = 0.002;
     config.path_bow_mm = 0.005;
-    EXPECT_EQ(sim::MakeSweepScene(rng, plates, orientations, config.length_mm, scene.get()), Status::kOk);
+    if (const char* e = std::getenv("RIPPLE")) config.ripple = std::atof(e);
+    if (const char* e = std::getenv("BOW")) config.path_bow_mm = std::atof(e);
+    EXPECT_EQ(sim::MakeSweepScene(rng, plates, orientations, config.length_mm, scene.get(),
+                                  sim::SweepLayout{true, short_turns}),
+              Status::kOk);
     SweepCell cell(*scene, config, 500 + static_cast<std::uint64_t>(k));
     SessionConfig<double> sc;
     sc.sweeps = true;
     SweepRun run;
     RunSweeps(cell, sc, &run);
     EXPECT_EQ(run.solved, Status::kOk) << StatusName(run.solved) << " sweeps " << run.sweeps;
+    out.refused += run.solved == Status::kOk ? 0 : 1;
+    out.larger_sigma += run.solved == Status::kOk && (run.cal.weakest_rotation_sigma > cal.weakest_rotation_sigma ||
+                                                      run.cal.weakest_translation_sigma > cal.weakest_translation_sigma)
+                            ? 1
+                            : 0;
     out.sweep_time += cell.duration_s() / seeds;
-    out.sweep_rot += run.cal.weakest_rotation_sigma / seeds;
-    out.sweep_trans += run.cal.weakest_translation_sigma / seeds;
+    if (run.solved != Status::kOk) continue;
+    out.sweep_rot += run.cal.weakest_rotation_sigma;
+    out.sweep_trans += run.cal.weakest_translation_sigma;
+    if (std::getenv("PERSEED")) {
+      std::printf("perseed %d: weakest sigma of the sweeps over the stop-and-go's: rot %.3f trans %.3f\n", k,
+                  run.cal.weakest_rotation_sigma / cal.weakest_rotation_sigma,
+                  run.cal.weakest_translation_sigma / cal.weakest_translation_sigma);
+    }
+    out.worst_ratio = std::max({out.worst_ratio, run.cal.weakest_rotation_sigma / cal.weakest_rotation_sigma,
+                                run.cal.weakest_translation_sigma / cal.weakest_translation_sigma});
+  }
+  if (seeds > out.refused) {
+    out.sweep_rot /= seeds - out.refused;
+    out.sweep_trans /= seeds - out.refused;
   }
   std::printf("stop-and-go: %.1f s robot time, weakest sigma %.5f deg / %.4f mm\n", out.seed_time,
               57.29578 * out.seed_rot, out.seed_trans);
-  std::printf("sweeps (%zu plates x %zu orientations x 4 of %.0f mm): %.1f s robot time, weakest sigma %.5f deg / "
-              "%.4f mm\n",
-              plates, orientations, length_mm, out.sweep_time, 57.29578 * out.sweep_rot, out.sweep_trans);
+  std::printf("sweeps (%zu plates x %zu orientations%s x 4 of %.0f mm): %.1f s robot time, weakest sigma %.5f deg / "
+              "%.4f mm; %d refused, %d with a larger sigma (at most %.2f times)\n",
+              plates, orientations, short_turns ? " in short turns" : "", length_mm, out.sweep_time,
+              57.29578 * out.sweep_rot, out.sweep_trans, out.refused, out.larger_sigma, out.worst_ratio);
   return out;
 }
 
+// The goal: with a plate's orientations in short turns (sim::SweepLayout),
+// 2 plates x 3 orientations x 4 sweeps of 20 mm take under a third of the
+// stop-and-go protocol's robot time for a smaller weakest sigma. Over 100
+// seeds (scripts/sweep-study, SHORT_TURNS=1 PLATES=2): 13.8 s of 43.8, the
+// mean sigma under a third, one seed's translation sigma 1.11 times the
+// stop-and-go one's; the random-roll layout of the same sweeps takes 0.39
+// of the time and 3 seeds are refused. Here the means over five seeds.
+TEST(Sweeps, ShortTurnsTakeAThirdOfTheStopAndGoTime) {
+  const ProtocolTimes t = MeasureProtocolTimes(5, 2, 3, 20, true);
+  EXPECT_LT(t.sweep_time, t.seed_time / 3);
+  EXPECT_EQ(t.refused, 0);
+  EXPECT_LT(t.sweep_rot, t.seed_rot);
+  EXPECT_LT(t.sweep_trans, t.seed_trans);
+}
+
 // scripts/sweep-study: SEEDS, and PLATES, ORIENTATIONS and LENGTH_MM the
-// sweep protocol (3 x 3 x 4 sweeps of 20 mm unless set).
+// sweep protocol (3 x 3 x 4 sweeps of 20 mm unless set); SHORT_TURNS=1
+// its orientations in short turns.
 TEST(Sweeps, DISABLED_ProtocolTime) {
   const auto env = [](const char* name, double fallback) {
     return std::getenv(name) ? std::atof(std::getenv(name)) : fallback;
   };
   MeasureProtocolTimes(static_cast<int>(env("SEEDS", 10)), static_cast<std::size_t>(env("PLATES", 3)),
                        static_cast<std::size_t>(env("ORIENTATIONS", 3)),
-                       env("LENGTH_MM", 20));
+                       env("LENGTH_MM", 20), env("SHORT_TURNS", 0) != 0);
 }
 
 }  // namespace

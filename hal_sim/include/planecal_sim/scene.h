@@ -55,12 +55,15 @@ struct SensorNoise {
 Transform<double> SeedHandEye();
 
 // Building blocks of the scenes: a plate normal within max_tilt_rad of
-// +z (random axis); the sensor 150 mm from point `at` of a plate with this
-// normal, its view tilted by tilt_rad about a random axis and its line
-// turned at random (base_T_sensor); a random unit vector in the plate.
+// +z (random axis); the sensor kStandoffMm from point `at` of a plate with
+// this normal, its view tilted by tilt_rad about a random axis and its line
+// turned at random (base_T_sensor); a random unit vector in the plate; a
+// random unit vector (uniform on the sphere).
+inline constexpr double kStandoffMm = 150.0;
 Vec3<double> RandomPlateNormal(Rng& rng, double max_tilt_rad);
 Transform<double> RandomViewingSensor(Rng& rng, const Vec3<double>& at, const Vec3<double>& normal, double tilt_rad);
 Vec3<double> RandomInPlane(Rng& rng, const Vec3<double>& normal);
+Vec3<double> RandomDirection(Rng& rng);
 
 // The seed's protocol: `stations` plate placements, each a base pose, five
 // non-coplanar translations and five rotations of 10-25 degrees about the

@@ -49,16 +49,28 @@ struct SweepScene {
   std::size_t count = 0;
 };
 
-// `stations` plates, each seen from `orientations` wrist orientations tilted
-// 5-35 degrees from its normal; at each orientation four sweeps of
-// length_mm through points that span three directions, two moving away
-// from the plate and two towards it (each at 37 degrees to the plate), so
-// that the time offset separates from the hand-eye translation and the
-// seed's closed form finds orientation groups. both_ways false: all four
-// move away from the plate (the time offset is then undetermined).
+// How MakeSweepScene lays out a plate's orientations and sweeps.
+struct SweepLayout {
+  // false: all four sweeps of an orientation move away from the plate (the
+  // time offset is then undetermined).
+  bool both_ways = true;
+  // false: each orientation a view of its own, tilted 5-35 degrees from the
+  // plate's normal about a random axis, at a random roll about the viewing
+  // axis (the turns between them reach 180 degrees). true: a plate's first
+  // orientation tilted 5-20 degrees, the others it turned 40-60 degrees
+  // about random axes (the second's orthogonal to the first's), their views
+  // kept within 40 degrees of the normal: a robot's short turns.
+  bool short_turns = false;
+};
+
+// `stations` plates, each seen from `orientations` wrist orientations; at
+// each orientation four sweeps of length_mm through points that span three
+// directions, two moving away from the plate and two towards it (each at 37
+// degrees to the plate), so that the time offset separates from the
+// hand-eye translation and the seed's closed form finds orientation groups.
 // kCapacityExceeded beyond kMaxSimSweeps sweeps or kMaxStations plates.
 Status MakeSweepScene(Rng& rng, std::size_t stations, std::size_t orientations, double length_mm,
-                      SweepScene* scene, bool both_ways = true);
+                      SweepScene* scene, const SweepLayout& layout = SweepLayout());
 
 struct SweepProfileInfo {
   std::int64_t t_us = 0;     // the profiler's stamp (true time less tau)

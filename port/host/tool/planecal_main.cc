@@ -117,7 +117,8 @@ int SimulateSweeps(const std::string& scenario, std::uint64_t seed, std::size_t 
   config.ripple = 0.002;
   config.path_bow_mm = 0.005;
   config.noise.points = points > 0 ? points : 400;
-  const Status made = sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), scenario != "sweeps-one-way");
+  const Status made = sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(),
+                                           sim::SweepLayout{scenario != "sweeps-one-way"});
   if (made != Status::kOk) return Fail(std::cerr, false, 1, StatusName(made), "the scenario could not be built");
   sim::SweepCell cell(*scene, config, seed);
   if (cell.status() != Status::kOk) {
