@@ -513,6 +513,7 @@ ProtocolTimes MeasureProtocolTimes(int seeds, std::size_t plates, std::size_t or
     config.path_bow_mm = 0.005;
     if (const char* e = std::getenv("RIPPLE")) config.ripple = std::atof(e);
     if (const char* e = std::getenv("BOW")) config.path_bow_mm = std::atof(e);
+    if (const char* e = std::getenv("TAU")) config.time_offset_us = std::atof(e);
     EXPECT_EQ(sim::MakeSweepScene(rng, plates, orientations, config.length_mm, scene.get(),
                                   sim::SweepLayout{true, short_turns}),
               Status::kOk);
