@@ -568,6 +568,16 @@ TEST(Sweeps, ShortTurnsTakeAThirdOfTheStopAndGoTime) {
   EXPECT_LT(t.sweep_trans, t.seed_trans);
 }
 
+// A sweep's profiles are stamped tau before they were taken, when the
+// flange had moved (1 + e) |v| tau further, e its speed's deviation: with
+// a 0.2 % speed ripple at 10 Hz and a 3 ms offset, sweeps of 15 mm at 100
+// mm/s (one ripple period) were refused inconsistent_data in 100 of 100
+// seeds while e was not modelled. Three seeds, every one ok now.
+TEST(Sweeps, SpeedRippleOverTheOffsetIsModelled) {
+  const ProtocolTimes t = MeasureProtocolTimes(3, 2, 3, 15, true);
+  EXPECT_EQ(t.refused, 0);
+}
+
 // scripts/sweep-study: SEEDS, and PLATES, ORIENTATIONS and LENGTH_MM the
 // sweep protocol (3 x 3 x 4 sweeps of 20 mm unless set); SHORT_TURNS=1
 // its orientations in short turns.

@@ -70,20 +70,15 @@ Status Engine<S>::AddCapture(std::uint32_t station_id, const Transform<S>& base_
   return Status::kOk;
 }
 
+namespace {
+
+// The moments of a sweep's line at one instant: count and mean, and the
+// (x, z) scatter with the drift along t removed (cond), taken into its own
+// principal frame in double, where the small residual scatter is not a
+// difference of large numbers (no trigonometry: the major axis of
+// [[a, b], [b, c]] is (lambda - c, b) or (b, lambda - a)).
 template <typename S>
-Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_flange, const Vec3<S>& velocity,
-                           const SweepMoments& moments) {
-  if constexpr (!kSweepsCompiled) return Status::kCapacityExceeded;
-  if (!AllFinite(velocity) || !AllFinite(moments.mean) || !AllFinite(moments.scatter)) return Status::kBadInput;
-  const double tt = moments.scatter(2, 2);
-  if (!(tt > 0.0)) return Status::kBadInput;
-  // The line at one instant: the (x, z) scatter with the drift along t
-  // removed, S_uu - S_ut S_ut^T / S_tt (method.md, "Sweeps"), taken into its
-  // own principal frame in double, where the small residual scatter is not
-  // a difference of large numbers (no trigonometry: the major axis of
-  // [[a, b], [b, c]] is (lambda - c, b) or (b, lambda - a)).
-  const Vec2<double> ut = moments.scatter.block<2, 1>(0, 2);
-  const Mat2<double> cond = moments.scatter.block<2, 2>(0, 0) - ut * ut.transpose() / tt;
+Moments<S> InstantMoments(std::size_t count, const Vec2<double>& mean, const Mat2<double>& cond) {
   const double a = cond(0, 0), b = cond(0, 1), c = cond(1, 1);
   const double lambda = 0.5 * (a + c) + std::sqrt(0.25 * (a - c) * (a - c) + b * b);
   Vec2<double> axis = a >= c ? Vec2<double>(lambda - c, b) : Vec2<double>(b, lambda - a);
@@ -93,11 +88,27 @@ Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_
   frame.col(0) = axis;
   frame.col(1) = Vec2<double>(-axis.y(), axis.x());
   const Mat2<double> frame_scatter = frame.transpose() * cond * frame;
-  const Moments<S> instant = Moments<S>::FromParts(
-      moments.count, Vec2<double>(moments.mean.x(), moments.mean.y()).template cast<S>(), axis.template cast<S>(),
-      frame_scatter.template cast<S>());
+  return Moments<S>::FromParts(count, mean.template cast<S>(), axis.template cast<S>(), frame_scatter.template cast<S>());
+}
+
+}  // namespace
+
+template <typename S>
+Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_flange, const Vec3<S>& velocity,
+                           const SweepMoments& moments) {
+  if constexpr (!kSweepsCompiled) return Status::kCapacityExceeded;
+  if (!AllFinite(velocity) || !AllFinite(moments.mean) || !AllFinite(moments.scatter)) return Status::kBadInput;
+  const double tt = moments.scatter(2, 2);
+  if (!(tt > 0.0)) return Status::kBadInput;
+  // The line at one instant: the (x, z) scatter with the drift along t
+  // removed, S_uu - S_ut S_ut^T / S_tt (method.md, "Sweeps").
+  if (!AllFinite(moments.cross_e) || !std::isfinite(moments.scatter_ee) || moments.scatter_ee < 0.0) {
+    return Status::kBadInput;
+  }
+  const Vec2<double> ut = moments.scatter.block<2, 1>(0, 2);
+  const Mat2<double> cond = moments.scatter.block<2, 2>(0, 0) - ut * ut.transpose() / tt;
   LineFit<S> fit;
-  fit.moments = instant;
+  fit.moments = InstantMoments<S>(moments.count, Vec2<double>(moments.mean.x(), moments.mean.y()), cond);
   if (sweep_count_ == kMaxSweeps) return Status::kCapacityExceeded;
   const Status added = AddCapture(station_id, base_T_flange, fit);
   if (added != Status::kOk) return added;
@@ -106,8 +117,50 @@ Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_
   part.scatter_tt = static_cast<S>(tt);
   part.slope[0] = static_cast<S>(ut.x() / tt);
   part.slope[1] = static_cast<S>(ut.y() / tt);
+  for (int i = 0; i < 3; ++i) part.cross_e[i] = static_cast<S>(moments.cross_e(i));
+  part.scatter_ee = static_cast<S>(moments.scatter_ee);
+  part.tau_at = S(0);
   captures_[count_ - 1].sweep_ = static_cast<std::uint16_t>(sweep_count_++);
   return Status::kOk;
+}
+
+template <typename S>
+bool Engine<S>::ExpressSweepsAt(S tau) {
+  bool any = false;
+  for (std::size_t j = 0; j < count_; ++j) {
+    Capture<S>& c = captures_[j];
+    if (!c.is_sweep()) continue;
+    SweepPart<S>& part = sweeps_[c.sweep()];
+    if (!(part.scatter_ee > S(0))) continue;
+    // The time t' = t + tau_at e moves to t' + delta e: its scatter and its
+    // cross terms with (x, z) and e follow (method.md, "Sweeps"), and the
+    // line at one instant, S_uu - S_ut' S_ut'^T / S_t't', with them.
+    const double delta = static_cast<double>(tau) - static_cast<double>(part.tau_at);
+    const double tt = static_cast<double>(part.scatter_tt);
+    const Vec2<double> ut = Vec2<double>(static_cast<double>(part.slope[0]), static_cast<double>(part.slope[1])) * tt;
+    const Vec2<double> ue(static_cast<double>(part.cross_e[0]), static_cast<double>(part.cross_e[1]));
+    const double te = static_cast<double>(part.cross_e[2]);
+    const double ee = static_cast<double>(part.scatter_ee);
+    const Vec2<double> ut_new = ut + delta * ue;
+    const double tt_new = tt + 2.0 * delta * te + delta * delta * ee;
+    if (!(tt_new > 0.0)) continue;
+    const Mat2<double> cond = SensorScatter(c.moments()) + ut * ut.transpose() / tt - ut_new * ut_new.transpose() / tt_new;
+    const Result<Capture<S>> remade = Capture<S>::Make(
+        c.base_T_flange(), InstantMoments<S>(c.count(), c.mean().template cast<double>(), cond), c.station());
+    if (!remade.ok()) continue;
+    const std::uint16_t sweep = c.sweep_;
+    c = *remade;
+    c.sweep_ = sweep;
+    any = true;
+    part.scatter_tt = static_cast<S>(tt_new);
+    part.slope[0] = static_cast<S>(ut_new.x() / tt_new);
+    part.slope[1] = static_cast<S>(ut_new.y() / tt_new);
+    part.cross_e[0] = static_cast<S>(ue.x());
+    part.cross_e[1] = static_cast<S>(ue.y());
+    part.cross_e[2] = static_cast<S>(te + delta * ee);
+    part.tau_at = tau;
+  }
+  return any;
 }
 
 template <typename S>
@@ -477,6 +530,16 @@ Status Engine<S>::SolveInto(Calibration<S>* out, S* capture_weights) {
     status = Status::kTooFewProfiles;
   }
   if (status == Status::kOk) status = Refine(out, capture_weights);
+  // Sweeps with speed moments: their profiles' times are t + tau e, so the
+  // refinement runs again with the sweeps expressed at its offset, until
+  // the offset moves by less than a hundredth of its sigma (at most three
+  // times).
+  for (int pass = 0; pass < 3 && status == Status::kOk && sweeps > 0 && std::isfinite(out->time_offset); ++pass) {
+    const S tau = out->time_offset;
+    if (!ExpressSweepsAt(tau)) break;
+    status = Refine(out, capture_weights);
+    if (!(std::abs(out->time_offset - tau) > S(0.01) * out->time_offset_sigma)) break;
+  }
   // Sweeps whose offset the data cannot fix (all of a plate's sweeps
   // moving the same way along its normal): the refinement wanders along
   // the offset and need not converge; the answer is the weak offset.

@@ -428,15 +428,15 @@ Vec3<double> Session<S>::OpenSweep::Predict(double t_s) const {
 }
 
 template <typename S>
-void Session<S>::OpenSweep::AddPoints(const Moments<S>& profile, const Vec3<double>& d) {
+void Session<S>::OpenSweep::AddPoints(const Moments<S>& profile, const Vec3<double>& d, double w) {
   const std::size_t k = profile.count();
   if (k == 0) return;
-  Eigen::Matrix<double, 5, 1> m;
-  m << static_cast<double>(profile.mean().x()), static_cast<double>(profile.mean().y()), d;
+  Eigen::Matrix<double, 6, 1> m;
+  m << static_cast<double>(profile.mean().x()), static_cast<double>(profile.mean().y()), d, w;
   const double na = static_cast<double>(count);
   const double nb = static_cast<double>(k);
   const double total = na + nb;
-  const Eigen::Matrix<double, 5, 1> delta = m - mean;
+  const Eigen::Matrix<double, 6, 1> delta = m - mean;
   scatter.template topLeftCorner<2, 2>() += SensorScatter(profile);
   scatter += (na * nb / total) * delta * delta.transpose();
   mean += (nb / total) * delta;
@@ -444,15 +444,19 @@ void Session<S>::OpenSweep::AddPoints(const Moments<S>& profile, const Vec3<doub
 }
 
 template <typename S>
-SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& w) const {
-  Eigen::Matrix<double, 3, 5> p = Eigen::Matrix<double, 3, 5>::Zero();
+SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& v) const {
+  const double speed2 = v.squaredNorm();
+  Eigen::Matrix<double, 3, 6> p = Eigen::Matrix<double, 3, 6>::Zero();
   p(0, 0) = 1.0;
   p(1, 1) = 1.0;
-  p.template block<1, 3>(2, 2) = w.transpose();
+  p.template block<1, 3>(2, 2) = v.transpose() / speed2;
   SweepMoments m;
   m.count = count;
   m.mean = p * mean;
   m.scatter = p * scatter * p.transpose();
+  const double speed = std::sqrt(speed2);
+  m.cross_e = p * scatter.col(5) / speed;
+  m.scatter_ee = scatter(5, 5) / speed2;
   return m;
 }
 
@@ -493,7 +497,7 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
       // Its inliers must lie on the sweep's plane z = z0 + c1 x + c2 t at
       // their time along the line: RMS distance along z from their moments,
       // within the band.
-      const SweepMoments sm = w.Project(v / v.squaredNorm());
+      const SweepMoments sm = w.Project(v);
       const Mat3<double>& m = sm.scatter;
       const double det = m(0, 0) * m(2, 2) - m(0, 2) * m(0, 2);
       if (det > 0.0) {
@@ -530,6 +534,8 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
       w.rotation = pose.rotation;
       w.first_position = position;
       w.first_velocity = velocity.template cast<double>();
+      const double first_speed = w.first_velocity.norm();
+      w.direction = first_speed > 0.0 ? Vec3<double>(w.first_velocity / first_speed) : Vec3<double>::Zero();
       w.n = w.st = w.stt = 0.0;
       w.sp.setZero();
       w.stp.setZero();
@@ -546,7 +552,7 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
     w.stt += t * t;
     w.sp += dp;
     w.stp += t * dp;
-    w.AddPoints(p.fit.moments, dp);
+    w.AddPoints(p.fit.moments, dp, w.direction.dot(velocity.template cast<double>()));
     w.last_t_us = p.t_us;
     if (w.profiles < kSweepRecall) w.recall[w.profiles] = p.sequence;
     ++w.profiles;
@@ -574,10 +580,10 @@ Status Session<S>::CloseSweep() {
     } else {
       // The points' time along the line, t = v . d / |v|^2, and the flange at
       // their mean displacement.
-      const SweepMoments moments = w.Project(v / v.squaredNorm());
+      const SweepMoments moments = w.Project(v);
       Transform<S> pose;
       pose.rotation = w.rotation;
-      pose.translation = (w.first_position + w.mean.template tail<3>()).template cast<S>();
+      pose.translation = (w.first_position + w.mean.template segment<3>(2)).template cast<S>();
       added = engine_.AddSweep(w.station, pose, v.template cast<S>(), moments);
       if (added != Status::kOk) lost = LostCaptureOutcome(added);
     }

@@ -36,6 +36,13 @@ struct SweepMoments {
   std::size_t count = 0;  ///< points
   Vec3<double> mean = Vec3<double>::Zero();     ///< x, z (mm), t (s)
   Mat3<double> scatter = Mat3<double>::Zero();  ///< sum of (p - mean)(p - mean)^T
+  /// Optional (zero: none): the flange's speed at each profile relative to
+  /// the sweep's, e = speed / |velocity| - 1, as the sums over the points of
+  /// (p - mean)(e - mean e) and (e - mean e)^2. A profile stamped t was taken
+  /// at t + tau, a distance (1 + e) |velocity| tau along: with them the
+  /// solve takes each profile's time as t + tau e (method.md, "Sweeps").
+  Vec3<double> cross_e = Vec3<double>::Zero();
+  double scatter_ee = 0.0;
   /// Adds one profile's inliers: their 2-D moments, all taken at time t_s.
   template <typename S>
   void AddProfile(const Moments<S>& profile, double t_s) {
@@ -55,13 +62,19 @@ struct SweepMoments {
 };
 
 /// What a sweep capture adds to its Capture (Engine::AddSweep): the
-/// flange's constant velocity and how its points spread in time. 24 bytes
-/// in float.
+/// flange's constant velocity, how its points spread in time and with the
+/// flange's speed. 44 bytes in float.
 template <typename S>
 struct SweepPart {
   S velocity[3];  ///< of the flange origin in the base frame, mm/s
   S scatter_tt;   ///< sum over the points of (t - mean t)^2, s^2
   S slope[2];     ///< scatter of (x, z) with t over scatter_tt: (x, z) drift, mm/s
+  /// The speed deviation's moments (SweepMoments::cross_e, scatter_ee), and
+  /// the offset tau_at at which t + tau_at e is the time that scatter_tt,
+  /// slope and the capture's moments are of.
+  S cross_e[3];  ///< x, z, t
+  S scatter_ee;
+  S tau_at;
 };
 
 /// One capture: one flange pose at one station, and the moments of its
@@ -492,6 +505,10 @@ class Engine {
   /// station_count_ then cover the used ones. Undone by RestoreOrder.
   void LeaveOutSparseStations(Calibration<S>* out);
   void RestoreOrder();
+  /// Re-expresses each sweep with speed moments at time offset tau: its
+  /// capture's moments and its SweepPart those of the points at time
+  /// t + tau e (method.md, "Sweeps"). False when no sweep has them.
+  bool ExpressSweepsAt(S tau);
 
   EngineConfig<S> config_;
   Capture<S> captures_[kMaxCaptures];

@@ -288,10 +288,13 @@ class Session {
   };
   /// The open sweep: its profiles' times (s from the first) and flange
   /// positions summed for their straight line; the moments of their
-  /// inliers in (x, z, d), d the flange's displacement from the first
+  /// inliers in (x, z, d, w), d the flange's displacement from the first
   /// profile (mm, base frame), which its close projects onto the line's
   /// direction (the points' time along the line: a speed ripple is no
-  /// error then); and the first kSweepRecall profiles' numbers.
+  /// error then), w the flange's speed along the first profile's direction
+  /// of motion at each profile (its bracketing samples'), which gives the
+  /// engine the speed's deviation over the time offset (method.md,
+  /// "Sweeps"); and the first kSweepRecall profiles' numbers.
   struct OpenSweep {
     bool open = false;
     std::uint32_t station = 0;
@@ -303,8 +306,9 @@ class Session {
     double n = 0, st = 0, stt = 0;
     Vec3<double> sp = Vec3<double>::Zero(), stp = Vec3<double>::Zero();  ///< positions less first_position
     std::size_t count = 0;  ///< inlier points
-    Eigen::Matrix<double, 5, 1> mean = Eigen::Matrix<double, 5, 1>::Zero();
-    Eigen::Matrix<double, 5, 5> scatter = Eigen::Matrix<double, 5, 5>::Zero();
+    Vec3<double> direction = Vec3<double>::Zero();  ///< the first profile's direction of motion
+    Eigen::Matrix<double, 6, 1> mean = Eigen::Matrix<double, 6, 1>::Zero();
+    Eigen::Matrix<double, 6, 6> scatter = Eigen::Matrix<double, 6, 6>::Zero();
     std::size_t profiles = 0;
     S band = S(0);
     std::uint32_t recall[kSweepRecall] = {};
@@ -312,10 +316,11 @@ class Session {
     Vec3<double> Predict(double t_s) const;
     /// The line's velocity (the first profile's until there are two), mm/s.
     Vec3<double> Velocity() const;
-    /// Adds a profile's inliers, taken at displacement d.
-    void AddPoints(const Moments<S>& profile, const Vec3<double>& d);
-    /// The (x, z, t) moments with t = w . d (w = v / |v|^2: time along the line).
-    SweepMoments Project(const Vec3<double>& w) const;
+    /// Adds a profile's inliers, taken at displacement d and speed w.
+    void AddPoints(const Moments<S>& profile, const Vec3<double>& d, double w);
+    /// The (x, z, t) moments with t = v . d / |v|^2 (time along the line),
+    /// and the speed deviation's, e = w / |v| - 1.
+    SweepMoments Project(const Vec3<double>& v) const;
   };
 
   Status ResolvePending(bool final);
