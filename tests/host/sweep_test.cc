@@ -210,10 +210,11 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   const Vec3<double> rot_flange = truth.rotation * rot;
   const Vec3<double> trans = run.cal.flange_T_sensor.translation - truth.translation;
   if (std::getenv("PERSEED")) {  // one line a seed: the weakest axes' error over sigma
-    std::printf("perseed %llu v %.1f feed %lld used %zu ry_z %.3f tz_z %.3f ry_sig %.3g tz_sig %.3g\n",
+    std::printf("perseed %llu v %.1f feed %lld used %zu ry_z %.3f tz_z %.3f ry_sig %.3g tz_sig %.3g tau %.0f tau_z %.3f\n",
                 static_cast<unsigned long long>(seed), config.speed_mm_s, static_cast<long long>(config.pose_period_us),
                 run.counts.used, rot_flange(1) / run.cal.rotation_sigma(1), trans(2) / run.cal.translation_sigma(2),
-                run.cal.rotation_sigma(1), run.cal.translation_sigma(2));
+                run.cal.rotation_sigma(1), run.cal.translation_sigma(2), config.time_offset_us,
+                tau_err / (run.cal.time_offset_sigma * 1e6));
   }
   for (int a = 0; a < 3; ++a) {
     out->rot_z2[a] += rot_flange(a) * rot_flange(a) / (run.cal.rotation_sigma(a) * run.cal.rotation_sigma(a));
@@ -559,7 +560,7 @@ ProtocolTimes MeasureProtocolTimes(int seeds, std::size_t plates, std::size_t or
 // seeds (scripts/sweep-study, SHORT_TURNS=1 PLATES=2): 13.8 s of 43.8, the
 // mean sigma under a third, one seed's translation sigma 1.11 times the
 // stop-and-go one's; the random-roll layout of the same sweeps takes 0.39
-// of the time and 3 seeds are refused. Here the means over five seeds.
+// of the time and 2 seeds are refused. Here the means over five seeds.
 TEST(Sweeps, ShortTurnsTakeAThirdOfTheStopAndGoTime) {
   const ProtocolTimes t = MeasureProtocolTimes(5, 2, 3, 20, true);
   EXPECT_LT(t.sweep_time, t.seed_time / 3);
@@ -576,6 +577,55 @@ TEST(Sweeps, ShortTurnsTakeAThirdOfTheStopAndGoTime) {
 TEST(Sweeps, SpeedRippleOverTheOffsetIsModelled) {
   const ProtocolTimes t = MeasureProtocolTimes(3, 2, 3, 15, true);
   EXPECT_EQ(t.refused, 0);
+}
+
+// The session hands the engine a sweep's speed moments when the speed is
+// smooth (a 0.2 % ripple at 10 Hz: every sweep), not when it is the pose
+// feed's noise (0.5 um a sample on a constant-speed path: none); and the
+// float solve, which then re-expresses its sweeps at its own offset, agrees
+// with the double one.
+TEST(Sweeps, SpeedMomentsOnlyForASmoothSpeed) {
+  auto scene = std::make_unique<SweepScene>();
+  sim::Rng rng(17);
+  SweepConfig config;
+  config.noise.points = 100;
+  config.speed_mm_s = 100;
+  ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()), Status::kOk);
+  static std::vector<PendingProfile<double>> pending(256);
+  static std::vector<PendingProfile<float>> pending_f(256);
+  std::vector<ProfilePoint<double>> buffer(config.noise.points);
+  std::vector<ProfilePoint<float>> buffer_f(config.noise.points);
+  SessionConfig<double> sc;
+  sc.sweeps = true;
+  SessionConfig<float> fc;
+  fc.sweeps = true;
+  for (int noisy = 0; noisy < 2; ++noisy) {
+    SweepConfig c = config;
+    c.ripple = noisy ? 0.0 : 0.002;
+    c.pose_sigma_mm = noisy ? 0.0005 : 0.0;
+    SweepCell cell(*scene, c, 17);
+    auto session = std::make_unique<Session<double>>(Span<PendingProfile<double>>(pending.data(), pending.size()), sc);
+    ASSERT_EQ(sim::FeedSweeps<double>(cell, session.get(), Span<ProfilePoint<double>>(buffer.data(), buffer.size())),
+              Status::kOk);
+    const Engine<double>& engine = session->engine();
+    std::size_t with_speed = 0;
+    for (std::size_t j = 0; j < engine.capture_count(); ++j) {
+      if (engine.capture(j).is_sweep() && engine.sweep(engine.capture(j)).scatter_ee > 0.0) ++with_speed;
+    }
+    EXPECT_GE(engine.sweep_count(), 30u) << noisy;
+    EXPECT_EQ(with_speed, noisy ? 0u : engine.sweep_count()) << noisy;
+    Calibration<double> cal;
+    ASSERT_EQ(session->Solve(&cal), Status::kOk) << noisy;
+    if (noisy) continue;
+    auto session_f = std::make_unique<Session<float>>(Span<PendingProfile<float>>(pending_f.data(), pending_f.size()), fc);
+    ASSERT_EQ(sim::FeedSweeps<float>(cell, session_f.get(), Span<ProfilePoint<float>>(buffer_f.data(), buffer_f.size())),
+              Status::kOk);
+    Calibration<float> cal_f;
+    ASSERT_EQ(session_f->Solve(&cal_f), Status::kOk);
+    EXPECT_NEAR(cal_f.time_offset * 1e6, cal.time_offset * 1e6, 0.5 * cal.time_offset_sigma * 1e6 + 0.2);
+    EXPECT_LT((cal_f.flange_T_sensor.translation.cast<double>() - cal.flange_T_sensor.translation).norm(),
+              0.5 * cal.translation_sigma.norm());
+  }
 }
 
 // scripts/sweep-study: SEEDS, and PLATES, ORIENTATIONS and LENGTH_MM the

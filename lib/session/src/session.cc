@@ -444,7 +444,7 @@ void Session<S>::OpenSweep::AddPoints(const Moments<S>& profile, const Vec3<doub
 }
 
 template <typename S>
-SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& v) const {
+SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& v, bool speed_moments) const {
   const double speed2 = v.squaredNorm();
   Eigen::Matrix<double, 3, 6> p = Eigen::Matrix<double, 3, 6>::Zero();
   p(0, 0) = 1.0;
@@ -454,6 +454,7 @@ SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& v) const {
   m.count = count;
   m.mean = p * mean;
   m.scatter = p * scatter * p.transpose();
+  if (!speed_moments) return m;
   const double speed = std::sqrt(speed2);
   m.cross_e = p * scatter.col(5) / speed;
   m.scatter_ee = scatter(5, 5) / speed2;
@@ -537,6 +538,7 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
       const double first_speed = w.first_velocity.norm();
       w.direction = first_speed > 0.0 ? Vec3<double>(w.first_velocity / first_speed) : Vec3<double>::Zero();
       w.n = w.st = w.stt = 0.0;
+      w.speed_sum = w.speed_sum2 = w.speed_step2 = 0.0;
       w.sp.setZero();
       w.stp.setZero();
       w.count = 0;
@@ -552,7 +554,12 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
     w.stt += t * t;
     w.sp += dp;
     w.stp += t * dp;
-    w.AddPoints(p.fit.moments, dp, w.direction.dot(velocity.template cast<double>()));
+    const double speed = w.direction.dot(velocity.template cast<double>());
+    if (w.profiles > 0) w.speed_step2 += (speed - w.last_speed) * (speed - w.last_speed);
+    w.speed_sum += speed;
+    w.speed_sum2 += speed * speed;
+    w.last_speed = speed;
+    w.AddPoints(p.fit.moments, dp, speed);
     w.last_t_us = p.t_us;
     if (w.profiles < kSweepRecall) w.recall[w.profiles] = p.sequence;
     ++w.profiles;
@@ -580,7 +587,15 @@ Status Session<S>::CloseSweep() {
     } else {
       // The points' time along the line, t = v . d / |v|^2, and the flange at
       // their mean displacement.
-      const SweepMoments moments = w.Project(v);
+      // The speed's deviation goes to the engine only when it is smooth
+      // (a ripple, the ends of the constant phase), not the pose feed's
+      // noise: the von Neumann ratio of the profiles' speeds, the mean
+      // squared successive difference over twice their variance, is about 1
+      // for white noise and far below it for a signal sampled finely.
+      const double count = static_cast<double>(w.profiles);
+      const double variance = (w.speed_sum2 - w.speed_sum * w.speed_sum / count) / (count - 1.0);
+      const bool smooth = variance > 0.0 && w.speed_step2 / (count - 1.0) < variance;  // ratio below 0.5
+      const SweepMoments moments = w.Project(v, smooth);
       Transform<S> pose;
       pose.rotation = w.rotation;
       pose.translation = (w.first_position + w.mean.template segment<3>(2)).template cast<S>();

@@ -307,6 +307,10 @@ class Session {
     Vec3<double> sp = Vec3<double>::Zero(), stp = Vec3<double>::Zero();  ///< positions less first_position
     std::size_t count = 0;  ///< inlier points
     Vec3<double> direction = Vec3<double>::Zero();  ///< the first profile's direction of motion
+    /// The profiles' speeds, unweighted: their sum, sum of squares, sum of
+    /// squared successive differences and the last one, to tell a smooth
+    /// speed from the pose feed's noise (CloseSweep).
+    double speed_sum = 0, speed_sum2 = 0, speed_step2 = 0, last_speed = 0;
     Eigen::Matrix<double, 6, 1> mean = Eigen::Matrix<double, 6, 1>::Zero();
     Eigen::Matrix<double, 6, 6> scatter = Eigen::Matrix<double, 6, 6>::Zero();
     std::size_t profiles = 0;
@@ -319,8 +323,8 @@ class Session {
     /// Adds a profile's inliers, taken at displacement d and speed w.
     void AddPoints(const Moments<S>& profile, const Vec3<double>& d, double w);
     /// The (x, z, t) moments with t = v . d / |v|^2 (time along the line),
-    /// and the speed deviation's, e = w / |v| - 1.
-    SweepMoments Project(const Vec3<double>& v) const;
+    /// and, with speed, the speed deviation's, e = w / |v| - 1.
+    SweepMoments Project(const Vec3<double>& v, bool speed = false) const;
   };
 
   Status ResolvePending(bool final);
