@@ -37,12 +37,12 @@ struct SweepMoments {
   Vec3<double> mean = Vec3<double>::Zero();     ///< x, z (mm), t (s)
   Mat3<double> scatter = Mat3<double>::Zero();  ///< sum of (p - mean)(p - mean)^T
   /// Optional (zero: none): the flange's speed at each profile relative to
-  /// the sweep's, e = speed / |velocity| - 1, as the sums over the points of
-  /// (p - mean)(e - mean e) and (e - mean e)^2. A profile stamped t was taken
-  /// at t + tau, a distance (1 + e) |velocity| tau along: with them the
-  /// solve takes each profile's time as t + tau e (method.md, "Sweeps").
+  /// the sweep's, e = speed / |velocity| - 1, as the sum over the points of
+  /// (p - mean)(e - mean e). A profile stamped t was taken at t + tau, a
+  /// distance (1 + e) |velocity| tau along: with these moments the solve
+  /// takes each profile's time as t + tau e (method.md, "Sweeps").
   Vec3<double> cross_e = Vec3<double>::Zero();
-  double scatter_ee = 0.0;
+  double scatter_ee = 0.0;  ///< optional (0: none): the sum over the points of (e - mean e)^2
   /// Adds one profile's inliers: their 2-D moments, all taken at time t_s.
   template <typename S>
   void AddProfile(const Moments<S>& profile, double t_s) {
@@ -69,11 +69,10 @@ struct SweepPart {
   S velocity[3];  ///< of the flange origin in the base frame, mm/s
   S scatter_tt;   ///< sum over the points of (t - mean t)^2, s^2
   S slope[2];     ///< scatter of (x, z) with t over scatter_tt: (x, z) drift, mm/s
-  /// The speed deviation's moments (SweepMoments::cross_e, scatter_ee), and
-  /// the offset tau_at at which t + tau_at e is the time that scatter_tt,
-  /// slope and the capture's moments are of.
-  S cross_e[3];  ///< x, z, t
-  S scatter_ee;
+  S cross_e[3];   ///< the speed deviation's cross moments with x, z and t (SweepMoments::cross_e)
+  S scatter_ee;   ///< and its own (SweepMoments::scatter_ee); 0: no speed moments
+  /// The time offset (s) at which t + tau_at e is the time that scatter_tt,
+  /// slope, cross_e's t entry and the capture's moments are of.
   S tau_at;
 };
 
