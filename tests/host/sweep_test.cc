@@ -420,6 +420,29 @@ TEST(Sweeps, EngineRefusesBadSweeps) {
   EXPECT_TRUE(engine->capture(0).is_sweep());
 }
 
+// The cell's profiles through a float session: its solve ok, with the
+// double solve's sweeps (sweeps), offset within half its sigma (plus 0.2
+// us), the same offset sigma within 5 % and the hand eye within half its
+// sigma.
+void ExpectFloatMatches(const SweepCell& cell, const Calibration<double>& cal, std::size_t sweeps) {
+  static std::vector<PendingProfile<float>> pending(256);
+  SessionConfig<float> fc;
+  fc.sweeps = true;
+  auto session = std::make_unique<Session<float>>(Span<PendingProfile<float>>(pending.data(), pending.size()), fc);
+  std::vector<ProfilePoint<float>> buffer(cell.config().noise.points);
+  ASSERT_EQ(sim::FeedSweeps<float>(cell, session.get(), Span<ProfilePoint<float>>(buffer.data(), buffer.size())),
+            Status::kOk);
+  Calibration<float> cal_f;
+  ASSERT_EQ(session->Solve(&cal_f), Status::kOk);
+  EXPECT_EQ(session->engine().sweep_count(), sweeps);
+  EXPECT_NEAR(cal_f.time_offset * 1e6, cal.time_offset * 1e6, 0.5 * cal.time_offset_sigma * 1e6 + 0.2);
+  EXPECT_NEAR(cal_f.time_offset_sigma / cal.time_offset_sigma, 1.0, 0.05);
+  EXPECT_LT(RotationAngle<double>(cal_f.flange_T_sensor.rotation.cast<double>(), cal.flange_T_sensor.rotation),
+            0.5 * cal.rotation_sigma.norm());
+  EXPECT_LT((cal_f.flange_T_sensor.translation.cast<double>() - cal.flange_T_sensor.translation).norm(),
+            0.5 * cal.translation_sigma.norm());
+}
+
 // The float engine estimates the offset as the double one does.
 TEST(Sweeps, FloatMatchesDouble) {
   auto scene = std::make_unique<SweepScene>();
@@ -433,23 +456,7 @@ TEST(Sweeps, FloatMatchesDouble) {
   sc.sweeps = true;
   RunSweeps(cell, sc, &run);
   ASSERT_EQ(run.solved, Status::kOk);
-  // The same profiles through a float session.
-  static std::vector<PendingProfile<float>> pending(256);
-  SessionConfig<float> fc;
-  fc.sweeps = true;
-  auto session = std::make_unique<Session<float>>(Span<PendingProfile<float>>(pending.data(), pending.size()), fc);
-  std::vector<ProfilePoint<float>> buffer(config.noise.points);
-  ASSERT_EQ(sim::FeedSweeps<float>(cell, session.get(), Span<ProfilePoint<float>>(buffer.data(), buffer.size())),
-            Status::kOk);
-  Calibration<float> cal;
-  ASSERT_EQ(session->Solve(&cal), Status::kOk);
-  EXPECT_EQ(session->engine().sweep_count(), run.sweeps);
-  EXPECT_NEAR(cal.time_offset * 1e6, run.cal.time_offset * 1e6, 0.5 * run.cal.time_offset_sigma * 1e6 + 0.2);
-  EXPECT_NEAR(cal.time_offset_sigma / run.cal.time_offset_sigma, 1.0, 0.05);
-  EXPECT_LT(RotationAngle<double>(cal.flange_T_sensor.rotation.cast<double>(), run.cal.flange_T_sensor.rotation),
-            0.5 * run.cal.rotation_sigma.norm());
-  EXPECT_LT((cal.flange_T_sensor.translation.cast<double>() - run.cal.flange_T_sensor.translation).norm(),
-            0.5 * run.cal.translation_sigma.norm());
+  ExpectFloatMatches(cell, run.cal, run.sweeps);
 }
 
 }  // namespace
@@ -592,13 +599,9 @@ TEST(Sweeps, SpeedMomentsOnlyForASmoothSpeed) {
   config.speed_mm_s = 100;
   ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()), Status::kOk);
   static std::vector<PendingProfile<double>> pending(256);
-  static std::vector<PendingProfile<float>> pending_f(256);
   std::vector<ProfilePoint<double>> buffer(config.noise.points);
-  std::vector<ProfilePoint<float>> buffer_f(config.noise.points);
   SessionConfig<double> sc;
   sc.sweeps = true;
-  SessionConfig<float> fc;
-  fc.sweeps = true;
   for (int noisy = 0; noisy < 2; ++noisy) {
     SweepConfig c = config;
     c.ripple = noisy ? 0.0 : 0.002;
@@ -616,15 +619,7 @@ TEST(Sweeps, SpeedMomentsOnlyForASmoothSpeed) {
     EXPECT_EQ(with_speed, noisy ? 0u : engine.sweep_count()) << noisy;
     Calibration<double> cal;
     ASSERT_EQ(session->Solve(&cal), Status::kOk) << noisy;
-    if (noisy) continue;
-    auto session_f = std::make_unique<Session<float>>(Span<PendingProfile<float>>(pending_f.data(), pending_f.size()), fc);
-    ASSERT_EQ(sim::FeedSweeps<float>(cell, session_f.get(), Span<ProfilePoint<float>>(buffer_f.data(), buffer_f.size())),
-              Status::kOk);
-    Calibration<float> cal_f;
-    ASSERT_EQ(session_f->Solve(&cal_f), Status::kOk);
-    EXPECT_NEAR(cal_f.time_offset * 1e6, cal.time_offset * 1e6, 0.5 * cal.time_offset_sigma * 1e6 + 0.2);
-    EXPECT_LT((cal_f.flange_T_sensor.translation.cast<double>() - cal.flange_T_sensor.translation).norm(),
-              0.5 * cal.translation_sigma.norm());
+    if (!noisy) ExpectFloatMatches(cell, cal, engine.sweep_count());
   }
 }
 

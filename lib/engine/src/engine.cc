@@ -155,9 +155,7 @@ bool Engine<S>::ExpressSweepsAt(S tau) {
     part.scatter_tt = static_cast<S>(tt_new);
     part.slope[0] = static_cast<S>(ut_new.x() / tt_new);
     part.slope[1] = static_cast<S>(ut_new.y() / tt_new);
-    part.cross_e[0] = static_cast<S>(ue.x());
-    part.cross_e[1] = static_cast<S>(ue.y());
-    part.cross_e[2] = static_cast<S>(te + delta * ee);
+    part.cross_e[2] = static_cast<S>(te + delta * ee);  // those with x and z do not depend on the time
     part.tau_at = tau;
   }
   return any;
