@@ -741,5 +741,82 @@ PTEST(EnginePredict, BadInput) {
   PEXPECT_EQ(g_engine_d.Predict(sim::SeedHandEye(), &p, &extra), Status::kBadInput);
 }
 
+// The float engine against the double one on the same scene, feed and
+// seed: both ok (the float iterations converge where the double ones do),
+// and every sigma within 3 %: the float solve's own rounding moves where
+// the pose-noise estimate and the capture weights settle, and the
+// solution along a weak direction (measured: up to 1.3 % on the M4F, 2.2 %
+// on the host), far below the sigmas' statistical scatter and the errors
+// this is for (float iterations at the cap, a float covariance 1.5 to 4
+// times off). The scenes are the solve's hard cases: one plate (most of
+// the hand eye's information cancels against the plate's), the
+// line-direction initialiser's rich orientations, a near-degenerate wrist
+// (its weakest direction many times the others), each pose-weighted (the
+// default) and point-weighted with its empirical sandwich.
+void FloatSigmaMatchesDouble(const Scene& scene, std::uint64_t seed, PoseNoise mode) {
+  constexpr double tolerance = 0.03;
+  EngineConfig<double> config_d;
+  EngineConfig<float> config_f;
+  config_d.pose_noise = mode;
+  config_f.pose_noise = mode;
+  config_d.max_rotation_sigma = 0.0;  // the sigmas themselves, however weak
+  config_d.max_translation_sigma = 0.0;
+  config_f.max_rotation_sigma = 0.0F;
+  config_f.max_translation_sigma = 0.0F;
+  g_engine_d.set_config(config_d);
+  g_engine_f.set_config(config_f);
+  SensorNoise noise;
+  noise.points = 200;
+  PASSERT_TRUE(Feed<double>(scene, noise, 1, seed, &g_engine_d) == Status::kOk);
+  PASSERT_TRUE(Feed<float>(scene, noise, 1, seed, &g_engine_f) == Status::kOk);
+  Calibration<double> cal_d;
+  Calibration<float> cal_f;
+  PEXPECT_TRUE(g_engine_d.Solve(&cal_d) == Status::kOk);
+  PEXPECT_TRUE(g_engine_f.Solve(&cal_f) == Status::kOk);
+  for (int i = 0; i < 3; ++i) {
+    PEXPECT_NEAR(static_cast<double>(cal_f.rotation_sigma(i)) / cal_d.rotation_sigma(i), 1.0, tolerance);
+    PEXPECT_NEAR(static_cast<double>(cal_f.translation_sigma(i)) / cal_d.translation_sigma(i), 1.0, tolerance);
+  }
+  PEXPECT_NEAR(static_cast<double>(cal_f.weakest_rotation_sigma) / cal_d.weakest_rotation_sigma, 1.0, tolerance);
+  PEXPECT_NEAR(static_cast<double>(cal_f.weakest_translation_sigma) / cal_d.weakest_translation_sigma, 1.0, tolerance);
+  PEXPECT_NEAR(static_cast<double>(cal_f.weakest_direction_eigenvalue) / cal_d.weakest_direction_eigenvalue, 1.0,
+               2.0 * tolerance);
+  // The same solution, to a small part of its sigma (measured: up to 0.12
+  // sigma with the pose noise estimated, whose weights float moves).
+  PEXPECT_LT(RotationErrorDeg(cal_f.flange_T_sensor, cal_d.flange_T_sensor),
+             0.25 * kRadToDeg * cal_d.weakest_rotation_sigma);
+  PEXPECT_LT(TranslationErrorMm(cal_f.flange_T_sensor, cal_d.flange_T_sensor), 0.25 * cal_d.weakest_translation_sigma);
+  g_engine_d.set_config(EngineConfig<double>());
+  g_engine_f.set_config(EngineConfig<float>());
+}
+
+PTEST(Engine, FloatSigmaMatchesDoubleSeedProtocol) {
+  sim::Rng rng(41);
+  PASSERT_TRUE(sim::MakeSeedProtocolScene(rng, 7, &g_scene) == Status::kOk);
+  FloatSigmaMatchesDouble(g_scene, 42, PoseNoise::kEstimate);
+  FloatSigmaMatchesDouble(g_scene, 43, PoseNoise::kIgnore);
+}
+
+PTEST(Engine, FloatSigmaMatchesDoubleOnePlate) {
+  sim::Rng rng(44);
+  PASSERT_TRUE(sim::MakeFixedPlateScene(rng, 6, &g_scene) == Status::kOk);
+  FloatSigmaMatchesDouble(g_scene, 45, PoseNoise::kEstimate);
+  FloatSigmaMatchesDouble(g_scene, 46, PoseNoise::kIgnore);
+}
+
+PTEST(Engine, FloatSigmaMatchesDoubleRichOrientations) {
+  sim::Rng rng(47);
+  PASSERT_TRUE(sim::MakeRichOrientationScene(rng, 24, &g_scene, 3) == Status::kOk);
+  FloatSigmaMatchesDouble(g_scene, 48, PoseNoise::kEstimate);
+  FloatSigmaMatchesDouble(g_scene, 49, PoseNoise::kIgnore);
+}
+
+PTEST(Engine, FloatSigmaMatchesDoubleNearlyDegenerate) {
+  sim::Rng rng(50);
+  PASSERT_TRUE(sim::MakeViewAxisTurnScene(rng, 3, 0.5 / kRadToDeg, &g_scene) == Status::kOk);
+  FloatSigmaMatchesDouble(g_scene, 51, PoseNoise::kEstimate);
+  FloatSigmaMatchesDouble(g_scene, 52, PoseNoise::kIgnore);
+}
+
 }  // namespace
 }  // namespace planecal

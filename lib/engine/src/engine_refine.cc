@@ -74,6 +74,20 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   Transform<S> flange_T_sensor = cal->flange_T_sensor;
   Plane<S>* planes = work.planes;
   for (std::size_t s = 0; s < station_count_; ++s) planes[s] = cal->planes[s];
+  // Each plate's pivot: the mean of the sensor's positions at its station at
+  // the start (EvaluateCapture: the plate's tangent columns turn about it).
+  Vec3<S>* pivots = work.pivots;
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    Vec3<S> sum = Vec3<S>::Zero();
+    S seen = S(0);
+    for (std::size_t j = 0; j < count_; ++j) {
+      const Capture<S>& c = captures_[j];
+      if (c.station() != s) continue;
+      sum += c.rotation() * flange_T_sensor.translation + c.translation();
+      seen += S(1);
+    }
+    pivots[s] = seen > S(0) ? Vec3<S>(sum / seen) : sum;
+  }
   S* weights = work.weights;
   S* scratch = work.scratch;
   RefineSteps<S>& steps = *work.template Begin<RefineSteps<S>>();
@@ -102,6 +116,12 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   auto drift_of = [&](std::size_t j) -> S {
     const Capture<S>& c = captures_[j];
     return pose_weighted && c.is_sweep() ? sweep_lt[c.sweep()] : S(1);
+  };
+  // Capture j's residual rows and Jacobians at a state (its plate's
+  // columns about the station's pivot).
+  auto terms_at = [&](std::size_t j, const Transform<S>& x, const Plane<S>* p, S tau_at) -> CaptureTerms<S> {
+    const Capture<S>& c = captures_[j];
+    return EvaluateCapture(c, x, p[c.station()], weight_of(j), sweep_of(c), tau_at, &pivots[c.station()]);
   };
   // A capture's squared residual at a state: its rows, and a sweep's drift
   // row (infinite when either cannot be evaluated).
@@ -203,7 +223,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     S total = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, x, p[c.station()], weight_of(j), sweep_of(c), tau_at);
+      const CaptureTerms<S> t = terms_at(j, x, p, tau_at);
       const S sq = squares(c, t, x, p[c.station()], drift_of(j));
       if (!std::isfinite(sq)) return std::numeric_limits<S>::infinity();
       total += w[j] * sq;
@@ -218,7 +238,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     S change = update_line_weights();
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
+      const CaptureTerms<S> t = terms_at(j, flange_T_sensor, planes, tau);
       const S per = pose_weighted ? S(1) : static_cast<S>(c.count());
       scratch[j] = t.ok ? squares(c, t, flange_T_sensor, planes[c.station()], drift_of(j)) / per : S(0);
       // NaN ranks last for the median (the selection needs ordered values).
@@ -247,7 +267,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     normal.Clear(station_count_);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
+      const CaptureTerms<S> t = terms_at(j, flange_T_sensor, planes, tau);
       if (!t.ok) return std::numeric_limits<S>::infinity();
       total += weights[j] * t.r.squaredNorm();
       normal.Add(t, c.station(), weights[j]);
@@ -323,7 +343,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
           if (has_tau) rhs += normal.stations[s].h_st * dtau;
           const Vec3<S> ds = -hss_inv[s] * rhs;
           planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
-          planes_new[s].offset = planes[s].offset + ds(2);
+          planes_new[s].offset = planes[s].offset + ds(2) - (planes_new[s].normal - planes[s].normal).dot(pivots[s]);
         }
         const S new_cost = cost_at(flange_T_sensor_new, planes_new, tau + dtau, weights);
         if (std::isfinite(new_cost) && new_cost <= cost) {
@@ -334,7 +354,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
           mu = std::max(mu / S(3), S(1e-12));
           accepted = true;
           const bool short_step = decrease <= step_tolerance * cost_unit ||
-                                  decrease <= ScalarTraits<S>::kEpsilon * S(1e-2) * cost ||
+                                  decrease <= S(8) * ScalarTraits<S>::kEpsilon * cost ||
                                   dc.norm() < ScalarTraits<S>::kEpsilon * S(1e-3);
           // Within a tenth of a sigma of the unweighted minimum: the
           // residuals can judge the captures.
@@ -354,8 +374,11 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   if (!iterate()) return Status::kNotConverged;
 
   // Uncertainty from the reduced information at the solution, accumulated
-  // in double whatever S is (each capture's reduced gradient is a
-  // difference of nearly equal terms, which float does not resolve), over
+  // in double whatever S is: in float (measured with the plates' pivots,
+  // the FloatSigmaMatchesDouble scenes) the sigmas match double's to 1 % on
+  // the seed protocol, one plate and rich orientations, but are 1.5 to 4.4
+  // times off on the near-degenerate wrist, whose weakest direction is the
+  // small difference of the captures' terms and the plates' share of them; over
   // P parameters: the hand eye, and the time offset (P = 7) with sweeps.
   // The iterations' terms are dead from here: `normal` and `steps` must not be used below.
   // Fills cal's uncertainty, goodness of fit and residual; false when the
@@ -374,7 +397,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     double points = 0.0;
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
+      const CaptureTerms<S> t = terms_at(j, flange_T_sensor, planes, tau);
       if (!t.ok) continue;
       const double w = static_cast<double>(weights[j]);
       normal_d.Add(t, c.station(), w);
@@ -444,7 +467,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     m_red.setZero();
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
-      const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, planes[c.station()], weight_of(j), sweep_of(c), tau);
+      const CaptureTerms<S> t = terms_at(j, flange_T_sensor, planes, tau);
       if (!t.ok) continue;
       const double w = static_cast<double>(weights[j]);
       const NormalEquations<double>::Station& st = normal_d.stations[c.station()];

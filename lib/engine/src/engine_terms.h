@@ -163,10 +163,22 @@ LineWeight<S> SquareRootWeight(const Mat2<S>& w) {
 // A sweep (sweep not null) moves the flange by velocity (tau + t) at time t
 // from its points' mean: a2 gains (n . v) tau (its drift row:
 // EvaluateDrift; method.md, "Sweeps").
+//
+// The plate's tangent columns turn its normal about a pivot (pivot null:
+// the base origin) and move it along the normal there: the plate's
+// parameters (offset d) then read d' = d + n . pivot. With the pivot near
+// the sensor's positions at the station (Refine: their mean) the columns'
+// lever is the spread of those positions rather than their distance from
+// the base origin (about a metre), so eliminating the plate no longer leaves
+// the hand eye's information as the small difference of large terms. About
+// the base origin, float iterations stopped at the iteration cap on a
+// near-degenerate wrist (Engine.FloatSigmaMatchesDoubleNearlyDegenerate).
+// A step (dn, dd') moves the offset by dd' - (n_new - n) . pivot.
 template <typename S>
 [[gnu::noinline]] CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& flange_T_sensor,
                                                   const Plane<S>& plane, const LineWeight<S>* weight = nullptr,
-                                                  const SweepPart<S>* sweep = nullptr, S tau = S(0)) {
+                                                  const SweepPart<S>* sweep = nullptr, S tau = S(0),
+                                                  const Vec3<S>* pivot = nullptr) {
   CaptureTerms<S> out;
   const Mat3<S> base_R_flange = c.rotation();
   const Vec3<S>& n_base = plane.normal;
@@ -199,7 +211,8 @@ template <typename S>
   Eigen::Matrix<S, 3, 3> J_a_wrt_plane_tangent;
   J_a_wrt_plane_tangent.template block<1, 2>(0, 0) = x_base.transpose() * tb;
   J_a_wrt_plane_tangent.template block<1, 2>(1, 0) = z_base.transpose() * tb;
-  J_a_wrt_plane_tangent.template block<1, 2>(2, 0) = sensor_origin_base.transpose() * tb;
+  const Vec3<S> lever = pivot != nullptr ? Vec3<S>(sensor_origin_base - *pivot) : sensor_origin_base;
+  J_a_wrt_plane_tangent.template block<1, 2>(2, 0) = lever.transpose() * tb;
   J_a_wrt_plane_tangent(0, 2) = S(0);
   J_a_wrt_plane_tangent(1, 2) = S(0);
   J_a_wrt_plane_tangent(2, 2) = S(1);

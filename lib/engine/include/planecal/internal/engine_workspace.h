@@ -234,6 +234,7 @@ struct RefineCovariance {
 template <typename S>
 struct RefineWork {
   Plane<S> planes[kMaxStations];
+  Vec3<S> pivots[kMaxStations];  // each plate's pivot (EvaluateCapture)
   S weights[kMaxCaptures];
   S scratch[kMaxCaptures];
   LineWeight<S> line_weight[kMaxCaptures];
