@@ -602,3 +602,202 @@ TEST(EnginePlan, PredictionFromAnOffNominal) {
 
 }  // namespace
 }  // namespace planecal
+
+namespace planecal {
+namespace {
+
+// The float engine (the Cortex-M4F's) against the double one on the same
+// scenes and seeds, each fed its own scalar's line fits: how often the two
+// disagree on the status, and where both are ok, how far apart their
+// sigmas and solutions are.
+struct FloatTally {
+  int pairs = 0;             // seeds solved by both
+  int both_ok = 0;
+  int status_differs = 0;    // seeds whose two statuses differ
+  int float_capped = 0;      // double ok, float not_converged
+  double worst_sigma = 0.0;  // largest |sigma_float / sigma_double - 1| over the axes, both ok
+  double worst_shift = 0.0;  // largest solution difference in the double's sigmas, both ok
+  double z_float[6] = {};    // the float result's error/sigma, squared, summed
+  int by_pair[16][16] = {};
+  int cast_differs = 0;         // the float solve of the double fits (cast): status differs from double's
+  double cast_worst_sigma = 0.0;  // and its sigmas' and solution's distance from double's
+  double cast_worst_shift = 0.0;
+  int beyond_5 = 0;  // float ok with an axis error beyond 5 of its sigmas
+  void Print(const char* label) const {
+    std::printf("%s, float against double, %d seeds: %d both ok, %d statuses differ (%d float not_converged), "
+                "sigma within %.2f %%, solutions within %.3f sigma; float error/sigma RMS %.2f %.2f %.2f, %.2f %.2f "
+                "%.2f\n",
+                label, pairs, both_ok, status_differs, float_capped, 100.0 * worst_sigma, worst_shift, Z(0), Z(1),
+                Z(2), Z(3), Z(4), Z(5));
+    std::printf("  float ok beyond 5 sigma: %d; the float solve of the double's fits: %d statuses differ, sigma "
+                "within %.2f %%, solutions within %.3f sigma\n",
+                beyond_5, cast_differs, 100.0 * cast_worst_sigma, cast_worst_shift);
+    for (int a = 0; a < 16; ++a) {
+      for (int b = 0; b < 16; ++b) {
+        if (a != b && by_pair[a][b] != 0) {
+          std::printf("  double %s, float %s: %d\n", StatusName(static_cast<Status>(a)),
+                      StatusName(static_cast<Status>(b)), by_pair[a][b]);
+        }
+      }
+    }
+  }
+  double Z(int i) const { return both_ok > 0 ? std::sqrt(z_float[i] / both_ok) : 0.0; }
+};
+
+Engine<float> g_engine_f;
+Engine<float> g_engine_cast;
+ProfilePoint<float> g_buf_f[800];
+
+// The largest relative sigma difference and solution distance (in the
+// double's weakest sigmas) of a float result from a double one.
+void Distance(const Calibration<double>& d, const Calibration<float>& f, double* sigma, double* shift) {
+  for (int i = 0; i < 3; ++i) {
+    *sigma = std::max({*sigma, std::abs(static_cast<double>(f.rotation_sigma(i)) / d.rotation_sigma(i) - 1.0),
+                       std::abs(static_cast<double>(f.translation_sigma(i)) / d.translation_sigma(i) - 1.0)});
+  }
+  const double rot = RotationAngle<double>(f.flange_T_sensor.rotation.cast<double>(), d.flange_T_sensor.rotation);
+  const double trans = (f.flange_T_sensor.translation.cast<double>() - d.flange_T_sensor.translation).norm();
+  *shift = std::max({*shift, rot / d.weakest_rotation_sigma, trans / d.weakest_translation_sigma});
+}
+
+template <typename MakeScene>
+FloatTally CompareFloat(MakeScene make, const Noise& noise, int seeds, const EngineConfig<double>& config_d) {
+  FloatTally tally;
+  EngineConfig<float> config_f;
+  config_f.pose_noise = config_d.pose_noise;
+  config_f.max_rotation_sigma = static_cast<float>(config_d.max_rotation_sigma);
+  config_f.max_translation_sigma = static_cast<float>(config_d.max_translation_sigma);
+  g_engine = Engine<double>(config_d);
+  g_engine_f = Engine<float>(config_f);
+  g_engine_cast = Engine<float>(config_f);
+  for (int seed = 0; seed < seeds; ++seed) {
+    sim::Rng scene_rng(300 + static_cast<std::uint64_t>(seed));
+    EXPECT_EQ(make(scene_rng, &g_scene), Status::kOk);
+    const sim::SensorNoise sn = SensorOf(noise);
+    sim::Rng rng_d(7000 + static_cast<std::uint64_t>(seed));
+    sim::Rng rng_f(7000 + static_cast<std::uint64_t>(seed));
+    const Status fed_d =
+        sim::FeedScene<double>(g_scene, sn, kProfiles, rng_d, Span<ProfilePoint<double>>(g_buf, kPoints), &g_engine);
+    const Status fed_f =
+        sim::FeedScene<float>(g_scene, sn, kProfiles, rng_f, Span<ProfilePoint<float>>(g_buf_f, kPoints), &g_engine_f);
+    if (fed_d != Status::kOk || fed_f != Status::kOk) continue;
+    Calibration<double> cal_d;
+    Calibration<float> cal_f;
+    const Status sd = g_engine.Solve(&cal_d);
+    const Status sf = g_engine_f.Solve(&cal_f);
+    g_engine_cast.Reset();
+    for (std::size_t j = 0; j < g_engine.capture_count(); ++j) {
+      const Capture<double>& c = g_engine.capture(j);
+      const Moments<double> m = c.moments();
+      LineFit<float> fit;
+      fit.moments = Moments<float>::FromParts(m.count(), m.mean().cast<float>(), m.axis().cast<float>(),
+                                              m.frame_scatter().cast<float>());
+      const Transform<double> pose = c.base_T_flange();
+      Transform<float> pose_f;
+      pose_f.rotation = pose.rotation.cast<float>();
+      pose_f.translation = pose.translation.cast<float>();
+      EXPECT_EQ(g_engine_cast.AddCapture(g_engine.station_id(c.station()), pose_f, fit), Status::kOk);
+    }
+    Calibration<float> cal_c;
+    const Status sc = g_engine_cast.Solve(&cal_c);
+    if (sc != sd) ++tally.cast_differs;
+    if (sc == Status::kOk && sd == Status::kOk) Distance(cal_d, cal_c, &tally.cast_worst_sigma, &tally.cast_worst_shift);
+    ++tally.pairs;
+    ++tally.by_pair[static_cast<int>(sd)][static_cast<int>(sf)];
+    if (sd != sf) ++tally.status_differs;
+    if (sd == Status::kOk && sf == Status::kNotConverged) ++tally.float_capped;
+    if (sd != Status::kOk || sf != Status::kOk) continue;
+    ++tally.both_ok;
+    Distance(cal_d, cal_f, &tally.worst_sigma, &tally.worst_shift);
+    Transform<double> he_f;
+    he_f.rotation = cal_f.flange_T_sensor.rotation.cast<double>();
+    he_f.translation = cal_f.flange_T_sensor.translation.cast<double>();
+    const Transform<double>& truth = g_scene.flange_T_sensor;
+    const Vec3<double> e_rot = truth.rotation * LogSO3<double>(truth.rotation.transpose() * he_f.rotation);
+    const Vec3<double> e_t = he_f.translation - truth.translation;
+    double worst = 0.0;
+    for (int i = 0; i < 3; ++i) {
+      const double zr = e_rot(i) / static_cast<double>(cal_f.rotation_sigma(i));
+      const double zt = e_t(i) / static_cast<double>(cal_f.translation_sigma(i));
+      tally.z_float[i] += zr * zr;
+      tally.z_float[3 + i] += zt * zt;
+      worst = std::max({worst, std::abs(zr), std::abs(zt)});
+    }
+    if (worst > 5.0) ++tally.beyond_5;
+  }
+  return tally;
+}
+
+// A study (--gtest_also_run_disabled_tests, PLANECAL_MC_SEEDS): the
+// scenarios of the honest-answer tests above, float against double.
+TEST(EngineFloat, DISABLED_AgainstDoubleOverScenarios) {
+  const int seeds = SeedCount();
+  EngineConfig<double> defaults;
+  EngineConfig<double> no_tolerance;
+  no_tolerance.max_rotation_sigma = 0.0;
+  no_tolerance.max_translation_sigma = 0.0;
+  Noise background = kPointNoise;
+  background.background = 0.25;
+  background.spikes = 0.01;
+  Noise joint{0.02, 0.005, 0.0, 0.0};
+  joint.joint_rad = 0.0015 / kRadToDeg;
+  Noise long_lines{0.5, 0.5, 0.0, 0.0};
+  long_lines.x_min = -100.0;
+  long_lines.x_max = 100.0;
+  const auto random = [](std::size_t poses) {
+    return [poses](sim::Rng& rng, sim::Scene* scene) { return sim::MakeRichOrientationScene(rng, poses, scene, 3); };
+  };
+  const auto view_axis = [](double wobble_deg) {
+    return [wobble_deg](sim::Rng& rng, sim::Scene* scene) {
+      return sim::MakeViewAxisTurnScene(rng, 7, wobble_deg / kRadToDeg, scene);
+    };
+  };
+  CompareFloat(SeedProtocol, kPointNoise, seeds, defaults).Print("seed protocol");
+  CompareFloat(FixedPlate, kPointNoise, seeds, defaults).Print("fixed plate");
+  CompareFloat(SeedProtocol, background, seeds, defaults).Print("seed protocol, background + spikes");
+  CompareFloat(SeedProtocol, kPoseNoise, seeds, defaults).Print("seed protocol, pose noise");
+  CompareFloat(SeedProtocol, joint, seeds, defaults).Print("seed protocol, joint-space noise");
+  CompareFloat(random(5), kPointNoise, seeds, defaults).Print("5 random poses on 3 plates");
+  CompareFloat(random(20), kPointNoise, seeds, defaults).Print("20 random poses on 3 plates");
+  CompareFloat(random(20), long_lines, seeds, no_tolerance).Print("long lines, x noise");
+  CompareFloat(view_axis(0.1), kPointNoise, seeds, defaults).Print("view-axis turns, wobble 0.1 deg");
+  CompareFloat(view_axis(0.5), kPointNoise, seeds, defaults).Print("view-axis turns, wobble 0.5 deg");
+}
+
+}  // namespace
+}  // namespace planecal
+
+namespace planecal {
+namespace {
+
+// The check of the study above on 30 seeds of three of its scenarios:
+// the float engine gives the double one's status, never an ok result
+// beyond 5 of its sigmas, and where both are ok, the same sigmas and
+// solution to a small part of a sigma (measured over 50 seeds: within
+// 0.17-3.1 % and 0.14-0.60 sigma; on the near-degenerate wrist, whose
+// weakest direction float resolves less well, 8.1 % and 1.9 sigma).
+void ExpectFloatAgrees(const FloatTally& t, double sigma, double shift) {
+  EXPECT_EQ(t.status_differs, 0);
+  EXPECT_EQ(t.beyond_5, 0);
+  EXPECT_LT(t.worst_sigma, sigma);
+  EXPECT_LT(t.worst_shift, shift);
+}
+TEST(EngineFloat, AgreesWithDouble) {
+  PLANECAL_SKIP_IN_DEBUG();
+  constexpr int kSeeds = 30;
+  const FloatTally pose = CompareFloat(SeedProtocol, kPoseNoise, kSeeds, EngineConfig<double>());
+  pose.Print("seed protocol, pose noise");
+  ExpectFloatAgrees(pose, 0.05, 1.0);
+  const FloatTally plate = CompareFloat(FixedPlate, kPointNoise, kSeeds, EngineConfig<double>());
+  plate.Print("fixed plate");
+  ExpectFloatAgrees(plate, 0.05, 1.0);
+  const auto wobble = [](sim::Rng& rng, sim::Scene* scene) {
+    return sim::MakeViewAxisTurnScene(rng, 7, 0.5 / kRadToDeg, scene);
+  };
+  const FloatTally weak = CompareFloat(wobble, kPointNoise, kSeeds, EngineConfig<double>());
+  weak.Print("view-axis turns, wobble 0.5 deg");
+  ExpectFloatAgrees(weak, 0.15, 3.0);
+}
+
+}  // namespace
+}  // namespace planecal

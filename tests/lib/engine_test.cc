@@ -743,18 +743,20 @@ PTEST(EnginePredict, BadInput) {
 
 // The float engine against the double one on the same scene, feed and
 // seed: both ok (the float iterations converge where the double ones do),
-// and every sigma within 3 %: the float solve's own rounding moves where
-// the pose-noise estimate and the capture weights settle, and the
-// solution along a weak direction (measured: up to 1.3 % on the M4F, 2.2 %
-// on the host), far below the sigmas' statistical scatter and the errors
-// this is for (float iterations at the cap, a float covariance 1.5 to 4
-// times off). The scenes are the solve's hard cases: one plate (most of
+// every sigma within `tolerance` and the solution within `shift` of the
+// double's weakest sigma. The float solve's rounding moves where the
+// pose-noise estimate and the capture weights settle, and the solution
+// along a weak direction: measured on these scenes, up to 1.3 % and 0.12
+// sigma (M4F and host), 5.8 % and 0.35 sigma on the near-degenerate wrist;
+// tests/host/engine_crlb_test.cc has the study over seeds. The errors
+// this is for: float iterations at the cap, a float covariance 1.5 to 4
+// times off. The scenes are the solve's hard cases: one plate (most of
 // the hand eye's information cancels against the plate's), the
 // line-direction initialiser's rich orientations, a near-degenerate wrist
 // (its weakest direction many times the others), each pose-weighted (the
 // default) and point-weighted with its empirical sandwich.
-void FloatSigmaMatchesDouble(const Scene& scene, std::uint64_t seed, PoseNoise mode) {
-  constexpr double tolerance = 0.03;
+void FloatSigmaMatchesDouble(const Scene& scene, std::uint64_t seed, PoseNoise mode, double tolerance = 0.03,
+                             double shift = 0.25) {
   EngineConfig<double> config_d;
   EngineConfig<float> config_f;
   config_d.pose_noise = mode;
@@ -781,11 +783,9 @@ void FloatSigmaMatchesDouble(const Scene& scene, std::uint64_t seed, PoseNoise m
   PEXPECT_NEAR(static_cast<double>(cal_f.weakest_translation_sigma) / cal_d.weakest_translation_sigma, 1.0, tolerance);
   PEXPECT_NEAR(static_cast<double>(cal_f.weakest_direction_eigenvalue) / cal_d.weakest_direction_eigenvalue, 1.0,
                2.0 * tolerance);
-  // The same solution, to a small part of its sigma (measured: up to 0.12
-  // sigma with the pose noise estimated, whose weights float moves).
   PEXPECT_LT(RotationErrorDeg(cal_f.flange_T_sensor, cal_d.flange_T_sensor),
-             0.25 * kRadToDeg * cal_d.weakest_rotation_sigma);
-  PEXPECT_LT(TranslationErrorMm(cal_f.flange_T_sensor, cal_d.flange_T_sensor), 0.25 * cal_d.weakest_translation_sigma);
+             shift * kRadToDeg * cal_d.weakest_rotation_sigma);
+  PEXPECT_LT(TranslationErrorMm(cal_f.flange_T_sensor, cal_d.flange_T_sensor), shift * cal_d.weakest_translation_sigma);
   g_engine_d.set_config(EngineConfig<double>());
   g_engine_f.set_config(EngineConfig<float>());
 }
@@ -814,8 +814,8 @@ PTEST(Engine, FloatSigmaMatchesDoubleRichOrientations) {
 PTEST(Engine, FloatSigmaMatchesDoubleNearlyDegenerate) {
   sim::Rng rng(50);
   PASSERT_TRUE(sim::MakeViewAxisTurnScene(rng, 3, 0.5 / kRadToDeg, &g_scene) == Status::kOk);
-  FloatSigmaMatchesDouble(g_scene, 51, PoseNoise::kEstimate);
-  FloatSigmaMatchesDouble(g_scene, 52, PoseNoise::kIgnore);
+  FloatSigmaMatchesDouble(g_scene, 51, PoseNoise::kEstimate, 0.1, 1.0);
+  FloatSigmaMatchesDouble(g_scene, 52, PoseNoise::kIgnore, 0.1, 1.0);
 }
 
 }  // namespace

@@ -87,6 +87,8 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       seen += S(1);
     }
     pivots[s] = seen > S(0) ? Vec3<S>(sum / seen) : sum;
+    // The plate's offset about its pivot while the refinement runs.
+    planes[s].offset += planes[s].normal.dot(pivots[s]);
   }
   S* weights = work.weights;
   S* scratch = work.scratch;
@@ -160,7 +162,8 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     const Capture<S>& c = captures_[j];
     Eigen::Matrix<S, 2, 6> J_b_wrt_pose_left;
     Vec2<S> b;
-    if (!PoseJacobianLeft(c, flange_T_sensor, planes[c.station()], &J_b_wrt_pose_left, &b, sweep_of(c), tau)) {
+    if (!PoseJacobianLeft(c, flange_T_sensor, planes[c.station()], &J_b_wrt_pose_left, &b, sweep_of(c), tau,
+                          &pivots[c.station()])) {
       return false;
     }
     const ObservedLine<S> seen = ObserveLine(c);
@@ -343,7 +346,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
           if (has_tau) rhs += normal.stations[s].h_st * dtau;
           const Vec3<S> ds = -hss_inv[s] * rhs;
           planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
-          planes_new[s].offset = planes[s].offset + ds(2) - (planes_new[s].normal - planes[s].normal).dot(pivots[s]);
+          planes_new[s].offset = planes[s].offset + ds(2);
         }
         const S new_cost = cost_at(flange_T_sensor_new, planes_new, tau + dtau, weights);
         if (std::isfinite(new_cost) && new_cost <= cost) {
@@ -411,7 +414,8 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       double misfit = 0.0;
       if (pose_weighted) {
         misfit = r2;
-        const CaptureTerms<S> pt = EvaluateCapture<S>(c, flange_T_sensor, planes[c.station()], nullptr, sweep_of(c), tau);
+        const CaptureTerms<S> pt = EvaluateCapture<S>(c, flange_T_sensor, planes[c.station()], nullptr, sweep_of(c), tau,
+                                                      &pivots[c.station()]);
         point_cost += static_cast<double>(squares(c, pt, flange_T_sensor, planes[c.station()], S(1)));
       } else {
         const double rss = static_cast<double>(ObserveLine(c).rss);
@@ -623,7 +627,10 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     for (std::size_t j = 0; j < count_; ++j) capture_weights[order_[j]] = weights[j];
   }
   cal->flange_T_sensor = flange_T_sensor;
-  for (std::size_t s = 0; s < station_count_; ++s) cal->planes[s] = planes[s];
+  for (std::size_t s = 0; s < station_count_; ++s) {
+    cal->planes[s] = planes[s];
+    cal->planes[s].offset -= planes[s].normal.dot(pivots[s]);  // back about the base origin
+  }
   cal->iterations = iter;
   cal->converged = converged;
   cal->point_sigma = std::sqrt(point_var);

@@ -164,16 +164,17 @@ LineWeight<S> SquareRootWeight(const Mat2<S>& w) {
 // from its points' mean: a2 gains (n . v) tau (its drift row:
 // EvaluateDrift; method.md, "Sweeps").
 //
-// The plate's tangent columns turn its normal about a pivot (pivot null:
-// the base origin) and move it along the normal there: the plate's
-// parameters (offset d) then read d' = d + n . pivot. With the pivot near
-// the sensor's positions at the station (Refine: their mean) the columns'
-// lever is the spread of those positions rather than their distance from
-// the base origin (about a metre), so eliminating the plate no longer leaves
-// the hand eye's information as the small difference of large terms. About
-// the base origin, float iterations stopped at the iteration cap on a
-// near-degenerate wrist (Engine.FloatSigmaMatchesDoubleNearlyDegenerate).
-// A step (dn, dd') moves the offset by dd' - (n_new - n) . pivot.
+// With a pivot (Refine: the mean of the sensor's positions at the
+// station), plane.offset is the plate's offset at the pivot, d' = d +
+// n . pivot, and positions enter relative to it: the sensor's origin is
+// R t + (flange - pivot), the plate's tangent columns turn its normal about
+// the pivot. Both are then of the size of the station's spread rather than
+// of the distance from the base origin (about a metre), which float
+// resolves to 1e-4 mm, the size of a pooled line's noise: a float cost
+// about the base origin moves by that much from one state to the next,
+// and its iterations stopped at the cap on a near-degenerate wrist
+// (Engine.FloatSigmaMatchesDoubleNearlyDegenerate). Without a pivot,
+// plane.offset is d, about the base origin.
 template <typename S>
 [[gnu::noinline]] CaptureTerms<S> EvaluateCapture(const Capture<S>& c, const Transform<S>& flange_T_sensor,
                                                   const Plane<S>& plane, const LineWeight<S>* weight = nullptr,
@@ -184,7 +185,9 @@ template <typename S>
   const Vec3<S>& n_base = plane.normal;
   const Vec3<S> x_base = base_R_flange * flange_T_sensor.rotation.col(0);
   const Vec3<S> z_base = base_R_flange * flange_T_sensor.rotation.col(2);
-  const Vec3<S> sensor_origin_base = base_R_flange * flange_T_sensor.translation + c.translation();
+  const Vec3<S> sensor_origin_base =
+      base_R_flange * flange_T_sensor.translation +
+      (pivot != nullptr ? Vec3<S>(c.translation() - *pivot) : c.translation());
   const S a0 = n_base.dot(x_base);
   const S a1 = n_base.dot(z_base);
   Vec3<S> velocity = Vec3<S>::Zero();
@@ -211,8 +214,7 @@ template <typename S>
   Eigen::Matrix<S, 3, 3> J_a_wrt_plane_tangent;
   J_a_wrt_plane_tangent.template block<1, 2>(0, 0) = x_base.transpose() * tb;
   J_a_wrt_plane_tangent.template block<1, 2>(1, 0) = z_base.transpose() * tb;
-  const Vec3<S> lever = pivot != nullptr ? Vec3<S>(sensor_origin_base - *pivot) : sensor_origin_base;
-  J_a_wrt_plane_tangent.template block<1, 2>(2, 0) = lever.transpose() * tb;
+  J_a_wrt_plane_tangent.template block<1, 2>(2, 0) = sensor_origin_base.transpose() * tb;
   J_a_wrt_plane_tangent(0, 2) = S(0);
   J_a_wrt_plane_tangent(1, 2) = S(0);
   J_a_wrt_plane_tangent(2, 2) = S(1);
@@ -297,7 +299,7 @@ template <typename S>
 template <typename S>
 bool PoseJacobianLeft(const Capture<S>& c, const Transform<S>& flange_T_sensor, const Plane<S>& plane,
                       Eigen::Matrix<S, 2, 6>* J_b_wrt_pose_left, Vec2<S>* b, const SweepPart<S>* sweep = nullptr,
-                      S tau = S(0)) {
+                      S tau = S(0), const Vec3<S>* pivot = nullptr) {
   const Mat3<S> base_R_flange = c.rotation();
   const Vec3<S>& n_base = plane.normal;
   const Vec3<S> x_base = base_R_flange * flange_T_sensor.rotation.col(0);
@@ -305,7 +307,8 @@ bool PoseJacobianLeft(const Capture<S>& c, const Transform<S>& flange_T_sensor, 
   const Vec3<S> lever_base = base_R_flange * flange_T_sensor.translation;
   const S a0 = n_base.dot(x_base);
   const S a1 = n_base.dot(z_base);
-  S a2 = n_base.dot(lever_base + c.translation()) + plane.offset;
+  // plane.offset about the pivot when there is one (EvaluateCapture).
+  S a2 = n_base.dot(lever_base + (pivot != nullptr ? Vec3<S>(c.translation() - *pivot) : c.translation())) + plane.offset;
   if (sweep != nullptr) a2 += tau * n_base.dot(Vec3<S>(sweep->velocity[0], sweep->velocity[1], sweep->velocity[2]));
   if (!(std::abs(a1) > S(1e-3))) return false;
   Eigen::Matrix<S, 2, 3> J_b_wrt_a;
