@@ -159,7 +159,7 @@ bool Session<S>::TooFast(std::size_t first, std::size_t last, S max_speed) const
 
 template <typename S>
 bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose,
-                         Vec3<S>* velocity_out) const {
+                         Vec3<S>* velocity_out, S* velocity_noise_out) const {
   // prev: the latest sample at or before t; next: the first one after it.
   std::size_t next = history_count_;
   for (std::size_t i = 0; i < history_count_; ++i) {
@@ -216,19 +216,86 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
     return true;
   }
   const S fraction = static_cast<S>(static_cast<double>(t_us - before.t_us) / static_cast<double>(span_us));
-  const Vec3<S> bracket_velocity =
+  Vec3<S> window_velocity =
       (after.pose.translation - before.pose.translation) / static_cast<S>(static_cast<double>(span_us) * 1e-6);
-  const bool sweeping = SweepsOn() && !(bracket_velocity.norm() < config_.sweep_min_speed);
-  if (!WithinMotion(before.pose, after.pose) || (velocity && TooFast(window_first, window_last, max_speed)) || sweeping) {
+  Vec3<S> window_position = Vec3<S>::Zero();
+  S velocity_noise = std::numeric_limits<S>::infinity();  // unknown from two samples
+  bool moving = !WithinMotion(before.pose, after.pose);
+  if (SweepsOn()) {
+    // The velocity at the profile: the least-squares slope of the samples'
+    // positions over their times within kSweepVelocityHalfWidthUs of it
+    // (and the bracketing two), which averages the feed's noise (with 1 um
+    // a sample at 1 kHz, two neighbours' difference is 1.4 mm/s off: more
+    // than sweep_min_speed, and over the window more than the path
+    // tolerance) and, the samples being about symmetric, is the velocity at
+    // the profile under a constant acceleration too (so that a ramp still
+    // leaves the window's line). Still: that velocity below the threshold,
+    // every sample of the window within sweep_path_tolerance and
+    // motion_rotation of the profile's pose (a move that starts within the
+    // window and could be under the profile), and no turn faster than
+    // max_angular_speed.
+    const Vec3<S> origin = before.pose.translation;
+    window_position = Interpolate<S>(before.pose, after.pose, fraction).translation;
+    S n = S(0), st = S(0), stt = S(0);
+    Vec3<S> sp = Vec3<S>::Zero(), stp = Vec3<S>::Zero();
+    for (std::size_t i = window_first; i <= window_last; ++i) {
+      const Sample& k = History(i);
+      const std::int64_t from_t = k.t_us - t_us;
+      if (i != next - 1 && i != next && (from_t > kSweepVelocityHalfWidthUs || -from_t > kSweepVelocityHalfWidthUs)) {
+        continue;
+      }
+      const S dt = static_cast<S>(static_cast<double>(k.t_us - before.t_us) * 1e-6);
+      const Vec3<S> dp = k.pose.translation - origin;
+      n += S(1);
+      st += dt;
+      stt += dt * dt;
+      sp += dp;
+      stp += dt * dp;
+    }
+    const S spread = stt - st * st / n;
+    if (n > S(2) && spread > S(0)) {
+      window_velocity = (stp - sp * (st / n)) / spread;
+      // The profile's position on that line, which averages the feed's
+      // noise as well.
+      const S t_rel = static_cast<S>(static_cast<double>(t_us - before.t_us) * 1e-6);
+      window_position = origin + sp / n + window_velocity * (t_rel - st / n);
+      // The velocity's noise variance along one axis: the samples' scatter
+      // about the line per axis and degree of freedom, over the spread.
+      S rss = S(0);
+      for (std::size_t i = window_first; i <= window_last; ++i) {
+        const Sample& k = History(i);
+        const std::int64_t from_t = k.t_us - t_us;
+        if (i != next - 1 && i != next && (from_t > kSweepVelocityHalfWidthUs || -from_t > kSweepVelocityHalfWidthUs)) {
+          continue;
+        }
+        const S dt = static_cast<S>(static_cast<double>(k.t_us - before.t_us) * 1e-6);
+        rss += (k.pose.translation - origin - sp / n - window_velocity * (dt - st / n)).squaredNorm();
+      }
+      velocity_noise = rss / (S(3) * (n - S(2))) / spread;
+    }
+    if (velocity && max_speed > S(0) && !(window_velocity.norm() < max_speed)) moving = true;
+    const Transform<S> at = Interpolate<S>(before.pose, after.pose, fraction);
+    for (std::size_t i = window_first; i <= window_last && !moving; ++i) {
+      const Transform<S>& k = History(i).pose;
+      moving = !((k.translation - at.translation).norm() <= config_.sweep_path_tolerance) ||
+               !(RotationAngle<S>(k.rotation, at.rotation) <= config_.motion_rotation);
+    }
+    if (velocity && config_.max_angular_speed > S(0) && TooFast(window_first, window_last, S(0))) moving = true;
+  } else {
+    moving = moving || (velocity && TooFast(window_first, window_last, max_speed));
+  }
+  if (moving) {
     *outcome = ProfileOutcome::kRobotMoving;
     if (SweepsOn() && velocity_out != nullptr) {
       *pose = Interpolate<S>(before.pose, after.pose, fraction);
-      *velocity_out = bracket_velocity;
+      pose->translation = window_position;
+      *velocity_out = window_velocity;
+      if (velocity_noise_out != nullptr) *velocity_noise_out = velocity_noise;
       // A sweep's profile: the flange on one straight line at one velocity
       // over the whole window, since the profile may have been taken up to
       // the window's half-width before or after its stamp says.
       const Vec3<double> p0 = pose->translation.template cast<double>();
-      const Vec3<double> v = bracket_velocity.template cast<double>();
+      const Vec3<double> v = window_velocity.template cast<double>();
       for (std::size_t i = window_first; i <= window_last; ++i) {
         const Sample& k = History(i);
         const Vec3<double> on_line = p0 + v * (static_cast<double>(k.t_us - t_us) * 1e-6);
@@ -254,13 +321,16 @@ Status Session<S>::ResolvePending(bool final) {
     ProfileOutcome outcome = ProfileOutcome::kUsed;
     Transform<S> pose;
     Vec3<S> velocity = Vec3<S>::Constant(std::numeric_limits<S>::quiet_NaN());
-    if (!Bracket(p.t_us, final, &outcome, &pose, &velocity)) return Status::kOk;  // FIFO: later ones wait too
+    S velocity_noise = std::numeric_limits<S>::infinity();
+    if (!Bracket(p.t_us, final, &outcome, &pose, &velocity, &velocity_noise)) {
+      return Status::kOk;  // FIFO: later ones wait too
+    }
     const bool sweep = SweepsOn() && outcome == ProfileOutcome::kRobotMoving && AllFinite(velocity) &&
                        p.fit_status == Status::kOk && !p.decided_by_capture;
     if (outcome == ProfileOutcome::kUsed && p.fit_status != Status::kOk) {
       outcome = p.fit_status == Status::kAmbiguous ? ProfileOutcome::kAmbiguous : ProfileOutcome::kFitFailed;
     }
-    const Status st = sweep ? AcceptSweep(p, pose, velocity) : Accept(p, outcome, pose);
+    const Status st = sweep ? AcceptSweep(p, pose, velocity, velocity_noise) : Accept(p, outcome, pose);
     pending_head_ = (pending_head_ + 1) % pending_.size();
     --pending_count_;
     if (st != Status::kOk) return st;
@@ -462,7 +532,8 @@ SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& v, bool speed_mo
 }
 
 template <typename S>
-Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity) {
+Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity,
+                               S velocity_noise) {
   if constexpr (!kSweepsCompiled) {
     return Status::kCapacityExceeded;  // AddProfile refuses before a profile gets here
   } else {
@@ -538,7 +609,7 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
       const double first_speed = w.first_velocity.norm();
       w.direction = first_speed > 0.0 ? Vec3<double>(w.first_velocity / first_speed) : Vec3<double>::Zero();
       w.n = w.st = w.stt = 0.0;
-      w.speed_sum = w.speed_sum2 = w.speed_step2 = 0.0;
+      w.speed_sum = w.speed_sum2 = w.speed_noise = 0.0;
       w.sp.setZero();
       w.stp.setZero();
       w.count = 0;
@@ -555,10 +626,9 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
     w.sp += dp;
     w.stp += t * dp;
     const double speed = w.direction.dot(velocity.template cast<double>());
-    if (w.profiles > 0) w.speed_step2 += (speed - w.last_speed) * (speed - w.last_speed);
     w.speed_sum += speed;
     w.speed_sum2 += speed * speed;
-    w.last_speed = speed;
+    w.speed_noise += static_cast<double>(velocity_noise);
     w.AddPoints(p.fit.moments, dp, speed);
     w.last_t_us = p.t_us;
     if (w.profiles < kSweepRecall) w.recall[w.profiles] = p.sequence;
@@ -587,14 +657,14 @@ Status Session<S>::CloseSweep() {
     } else {
       // The points' time along the line, t = v . d / |v|^2, and the flange at
       // their mean displacement.
-      // The speed's deviation goes to the engine only when it is smooth
-      // (a ripple, the ends of the constant phase), not the pose feed's
-      // noise: the von Neumann ratio of the profiles' speeds, the mean
-      // squared successive difference over twice their variance, is about 1
-      // for white noise and far below it for a signal sampled finely.
+      // The speed's deviation goes to the engine only when it is a signal
+      // (a ripple, the ends of the constant phase) rather than the pose
+      // feed's noise, which it would turn into time noise: when the
+      // profiles' speeds vary more than twice what their own noise (each
+      // velocity fit's, from its samples' scatter) explains.
       const double count = static_cast<double>(w.profiles);
       const double variance = (w.speed_sum2 - w.speed_sum * w.speed_sum / count) / (count - 1.0);
-      const bool smooth = variance > 0.0 && w.speed_step2 / (count - 1.0) < variance;  // ratio below 0.5
+      const bool smooth = variance > 0.0 && variance > 2.0 * w.speed_noise / count;
       const SweepMoments moments = w.Project(v, smooth);
       Transform<S> pose;
       pose.rotation = w.rotation;

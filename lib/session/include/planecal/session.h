@@ -51,12 +51,15 @@ struct SessionConfig {
   /// the flange moved in a straight line at constant velocity without
   /// turning are pooled into sweep captures instead of being rejected, and
   /// the solve estimates the time offset. A profile is moving when its
-  /// bracketing samples break the motion thresholds or show at least
-  /// sweep_min_speed (over kSweepStillWindowUs either side). It joins the open sweep when it is at the same
+  /// velocity (the least-squares slope of the pose samples within
+  /// kSweepVelocityHalfWidthUs) reaches sweep_min_speed, or over
+  /// kSweepStillWindowUs either side of it a sample leaves the motion
+  /// thresholds of its pose or the flange turns faster than
+  /// max_angular_speed. It joins the open sweep when it is at the same
   /// station, its flange rotation is within motion_rotation of the sweep's
   /// first, its flange position lies within sweep_path_tolerance of the
   /// sweep's straight line (fitted to the positions so far, or the first
-  /// profile's bracketing velocity) and its bracketing velocity is the
+  /// profile's velocity) and its window's velocity is the
   /// line's within sweep_speed_tolerance, it follows the previous profile by no
   /// more than sweep_max_gap_us, and its line agrees with the sweep's plane
   /// in (x, z, t) within its band; otherwise the open sweep ends and a new
@@ -68,7 +71,7 @@ struct SessionConfig {
   bool sweeps = false;
   S sweep_min_speed = S(1);          ///< mm/s
   S sweep_path_tolerance = S(0.01);  ///< mm
-  /// A profile's bracketing velocity may differ from the sweep's by this
+  /// A profile's window velocity may differ from the sweep's by this
   /// fraction of its speed, plus a fifth of sweep_min_speed.
   S sweep_speed_tolerance = S(0.02);
   std::size_t sweep_min_profiles = 16;  ///< at most kSweepRecall
@@ -103,6 +106,9 @@ inline constexpr std::size_t kSweepRecall = 32;
 /// (us; or motion_window_us when larger): a time offset up to it cannot
 /// put a still profile in motion.
 inline constexpr std::int64_t kSweepStillWindowUs = 12000;
+/// With sweeps, a profile's velocity is the least-squares slope of the pose
+/// samples within this many us of it (and its bracketing two): us.
+inline constexpr std::int64_t kSweepVelocityHalfWidthUs = 8000;
 
 /// Counts of the profiles and pose samples so far.
 struct SessionCounts {
@@ -307,10 +313,10 @@ class Session {
     Vec3<double> sp = Vec3<double>::Zero(), stp = Vec3<double>::Zero();  ///< positions less first_position
     std::size_t count = 0;  ///< inlier points
     Vec3<double> direction = Vec3<double>::Zero();  ///< the first profile's direction of motion
-    /// The profiles' speeds, unweighted: their sum, sum of squares, sum of
-    /// squared successive differences and the last one, to tell a smooth
-    /// speed from the pose feed's noise (CloseSweep).
-    double speed_sum = 0, speed_sum2 = 0, speed_step2 = 0, last_speed = 0;
+    /// The profiles' speeds, unweighted: their sum, sum of squares and the
+    /// sum of their noise variances, to tell a varying speed from the pose
+    /// feed's noise (CloseSweep).
+    double speed_sum = 0, speed_sum2 = 0, speed_noise = 0;
     Eigen::Matrix<double, 6, 1> mean = Eigen::Matrix<double, 6, 1>::Zero();
     Eigen::Matrix<double, 6, 6> scatter = Eigen::Matrix<double, 6, 6>::Zero();
     std::size_t profiles = 0;
@@ -329,10 +335,11 @@ class Session {
 
   Status ResolvePending(bool final);
   /// True when resolved (*outcome set), false when it must wait for a later sample.
-  /// A moving profile's pose and bracketing velocity are set too, when
-  /// sweeps are on.
+  /// A moving profile's pose, velocity (kSweepVelocityHalfWidthUs) and
+  /// that velocity's noise variance along an axis are set too, when sweeps
+  /// are on.
   bool Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose,
-               Vec3<S>* velocity = nullptr) const;
+               Vec3<S>* velocity = nullptr, S* velocity_noise = nullptr) const;
   /// True when poses a and b differ by no more than the motion thresholds
   /// (a NaN difference is not within them).
   bool WithinMotion(const Transform<S>& a, const Transform<S>& b) const;
@@ -351,7 +358,10 @@ class Session {
   /// the engine refused, a sweep too short).
   void Recount(std::size_t profiles, ProfileOutcome lost);
   /// A moving profile, sweeps on: joins or starts a sweep.
-  Status AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity);
+  /// velocity: the profile's (kSweepVelocityHalfWidthUs), and its noise
+  /// variance along an axis (infinite when unknown).
+  Status AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity,
+                     S velocity_noise);
   /// Ends the open sweep: to the engine, or its profiles kAccelerating.
   Status CloseSweep();
   void Count(ProfileOutcome outcome);
