@@ -586,8 +586,8 @@ TEST(Sweeps, SpeedRippleOverTheOffsetIsModelled) {
   EXPECT_EQ(t.refused, 0);
 }
 
-// The session hands the engine a sweep's speed moments when the speed is
-// smooth (a 0.2 % ripple at 10 Hz: every sweep), not when it is the pose
+// The session hands the engine a sweep's speed moments when the speed
+// varies (a 0.2 % ripple at 10 Hz: every sweep), not when it is the pose
 // feed's noise (0.5 um a sample on a constant-speed path: none); and the
 // float solve, which then re-expresses its sweeps at its own offset, agrees
 // with the double one.
@@ -621,6 +621,39 @@ TEST(Sweeps, SpeedMomentsOnlyForASmoothSpeed) {
     ASSERT_EQ(session->Solve(&cal), Status::kOk) << noisy;
     if (!noisy) ExpectFloatMatches(cell, cal, engine.sweep_count());
   }
+}
+
+// A 1 kHz pose feed with 1 um of noise a sample and axis: two neighbouring
+// samples' velocity is 1.4 mm/s off, so a velocity from them made every
+// profile of every seed kAccelerating (too_few_profiles); the least-squares
+// velocity over the samples within kSweepVelocityHalfWidthUs makes the
+// sweeps, and the offset and hand eye come out within their sigmas.
+TEST(Sweeps, ANoisyThousandHertzFeedMakesSweeps) {
+  if (static_cast<std::int64_t>(kPoseHistory) * 1000 < 2 * kSweepStillWindowUs + 4000) {
+    GTEST_SKIP() << "the pose history does not span the still window at 1 kHz";
+  }
+  auto scene = std::make_unique<SweepScene>();
+  sim::Rng rng(23);
+  SweepConfig config;
+  config.noise.points = 100;
+  config.speed_mm_s = 80;
+  config.pose_period_us = 1000;
+  config.pose_jitter_us = 100;
+  config.pose_sigma_mm = 0.001;
+  config.time_offset_us = 6000;
+  ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()), Status::kOk);
+  SweepCell cell(*scene, config, 23);
+  SessionConfig<double> sc;
+  sc.sweeps = true;
+  SweepRun run;
+  RunSweeps(cell, sc, &run);
+  EXPECT_EQ(run.sweeps, 36u);
+  ASSERT_EQ(run.solved, Status::kOk) << StatusName(run.solved);
+  EXPECT_LT(std::abs(run.cal.time_offset * 1e6 - config.time_offset_us), 4.0 * run.cal.time_offset_sigma * 1e6);
+  const Transform<double>& truth = scene->cell.flange_T_sensor;
+  EXPECT_LT(RotationAngle<double>(run.cal.flange_T_sensor.rotation, truth.rotation),
+            4.0 * run.cal.rotation_sigma.norm());
+  EXPECT_LT((run.cal.flange_T_sensor.translation - truth.translation).norm(), 4.0 * run.cal.translation_sigma.norm());
 }
 
 // scripts/sweep-study: SEEDS, and PLATES, ORIENTATIONS and LENGTH_MM the
