@@ -236,14 +236,18 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
     // max_angular_speed.
     const Vec3<S> origin = before.pose.translation;
     window_position = Interpolate<S>(before.pose, after.pose, fraction).translation;
+    // The fit's samples: the bracketing two and the window's within the
+    // half-width.
+    const auto in_fit = [&](std::size_t i) {
+      const std::int64_t from_t = History(i).t_us - t_us;
+      return i == next - 1 || i == next ||
+             (from_t <= kSweepVelocityHalfWidthUs && -from_t <= kSweepVelocityHalfWidthUs);
+    };
     S n = S(0), st = S(0), stt = S(0);
     Vec3<S> sp = Vec3<S>::Zero(), stp = Vec3<S>::Zero();
     for (std::size_t i = window_first; i <= window_last; ++i) {
       const Sample& k = History(i);
-      const std::int64_t from_t = k.t_us - t_us;
-      if (i != next - 1 && i != next && (from_t > kSweepVelocityHalfWidthUs || -from_t > kSweepVelocityHalfWidthUs)) {
-        continue;
-      }
+      if (!in_fit(i)) continue;
       const S dt = static_cast<S>(static_cast<double>(k.t_us - before.t_us) * 1e-6);
       const Vec3<S> dp = k.pose.translation - origin;
       n += S(1);
@@ -264,10 +268,7 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
       S rss = S(0);
       for (std::size_t i = window_first; i <= window_last; ++i) {
         const Sample& k = History(i);
-        const std::int64_t from_t = k.t_us - t_us;
-        if (i != next - 1 && i != next && (from_t > kSweepVelocityHalfWidthUs || -from_t > kSweepVelocityHalfWidthUs)) {
-          continue;
-        }
+        if (!in_fit(i)) continue;
         const S dt = static_cast<S>(static_cast<double>(k.t_us - before.t_us) * 1e-6);
         rss += (k.pose.translation - origin - sp / n - window_velocity * (dt - st / n)).squaredNorm();
       }
