@@ -656,6 +656,44 @@ TEST(Sweeps, ANoisyThousandHertzFeedMakesSweeps) {
   EXPECT_LT((run.cal.flange_T_sensor.translation - truth.translation).norm(), 4.0 * run.cal.translation_sigma.norm());
 }
 
+// The speed's deviation under a noisy feed: a 0.2 % ripple at 100 mm/s
+// and a 1 kHz feed with 1 um a sample. The velocity fits' own noise (about
+// 0.05 mm/s) is below the ripple (0.2 mm/s), so every sweep carries the
+// speed moments, and the solve is ok with the offset within 4 sigma.
+TEST(Sweeps, SpeedMomentsThroughANoisyFeed) {
+  if (static_cast<std::int64_t>(kPoseHistory) * 1000 < 2 * kSweepStillWindowUs + 4000) {
+    GTEST_SKIP() << "the pose history does not span the still window at 1 kHz";
+  }
+  auto scene = std::make_unique<SweepScene>();
+  sim::Rng rng(29);
+  SweepConfig config;
+  config.noise.points = 100;
+  config.speed_mm_s = 100;
+  config.ripple = 0.002;
+  config.pose_period_us = 1000;
+  config.pose_jitter_us = 100;
+  config.pose_sigma_mm = 0.001;
+  ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()), Status::kOk);
+  SweepCell cell(*scene, config, 29);
+  static std::vector<PendingProfile<double>> pending(256);
+  std::vector<ProfilePoint<double>> buffer(config.noise.points);
+  SessionConfig<double> sc;
+  sc.sweeps = true;
+  auto session = std::make_unique<Session<double>>(Span<PendingProfile<double>>(pending.data(), pending.size()), sc);
+  ASSERT_EQ(sim::FeedSweeps<double>(cell, session.get(), Span<ProfilePoint<double>>(buffer.data(), buffer.size())),
+            Status::kOk);
+  const Engine<double>& engine = session->engine();
+  std::size_t with_speed = 0;
+  for (std::size_t j = 0; j < engine.capture_count(); ++j) {
+    if (engine.capture(j).is_sweep() && engine.sweep(engine.capture(j)).scatter_ee > 0.0) ++with_speed;
+  }
+  EXPECT_GE(engine.sweep_count(), 34u);  // of 36 (measured: 35)
+  EXPECT_EQ(with_speed, engine.sweep_count());
+  Calibration<double> cal;
+  ASSERT_EQ(session->Solve(&cal), Status::kOk);
+  EXPECT_LT(std::abs(cal.time_offset * 1e6 - config.time_offset_us), 4.0 * cal.time_offset_sigma * 1e6);
+}
+
 // scripts/sweep-study: SEEDS, and PLATES, ORIENTATIONS and LENGTH_MM the
 // sweep protocol (3 x 3 x 4 sweeps of 20 mm unless set); SHORT_TURNS=1
 // its orientations in short turns.
