@@ -218,6 +218,7 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
   const S fraction = static_cast<S>(static_cast<double>(t_us - before.t_us) / static_cast<double>(span_us));
   Vec3<S> window_velocity =
       (after.pose.translation - before.pose.translation) / static_cast<S>(static_cast<double>(span_us) * 1e-6);
+  Transform<S> window_pose;  // with sweeps: the interpolated pose, its position on the velocity's line
   Vec3<S> window_position = Vec3<S>::Zero();
   S velocity_noise = std::numeric_limits<S>::infinity();  // unknown from two samples
   bool moving = !WithinMotion(before.pose, after.pose);
@@ -235,7 +236,8 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
     // window and could be under the profile), and no turn faster than
     // max_angular_speed.
     const Vec3<S> origin = before.pose.translation;
-    window_position = Interpolate<S>(before.pose, after.pose, fraction).translation;
+    window_pose = Interpolate<S>(before.pose, after.pose, fraction);
+    window_position = window_pose.translation;
     // The fit's samples: the bracketing two and the window's within the
     // half-width.
     const auto in_fit = [&](std::size_t i) {
@@ -258,11 +260,13 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
     }
     const S spread = stt - st * st / n;
     if (n > S(2) && spread > S(0)) {
-      window_velocity = (stp - sp * (st / n)) / spread;
+      const Vec3<S> mean = sp / n;
+      const S t_mean = st / n;
+      window_velocity = (stp - sp * t_mean) / spread;
       // The profile's position on that line, which averages the feed's
       // noise as well.
       const S t_rel = static_cast<S>(static_cast<double>(t_us - before.t_us) * 1e-6);
-      window_position = origin + sp / n + window_velocity * (t_rel - st / n);
+      window_position = origin + mean + window_velocity * (t_rel - t_mean);
       // The velocity's noise variance along one axis: the samples' scatter
       // about the line per axis and degree of freedom, over the spread.
       S rss = S(0);
@@ -270,16 +274,15 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
         const Sample& k = History(i);
         if (!in_fit(i)) continue;
         const S dt = static_cast<S>(static_cast<double>(k.t_us - before.t_us) * 1e-6);
-        rss += (k.pose.translation - origin - sp / n - window_velocity * (dt - st / n)).squaredNorm();
+        rss += (k.pose.translation - origin - mean - window_velocity * (dt - t_mean)).squaredNorm();
       }
       velocity_noise = rss / (S(3) * (n - S(2))) / spread;
     }
     if (velocity && max_speed > S(0) && !(window_velocity.norm() < max_speed)) moving = true;
-    const Transform<S> at = Interpolate<S>(before.pose, after.pose, fraction);
     for (std::size_t i = window_first; i <= window_last && !moving; ++i) {
       const Transform<S>& k = History(i).pose;
-      moving = !((k.translation - at.translation).norm() <= config_.sweep_path_tolerance) ||
-               !(RotationAngle<S>(k.rotation, at.rotation) <= config_.motion_rotation);
+      moving = !((k.translation - window_pose.translation).norm() <= config_.sweep_path_tolerance) ||
+               !(RotationAngle<S>(k.rotation, window_pose.rotation) <= config_.motion_rotation);
     }
     if (velocity && config_.max_angular_speed > S(0) && TooFast(window_first, window_last, S(0))) moving = true;
   } else {
@@ -288,7 +291,7 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
   if (moving) {
     *outcome = ProfileOutcome::kRobotMoving;
     if (SweepsOn() && velocity_out != nullptr) {
-      *pose = Interpolate<S>(before.pose, after.pose, fraction);
+      *pose = window_pose;
       pose->translation = window_position;
       *velocity_out = window_velocity;
       if (velocity_noise_out != nullptr) *velocity_noise_out = velocity_noise;
