@@ -148,6 +148,29 @@ Eigen::Matrix<double, 6, 6> SweepBound(const SweepCell& cell, const std::vector<
   return t * out * t.transpose();
 }
 
+// Whether the pose history spans the sweeps' still window (12 ms either
+// side) at 1 kHz: PLANECAL_POSE_HISTORY 64, the host default; a build
+// configured with 16 keeps to 250 and 500 Hz.
+bool HistorySpansAThousandHertzWindow() {
+  return static_cast<std::int64_t>(kPoseHistory) * 1000 >= 2 * kSweepStillWindowUs + 4000;
+}
+
+// A 1 kHz feed with 10 % jitter and 1 um of noise a sample and axis.
+void NoisyThousandHertzFeed(SweepConfig* config) {
+  config->pose_period_us = 1000;
+  config->pose_jitter_us = 100;
+  config->pose_sigma_mm = 0.001;
+}
+
+// How many of the engine's sweeps carry the speed's deviation moments.
+std::size_t SweepsWithSpeedMoments(const Engine<double>& engine) {
+  std::size_t with_speed = 0;
+  for (std::size_t j = 0; j < engine.capture_count(); ++j) {
+    if (engine.capture(j).is_sweep() && engine.sweep(engine.capture(j)).scatter_ee > 0.0) ++with_speed;
+  }
+  return with_speed;
+}
+
 // One seed of the goal's ranges: speed, pose rate, offset drawn per seed.
 // The robot's path: the goal's speed ripple and bow by default; a straight
 // path at constant speed (the engine's model) with clean = true.
@@ -157,11 +180,9 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   SweepConfig config;
   config.noise.points = points;
   config.speed_mm_s = rng.Uniform(20, 100);
-  // 1 kHz only where the pose history spans the sweeps' still window (12 ms
-  // either side): PLANECAL_POSE_HISTORY 64, the host default; a build
-  // configured with 16 keeps to 250 and 500 Hz.
+  // 1 kHz only where the pose history spans the sweeps' still window.
   const double rates[3] = {250, 500, 1000};
-  const int choices = static_cast<std::int64_t>(kPoseHistory) * 1000 >= 2 * kSweepStillWindowUs + 4000 ? 3 : 2;
+  const int choices = HistorySpansAThousandHertzWindow() ? 3 : 2;
   config.pose_period_us = static_cast<std::int64_t>(1e6 / rates[static_cast<int>(rng.Uniform(0, choices))]);
   config.pose_jitter_us = config.pose_period_us / 10;
   config.time_offset_us = rng.Uniform(0, 10000);
@@ -611,12 +632,8 @@ TEST(Sweeps, SpeedMomentsOnlyForASmoothSpeed) {
     ASSERT_EQ(sim::FeedSweeps<double>(cell, session.get(), Span<ProfilePoint<double>>(buffer.data(), buffer.size())),
               Status::kOk);
     const Engine<double>& engine = session->engine();
-    std::size_t with_speed = 0;
-    for (std::size_t j = 0; j < engine.capture_count(); ++j) {
-      if (engine.capture(j).is_sweep() && engine.sweep(engine.capture(j)).scatter_ee > 0.0) ++with_speed;
-    }
     EXPECT_GE(engine.sweep_count(), 30u) << noisy;
-    EXPECT_EQ(with_speed, noisy ? 0u : engine.sweep_count()) << noisy;
+    EXPECT_EQ(SweepsWithSpeedMoments(engine), noisy ? 0u : engine.sweep_count()) << noisy;
     Calibration<double> cal;
     ASSERT_EQ(session->Solve(&cal), Status::kOk) << noisy;
     if (!noisy) ExpectFloatMatches(cell, cal, engine.sweep_count());
@@ -629,17 +646,13 @@ TEST(Sweeps, SpeedMomentsOnlyForASmoothSpeed) {
 // velocity over the samples within kSweepVelocityHalfWidthUs makes the
 // sweeps, and the offset and hand eye come out within their sigmas.
 TEST(Sweeps, ANoisyThousandHertzFeedMakesSweeps) {
-  if (static_cast<std::int64_t>(kPoseHistory) * 1000 < 2 * kSweepStillWindowUs + 4000) {
-    GTEST_SKIP() << "the pose history does not span the still window at 1 kHz";
-  }
+  if (!HistorySpansAThousandHertzWindow()) GTEST_SKIP() << "the pose history does not span the still window at 1 kHz";
   auto scene = std::make_unique<SweepScene>();
   sim::Rng rng(23);
   SweepConfig config;
   config.noise.points = 100;
   config.speed_mm_s = 80;
-  config.pose_period_us = 1000;
-  config.pose_jitter_us = 100;
-  config.pose_sigma_mm = 0.001;
+  NoisyThousandHertzFeed(&config);
   config.time_offset_us = 6000;
   ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()), Status::kOk);
   SweepCell cell(*scene, config, 23);
@@ -661,18 +674,14 @@ TEST(Sweeps, ANoisyThousandHertzFeedMakesSweeps) {
 // 0.05 mm/s) is below the ripple (0.2 mm/s), so every sweep carries the
 // speed moments, and the solve is ok with the offset within 4 sigma.
 TEST(Sweeps, SpeedMomentsThroughANoisyFeed) {
-  if (static_cast<std::int64_t>(kPoseHistory) * 1000 < 2 * kSweepStillWindowUs + 4000) {
-    GTEST_SKIP() << "the pose history does not span the still window at 1 kHz";
-  }
+  if (!HistorySpansAThousandHertzWindow()) GTEST_SKIP() << "the pose history does not span the still window at 1 kHz";
   auto scene = std::make_unique<SweepScene>();
   sim::Rng rng(29);
   SweepConfig config;
   config.noise.points = 100;
   config.speed_mm_s = 100;
   config.ripple = 0.002;
-  config.pose_period_us = 1000;
-  config.pose_jitter_us = 100;
-  config.pose_sigma_mm = 0.001;
+  NoisyThousandHertzFeed(&config);
   ASSERT_EQ(sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get()), Status::kOk);
   SweepCell cell(*scene, config, 29);
   static std::vector<PendingProfile<double>> pending(256);
@@ -683,12 +692,8 @@ TEST(Sweeps, SpeedMomentsThroughANoisyFeed) {
   ASSERT_EQ(sim::FeedSweeps<double>(cell, session.get(), Span<ProfilePoint<double>>(buffer.data(), buffer.size())),
             Status::kOk);
   const Engine<double>& engine = session->engine();
-  std::size_t with_speed = 0;
-  for (std::size_t j = 0; j < engine.capture_count(); ++j) {
-    if (engine.capture(j).is_sweep() && engine.sweep(engine.capture(j)).scatter_ee > 0.0) ++with_speed;
-  }
   EXPECT_GE(engine.sweep_count(), 34u);  // of 36 (measured: 35)
-  EXPECT_EQ(with_speed, engine.sweep_count());
+  EXPECT_EQ(SweepsWithSpeedMoments(engine), engine.sweep_count());
   Calibration<double> cal;
   ASSERT_EQ(session->Solve(&cal), Status::kOk);
   EXPECT_LT(std::abs(cal.time_offset * 1e6 - config.time_offset_us), 4.0 * cal.time_offset_sigma * 1e6);
