@@ -172,7 +172,7 @@ LineWeight<S> SquareRootWeight(const Mat2<S>& w) {
 // of the distance from the base origin (about a metre), which float
 // resolves to 1e-4 mm, the size of a pooled line's noise: a float cost
 // about the base origin moves by that much from one state to the next,
-// and its iterations stopped at the cap on a near-degenerate wrist
+// and its iterations do not converge on a near-degenerate wrist
 // (Engine.FloatSigmaMatchesDoubleNearlyDegenerate). Without a pivot,
 // plane.offset is d, about the base origin.
 template <typename S>
