@@ -43,12 +43,25 @@ struct Noise {
   double x_min = -25.0, x_max = 25.0;  // field of view, mm
 };
 
+// What the engine's lines themselves allow: the best linear estimate from
+// them (one Gauss-Newton step from the truth under the bound's noise model,
+// which is the efficient estimate to first order), and how far the lines
+// are from the truth against that model.
+struct LinearEstimate {
+  Eigen::Matrix<double, 6, 1> error = Eigen::Matrix<double, 6, 1>::Zero();  // hand-eye error, as the bound's parameters
+  double lines_chi2 = 0;  // sum over captures of e^T C^-1 e, 2 a capture when the model holds
+  int lines = 0;
+};
+
 // The bound on [hand-eye rotation about the flange axes (rad), translation
-// (mm)] for the scene's true geometry and the engine's captured point sets.
-Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<double>& engine, const Noise& noise) {
+// (mm)] for the scene's true geometry and the engine's captured point sets;
+// with linear, also that estimate.
+Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<double>& engine, const Noise& noise,
+                                      LinearEstimate* linear = nullptr) {
   const int stations = static_cast<int>(scene.station_count);
   const int p = 6 + 3 * stations;
   Eigen::MatrixXd fisher = Eigen::MatrixXd::Zero(p, p);
+  Eigen::VectorXd gradient = Eigen::VectorXd::Zero(p);
   const Transform<double>& he = scene.flange_T_sensor;
   const double h = 1e-6;
   for (std::size_t j = 0; j < engine.capture_count(); ++j) {
@@ -103,12 +116,26 @@ Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<doub
       cov += jp * sigma2.asDiagonal() * jp.transpose();
     }
     fisher += jb.transpose() * cov.inverse() * jb;
+    if (linear != nullptr) {
+      // The capture's line (its TLS fit, as the engine reads it) against the
+      // true one at the pose the engine was given.
+      Transform<double> reported;
+      reported.rotation = c.rotation();
+      reported.translation = c.translation();
+      const double b0 = -c.axis().y() / c.axis().x();
+      const Eigen::Vector2d seen(b0, -(c.mean().y() + b0 * mx));
+      const Eigen::Vector2d e = seen - LineB(reported, he, n, d);
+      gradient += jb.transpose() * cov.inverse() * e;
+      linear->lines_chi2 += e.dot(cov.inverse() * e);
+      ++linear->lines;
+    }
   }
   const Eigen::MatrixXd full = fisher.inverse();
   Eigen::Matrix<double, 6, 6> out = full.topLeftCorner<6, 6>();
   // Rotation perturbation is about the sensor axes; express about the flange's.
   Eigen::Matrix<double, 6, 6> t = Eigen::Matrix<double, 6, 6>::Identity();
   t.topLeftCorner<3, 3>() = he.rotation;
+  if (linear != nullptr) linear->error = t * Eigen::Matrix<double, 6, 1>((full * gradient).head<6>());
   return t * out * t.transpose();
 }
 
@@ -116,6 +143,13 @@ struct Tally {
   double err_rot = 0, err_t = 0, cf_rot = 0, cf_t = 0, crlb_rot = 0, crlb_t = 0;
   double cov_rot = 0, cov_t = 0;  // the reported covariance's traces, summed
   std::vector<double> cov_over_crlb;  // per seed, rotation and translation traces together
+  // Per seed, e^T B^-1 e / 6 (B the bound, e the hand-eye error): the error
+  // in units of the bound, which weighs every geometry alike (a trace
+  // ratio is ruled by the weakest seeds), for the engine and for the best
+  // linear estimate from the same lines; and the lines' chi-square.
+  double maha_engine = 0, maha_linear = 0, maha_diff2 = 0, lines_chi2 = 0;
+  int lines = 0;
+  bool bound_is_model = true;  // false when the robot errs in joint space, which the bound leaves out
   double z[6] = {};
   double pose_t = 0, pose_r = 0;  // sums of the engine's pose-noise estimates
   int seeds = 0;       // results ok (the statistics are over these)
@@ -133,6 +167,18 @@ struct Tally {
                 kRadToDeg * std::sqrt(cf_rot / seeds), std::sqrt(cf_t / seeds));
     std::printf("%s: error/sigma RMS rot %.2f %.2f %.2f, trans %.2f %.2f %.2f\n", label, Z(0), Z(1), Z(2), Z(3), Z(4),
                 Z(5));
+    if (!bound_is_model || seeds == 0) return;
+    std::printf("%s: error in units of the bound (per seed) x%.3f, best linear estimate from the same lines x%.3f "
+                "(engine over it x%.3f +- %.3f), lines' noise over the model x%.3f\n",
+                label, std::sqrt(MahaEngine()), std::sqrt(MahaLinear()), std::sqrt(MahaEngine() / MahaLinear()),
+                0.5 * PairedSe() / MahaLinear(), std::sqrt(lines_chi2 / (2.0 * lines)));
+  }
+  double MahaEngine() const { return maha_engine / seeds; }
+  double MahaLinear() const { return maha_linear / seeds; }
+  // Standard error of the mean per-seed difference engine - linear.
+  double PairedSe() const {
+    const double m = (maha_engine - maha_linear) / seeds;
+    return std::sqrt(std::max(maha_diff2 / seeds - m * m, 0.0) / seeds);
   }
   double RatioRot() const { return std::sqrt(err_rot / crlb_rot); }
   double RatioT() const { return std::sqrt(err_t / crlb_t); }
@@ -191,6 +237,7 @@ template <typename MakeScene>
 Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> config = EngineConfig<double>(),
                     bool require_ok = true, int seeds = SeedCount()) {
   Tally tally;
+  tally.bound_is_model = noise.joint_rad == 0.0;
   g_engine = Engine<double>(config);
   for (int seed = 0; seed < seeds; ++seed) {
     sim::Rng scene_rng(300 + static_cast<std::uint64_t>(seed));
@@ -216,7 +263,20 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
     const Vec3<double> e_rot = truth.rotation * LogSO3<double>(truth.rotation.transpose() * cal.flange_T_sensor.rotation);
     const Vec3<double> e_cf = truth.rotation * LogSO3<double>(truth.rotation.transpose() * cal.closed_form.rotation);
     const Vec3<double> e_t = cal.flange_T_sensor.translation - truth.translation;
-    const Eigen::Matrix<double, 6, 6> bound = CramerRao(g_scene, g_engine, noise);
+    LinearEstimate linear;
+    const Eigen::Matrix<double, 6, 6> bound = CramerRao(g_scene, g_engine, noise, &linear);
+    {
+      Eigen::Matrix<double, 6, 1> e;
+      e << e_rot, e_t;
+      const Eigen::Matrix<double, 6, 6> info = bound.inverse();
+      const double me = e.dot(info * e) / 6.0;
+      const double ml = linear.error.dot(info * linear.error) / 6.0;
+      tally.maha_engine += me;
+      tally.maha_linear += ml;
+      tally.maha_diff2 += (me - ml) * (me - ml);
+      tally.lines_chi2 += linear.lines_chi2;
+      tally.lines += linear.lines;
+    }
     tally.err_rot += e_rot.squaredNorm();
     tally.err_t += e_t.squaredNorm();
     tally.cf_rot += e_cf.squaredNorm();
@@ -258,6 +318,17 @@ void ExpectHonestSigma(const Tally& t, double band = kTightBand) {
   }
 }
 
+// Efficiency: the error in units of the bound (per seed, so that every
+// geometry counts alike) at most 1.10, which 100 seeds resolve to about
+// 3 %, and within 3 % of the best linear estimate from the same lines
+// (nearly the same draw as the engine's, so their ratio resolves to well
+// under 1 %): what the engine could lose, the lines' own noise aside.
+void ExpectEfficient(const Tally& t, const char* label) {
+  ASSERT_GT(t.seeds, 0) << label;
+  EXPECT_LT(std::sqrt(t.MahaEngine()), 1.10) << label;
+  EXPECT_NEAR(std::sqrt(t.MahaEngine() / t.MahaLinear()), 1.0, 0.03) << label;
+}
+
 const Noise kPointNoise{0.02, 0.005, 0.0, 0.0};
 
 void ExpectPointNoiseReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), const char* label) {
@@ -270,6 +341,7 @@ void ExpectPointNoiseReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), con
   EXPECT_LT(t.err_rot, t.cf_rot);
   EXPECT_LT(t.err_t, t.cf_t);
   ExpectHonestSigma(t);
+  ExpectEfficient(t, label);
 }
 
 TEST(EngineCrlb, SeedProtocolPointNoiseReachesTheBound) {
@@ -310,6 +382,7 @@ void ExpectPoseWeightingReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), 
   EXPECT_LT(weighted.err_rot, points.err_rot);
   EXPECT_LT(weighted.err_t, points.err_t);
   ExpectHonestSigma(weighted);
+  ExpectEfficient(weighted, label);
   // The sandwich keeps point weighting honest too, if not efficient.
   ExpectHonestSigma(points, points_band);
   EXPECT_NEAR(weighted.pose_t / weighted.seeds, 0.02, 0.006);
@@ -369,6 +442,7 @@ void ExpectOkIsHonest(const Tally& t, const char* label, double band, int min_ok
   EXPECT_GE(t.seeds, min_ok) << label;
   if (t.seeds >= 30) {
     ExpectHonestSigma(t, band);
+    if (t.bound_is_model) ExpectEfficient(t, label);
   }
 }
 
