@@ -25,11 +25,14 @@ include(CMakePackageConfigHelpers)
 # the values the library was built with.
 # A Cortex-M defaults to 128 captures (1.7x the seed protocol's 77; the
 # library then fits 24 KiB of RAM, docs/performance.md), a host to 256;
-# config.h makes the same choice for builds without this file.
+# config.h makes the same choice for builds without this file. Calibration
+# from motion is an option on a Cortex-M (20 KB of flash, 2.2 KB of RAM:
+# PLANECAL_MAX_SWEEPS=32, as the cortex-m4f preset builds), on by default
+# on a host.
 if(PLANECAL_TARGET_BUILD)
   set(planecal_default_captures 128)
   set(planecal_default_history 16)
-  set(planecal_default_sweeps 32)
+  set(planecal_default_sweeps 0)
 else()
   set(planecal_default_captures 256)
   # A host session may see a 1 kHz feed with sweeps, whose still test looks
