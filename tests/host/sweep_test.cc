@@ -56,6 +56,10 @@ struct Spread {
   // The reported variances, summed the same way (their ratio to the bound's
   // says whether the solve's information is the data's).
   double rot_s2[3] = {}, trans_s2[3] = {};
+  // Per seed, each error in units of its own bound: e_a^2 / B_aa per axis
+  // and e^T B^-1 e / 6, summed over the seeds (every geometry counts alike;
+  // the sums above are ruled by the seeds with the largest bound).
+  double rot_n2[3] = {}, trans_n2[3] = {}, maha = 0;
   int n = 0, ok = 0;
 };
 
@@ -252,7 +256,12 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
     out->trans_b2[a] += b(3 + a, 3 + a);
     out->rot_s2[a] += run.cal.rotation_sigma(a) * run.cal.rotation_sigma(a);
     out->trans_s2[a] += run.cal.translation_sigma(a) * run.cal.translation_sigma(a);
+    out->rot_n2[a] += rot_flange(a) * rot_flange(a) / b(a, a);
+    out->trans_n2[a] += trans(a) * trans(a) / b(3 + a, 3 + a);
   }
+  Eigen::Matrix<double, 6, 1> e6;
+  e6 << rot_flange, trans;
+  out->maha += e6.dot(b.inverse() * e6) / 6.0;
   return true;
 }
 
@@ -272,6 +281,10 @@ TEST(Sweeps, DISABLED_Study) {
               std::sqrt(s.rot_e2[0] / s.rot_b2[0]), std::sqrt(s.rot_e2[1] / s.rot_b2[1]), std::sqrt(s.rot_e2[2] / s.rot_b2[2]),
               std::sqrt(s.trans_e2[0] / s.trans_b2[0]), std::sqrt(s.trans_e2[1] / s.trans_b2[1]),
               std::sqrt(s.trans_e2[2] / s.trans_b2[2]));
+  std::printf("ok error in units of the bound, per seed: rot %.3f %.3f %.3f trans %.3f %.3f %.3f, all six %.3f\n",
+              std::sqrt(s.rot_n2[0] / n), std::sqrt(s.rot_n2[1] / n), std::sqrt(s.rot_n2[2] / n),
+              std::sqrt(s.trans_n2[0] / n), std::sqrt(s.trans_n2[1] / n), std::sqrt(s.trans_n2[2] / n),
+              std::sqrt(s.maha / n));
   std::printf("ok sigma over the bound (RMS over RMS): rot %.3f %.3f %.3f trans %.3f %.3f %.3f\n",
               std::sqrt(s.rot_s2[0] / s.rot_b2[0]), std::sqrt(s.rot_s2[1] / s.rot_b2[1]), std::sqrt(s.rot_s2[2] / s.rot_b2[2]),
               std::sqrt(s.trans_s2[0] / s.trans_b2[0]), std::sqrt(s.trans_s2[1] / s.trans_b2[1]),
