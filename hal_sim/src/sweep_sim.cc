@@ -3,6 +3,9 @@
 
 #include <cmath>
 
+#include "planecal/geometry.h"
+#include "planecal_sim/cell.h"
+
 namespace planecal::sim {
 namespace {
 
@@ -113,6 +116,46 @@ SweepCell::SweepCell(const SweepScene& scene, const SweepConfig& config, std::ui
   }
   first_profile_[scene.count] = profile_total_;
   duration_s_ = t + config_.dwell_s;
+  if (config_.joint_sigma_rad > 0.0) {
+    for (std::size_t k = 0; k < scene.count; ++k) {
+      // Out of the arm's reach at a sweep's start: no joint error to give.
+      if (SimArmInverse(scene.paths[k].start, start_q_[k]) != Status::kOk) {
+        status_ = Status::kBadInput;
+        return;
+      }
+      Rng rng(SweepMix(seed_, 3, k));
+      for (int i = 0; i < 6; ++i) joint_error_[k][i] = config_.joint_sigma_rad * rng.Gaussian();
+    }
+  }
+}
+
+Transform<double> SweepCell::WithJointError(const Transform<double>& pose, double t_s) const {
+  // Which sweep's error, and across a transit the blend of the two.
+  std::size_t k = 0;
+  while (k + 1 < scene_.count && t_s >= start_s_[k + 1] - config_.dwell_s) ++k;
+  double error[6];
+  for (int i = 0; i < 6; ++i) error[i] = joint_error_[k][i];
+  if (k + 1 < scene_.count) {
+    const double leave = start_s_[k] + sweep_s_ + config_.dwell_s;
+    const double arrive = start_s_[k + 1] - config_.dwell_s;
+    if (t_s > leave && arrive > leave) {
+      const double f = (t_s - leave) / (arrive - leave);
+      for (int i = 0; i < 6; ++i) error[i] += f * (joint_error_[k + 1][i] - joint_error_[k][i]);
+    }
+  }
+  double q[6];
+  for (int i = 0; i < 6; ++i) q[i] = start_q_[k][i];  // a start near the answer
+  if (SimArmInverse(pose, q) != Status::kOk) {
+    ++joint_misses_;
+    return pose;
+  }
+  for (int i = 0; i < 6; ++i) q[i] += error[i];
+  const Result<Transform<double>> moved = ForwardKinematics<double>(SimArmDh(), Span<const double>(q, 6));
+  if (!moved.ok()) {
+    ++joint_misses_;
+    return pose;
+  }
+  return moved.value();
 }
 
 double SweepCell::Distance(double u) const {
@@ -201,6 +244,7 @@ PoseSample<double> SweepCell::Sample(std::size_t k) const {
   s.t_us = t_us;
   s.kind = PoseKind::kCartesian;
   s.base_T_flange = TruePose(static_cast<double>(t_us) * 1e-6);
+  if (config_.joint_sigma_rad > 0.0) s.base_T_flange = WithJointError(s.base_T_flange, static_cast<double>(t_us) * 1e-6);
   for (int a = 0; a < 3; ++a) s.base_T_flange.translation(a) += config_.pose_sigma_mm * rng.Gaussian();
   return s;
 }

@@ -2,6 +2,7 @@
 // (method.md, "Sweeps"), through the session on the simulated sweep cell.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -60,6 +61,9 @@ struct Spread {
   // and e^T B^-1 e / 6, summed over the seeds (every geometry counts alike;
   // the sums above are ruled by the seeds with the largest bound).
   double rot_n2[3] = {}, trans_n2[3] = {}, maha = 0;
+  double worst = 0;  // the largest error over sigma of an ok result, any axis or tau
+  int beyond_5 = 0;  // ok results with one beyond 5 sigma
+  int by_status[32] = {};
   int n = 0, ok = 0;
 };
 
@@ -177,8 +181,10 @@ std::size_t SweepsWithSpeedMoments(const Engine<double>& engine) {
 
 // One seed of the goal's ranges: speed, pose rate, offset drawn per seed.
 // The robot's path: the goal's speed ripple and bow by default; a straight
-// path at constant speed (the engine's model) with clean = true.
-bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = false, bool clean = false) {
+// path at constant speed (the engine's model) with clean = true; the arm's
+// joint-space error (SweepConfig::joint_sigma_rad), rad per joint.
+bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = false, bool clean = false,
+             double joint_sigma_rad = 0.0) {
   auto scene = std::make_unique<SweepScene>();
   sim::Rng rng(seed);
   SweepConfig config;
@@ -192,11 +198,13 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   config.time_offset_us = rng.Uniform(0, 10000);
   config.ripple = clean ? 0.0 : 0.002;
   config.path_bow_mm = clean ? 0.0 : 0.005;
+  config.joint_sigma_rad = joint_sigma_rad;
   if (const char* e = std::getenv("RIPPLE")) config.ripple = std::atof(e);
   if (const char* e = std::getenv("BOW")) config.path_bow_mm = std::atof(e);
   if (const char* e = std::getenv("ACCEL")) config.accel_mm_s2 = std::atof(e);
   if (const char* e = std::getenv("JITTER")) config.pose_jitter_us = std::atoi(e);
   if (const char* e = std::getenv("POSE_SIGMA")) config.pose_sigma_mm = std::atof(e);
+  if (const char* e = std::getenv("JOINT_DEG")) config.joint_sigma_rad = std::atof(e) * 3.14159265358979323846 / 180.0;
   sim::SweepLayout layout;
   layout.short_turns = std::getenv("SHORT_TURNS") != nullptr && std::atoi(std::getenv("SHORT_TURNS")) != 0;
   if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), layout) != Status::kOk) return false;
@@ -211,6 +219,8 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   SweepRun run;
   Outcomes outcomes;
   RunSweeps(cell, sc, &run, &outcomes);
+  ++out->by_status[static_cast<int>(run.solved)];
+  EXPECT_EQ(cell.joint_misses(), 0u) << "seed " << seed;
   ++out->n;
   if (run.solved != Status::kOk) {
     std::printf("seed %llu: %s  v %.0f feed %lld tau %.0f: captures %zu sweeps %zu used %zu accel %zu incons %zu\n",
@@ -218,6 +228,11 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
                 static_cast<long long>(config.pose_period_us), config.time_offset_us, run.captures, run.sweeps,
                 run.counts.used, run.counts.by_outcome[static_cast<int>(ProfileOutcome::kAccelerating)],
                 run.counts.by_outcome[static_cast<int>(ProfileOutcome::kInconsistent)]);
+    if (std::getenv("VERBOSE")) {
+      std::printf("  consistency %.3f, pose sigma %.4f mm / %.5f deg, point sigma %.4f mm, worst station %u\n",
+                  run.cal.consistency, run.cal.pose_sigma_translation, run.cal.pose_sigma_rotation * 57.29577951308232,
+                  run.cal.point_sigma, run.cal.worst_station_id);
+    }
     return true;
   }
   ++out->ok;
@@ -241,6 +256,13 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
                 run.cal.rotation_sigma(1), run.cal.translation_sigma(2), config.time_offset_us,
                 tau_err / (run.cal.time_offset_sigma * 1e6));
   }
+  double worst = std::abs(tau_err) / (1e6 * run.cal.time_offset_sigma);
+  for (int a = 0; a < 3; ++a) {
+    worst = std::max({worst, std::abs(rot_flange(a)) / run.cal.rotation_sigma(a),
+                      std::abs(trans(a)) / run.cal.translation_sigma(a)});
+  }
+  out->worst = std::max(out->worst, worst);
+  if (worst > 5.0) ++out->beyond_5;
   for (int a = 0; a < 3; ++a) {
     out->rot_z2[a] += rot_flange(a) * rot_flange(a) / (run.cal.rotation_sigma(a) * run.cal.rotation_sigma(a));
     out->trans_z2[a] += trans(a) * trans(a) / (run.cal.translation_sigma(a) * run.cal.translation_sigma(a));
@@ -277,6 +299,7 @@ TEST(Sweeps, DISABLED_Study) {
               std::sqrt(s.tau_err2 / n), std::sqrt(s.tau_z2 / n), std::sqrt(s.rot_z2[0] / n), std::sqrt(s.rot_z2[1] / n),
               std::sqrt(s.rot_z2[2] / n), std::sqrt(s.trans_z2[0] / n), std::sqrt(s.trans_z2[1] / n),
               std::sqrt(s.trans_z2[2] / n));
+  std::printf("ok beyond 5 sigma (any axis or tau): %d, worst %.2f sigma\n", s.beyond_5, s.worst);
   std::printf("ok error over the bound (RMS over RMS): rot %.3f %.3f %.3f trans %.3f %.3f %.3f\n",
               std::sqrt(s.rot_e2[0] / s.rot_b2[0]), std::sqrt(s.rot_e2[1] / s.rot_b2[1]), std::sqrt(s.rot_e2[2] / s.rot_b2[2]),
               std::sqrt(s.trans_e2[0] / s.trans_b2[0]), std::sqrt(s.trans_e2[1] / s.trans_b2[1]),
@@ -302,6 +325,28 @@ namespace {
 // solve ok, the offset within 3 us RMS (the goal: 20), and the hand eye's
 // error over its sigma, pooled over the six axes, within [0.75, 1.30]
 // (72 draws: a 15 % error in sigma lies 2.6 standard deviations out).
+// The arm's error in joint space, 0.0015 degrees a joint, held over each
+// sweep (its kinematic error): along a sweep the reported pose's error
+// changes with the arm's configuration, which the engine's pose noise (one
+// offset a capture) does not model. Every solve is ok or refused by name,
+// and no ok result lies beyond 5 sigma. Over 100 seeds (JOINT_DEG=0.0015
+// SEEDS=100 ./scripts/sweep-study) 42 were ok, 57 inconsistent_data, 1
+// weak_geometry, none beyond 5 sigma (worst 3.74).
+TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
+  Spread s;
+  for (std::uint64_t seed = 2000; seed < 2012; ++seed) {
+    ASSERT_TRUE(OneSeed(seed, 100, &s, false, false, 0.0015 * 3.14159265358979323846 / 180.0));
+  }
+  const int named = s.by_status[static_cast<int>(Status::kOk)] +
+                    s.by_status[static_cast<int>(Status::kInconsistentData)] +
+                    s.by_status[static_cast<int>(Status::kWeakGeometry)];
+  std::printf("joint-space error: %d ok, %d inconsistent_data, %d weak_geometry of %d; worst ok %.2f sigma\n",
+              s.by_status[static_cast<int>(Status::kOk)], s.by_status[static_cast<int>(Status::kInconsistentData)],
+              s.by_status[static_cast<int>(Status::kWeakGeometry)], s.n, s.worst);
+  EXPECT_EQ(named, s.n);
+  EXPECT_EQ(s.beyond_5, 0);
+}
+
 TEST(Sweeps, OffsetAndHandEyeOverSeeds) {
   Spread s;
   for (std::uint64_t seed = 2000; seed < 2012; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s));

@@ -30,6 +30,12 @@ struct SweepConfig {
   double ripple_period_s = 0.1;
   double path_bow_mm = 0.0;       // sideways deviation from the straight line, largest mid-sweep
   double pose_sigma_mm = 0.0;     // noise of each pose sample, per axis
+  // The arm's error in joint space (SimArmDh()), rad per joint: drawn once a
+  // sweep and held over it and its dwells, blended across the transits (a
+  // kinematic error that varies with the arm's configuration, not from
+  // sample to sample); the reported pose is the forward kinematics of the
+  // true joint angles plus it.
+  double joint_sigma_rad = 0.0;
   double transit_speed_mm_s = 200.0;  // between sweeps (the profiler is off)
   double dwell_s = 0.1;               // still before and after each sweep
   SensorNoise noise;              // the profiler (points, field of view, noise)
@@ -100,6 +106,9 @@ class SweepCell {
   Transform<double> TruePose(double t_s) const;
   // Robot time of the whole protocol, s.
   double duration_s() const { return duration_s_; }
+  // Pose samples that went out without the joint error because the inverse
+  // kinematics failed for them (0 is expected; a study checks it).
+  std::size_t joint_misses() const { return joint_misses_; }
   const SweepScene& scene() const { return scene_; }
   const SweepConfig& config() const { return config_; }
 
@@ -107,6 +116,8 @@ class SweepCell {
   // Where sweep k is at time u (s from its start): distance along it.
   double Distance(double u) const;
   Transform<double> OnSweep(std::size_t k, double u) const;
+  // The reported pose at t_s of true pose `pose` under the joint error.
+  Transform<double> WithJointError(const Transform<double>& pose, double t_s) const;
 
   const SweepScene& scene_;
   SweepConfig config_;
@@ -117,6 +128,9 @@ class SweepCell {
   double sweep_s_ = 0.0;     // a whole sweep's
   double start_s_[kMaxSimSweeps] = {};  // each sweep's start
   std::size_t first_profile_[kMaxSimSweeps + 1] = {};
+  double start_q_[kMaxSimSweeps][6] = {};  // joint angles at each sweep's start (joint_sigma_rad > 0)
+  double joint_error_[kMaxSimSweeps][6] = {};
+  mutable std::size_t joint_misses_ = 0;  // samples reported without it (inverse kinematics failed)
   std::size_t profile_total_ = 0;
   double duration_s_ = 0.0;
 };
