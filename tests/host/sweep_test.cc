@@ -326,12 +326,12 @@ namespace {
 // error over its sigma, pooled over the six axes, within [0.75, 1.30]
 // (72 draws: a 15 % error in sigma lies 2.6 standard deviations out).
 // The arm's error in joint space, 0.0015 degrees a joint, held over each
-// sweep (its kinematic error): along a sweep the reported pose's error
-// changes with the arm's configuration, which the engine's pose noise (one
-// offset a capture) does not model. Every solve is ok or refused by name,
-// and no ok result lies beyond 5 sigma. Over 100 seeds (JOINT_DEG=0.0015
-// SEEDS=100 ./scripts/sweep-study) 42 were ok, 57 inconsistent_data, 1
-// weak_geometry, none beyond 5 sigma (worst 3.74).
+// sweep (its kinematic error): its rotation turns the reported path, which
+// the drift row's variance carries (engine_refine.cc). Every solve is ok or
+// refused by name, and no ok result lies beyond 5 sigma. Over 100 seeds
+// (JOINT_DEG=0.0015 SEEDS=100 ./scripts/sweep-study) 80 were ok and 20
+// weak_geometry, none beyond 5 sigma (worst 4.18); with the drift row's
+// point noise alone, 42 ok and 57 inconsistent_data.
 TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
   Spread s;
   for (std::uint64_t seed = 2000; seed < 2012; ++seed) {

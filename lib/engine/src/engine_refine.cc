@@ -208,7 +208,20 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       S var_z = S(0);
       if (!line_cov(j, &c0, &a_t, &a_r, &e, &var_z)) continue;
       const Mat2<S> w = (c0 + var_t * a_t + var_r * a_r).inverse();
-      if (captures_[j].is_sweep()) sweep_lt[captures_[j].sweep()] = var_z > S(0) ? S(1) / std::sqrt(var_z) : S(0);
+      if (captures_[j].is_sweep()) {
+        // The drift row's noise: the points' (var_z over the sweep's S_tt),
+        // and the robot's rotation error, which turns the reported path:
+        // the drift's n . v is off by w . (v x n) / a1 for a rotation
+        // error w (the translation error moves the path, not its speed).
+        const Capture<S>& c = captures_[j];
+        const SweepPart<S>& part = sweeps_[c.sweep()];
+        const Vec3<S>& n = planes[c.station()].normal;
+        const Vec3<S> v(part.velocity[0], part.velocity[1], part.velocity[2]);
+        const S a1 = n.dot(c.rotation() * flange_T_sensor.rotation.col(2));
+        const S turn = a1 != S(0) ? v.cross(n).squaredNorm() / (a1 * a1) : S(0);
+        const S drift_var = var_z + std::max(part.scatter_tt, S(0)) * var_r * turn;
+        sweep_lt[c.sweep()] = drift_var > S(0) ? S(1) / std::sqrt(drift_var) : S(0);
+      }
       lw = SquareRootWeight(w);
     }
     // Levels below 1e-6 of their cap count as settled at zero.
