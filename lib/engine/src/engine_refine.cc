@@ -213,6 +213,9 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
         // and the robot's rotation error, which turns the reported path:
         // the drift's n . v is off by w . (v x n) / a1 for a rotation
         // error w (the translation error moves the path, not its speed).
+        // The sensor's own turn (through a0 and a1) is left to the line
+        // rows, which share w: counted here as well it made the sigmas
+        // worse (docs/method.md, "Sweeps").
         const Capture<S>& c = captures_[j];
         const SweepPart<S>& part = sweeps_[c.sweep()];
         const Vec3<S>& n = planes[c.station()].normal;
