@@ -132,12 +132,12 @@ SweepCell::SweepCell(const SweepScene& scene, const SweepConfig& config, std::ui
 Transform<double> SweepCell::WithJointError(const Transform<double>& pose, double t_s) const {
   // Which sweep's error, and across a transit the blend of the two.
   std::size_t k = 0;
-  while (k + 1 < scene_.count && t_s >= start_s_[k + 1] - config_.dwell_s) ++k;
+  while (k + 1 < scene_.count && t_s >= TransitArrive(k)) ++k;
   double error[6];
   for (int i = 0; i < 6; ++i) error[i] = joint_error_[k][i];
   if (k + 1 < scene_.count) {
-    const double leave = start_s_[k] + sweep_s_ + config_.dwell_s;
-    const double arrive = start_s_[k + 1] - config_.dwell_s;
+    const double leave = TransitLeave(k);
+    const double arrive = TransitArrive(k);
     if (t_s > leave && arrive > leave) {
       const double f = (t_s - leave) / (arrive - leave);
       for (int i = 0; i < 6; ++i) error[i] += f * (joint_error_[k + 1][i] - joint_error_[k][i]);
@@ -195,8 +195,8 @@ Transform<double> SweepCell::TruePose(double t_s) const {
       // Between sweep k - 1 and k: dwell, a straight transit, dwell.
       const Transform<double> from = OnSweep(k - 1, sweep_s_);
       const Transform<double>& to = scene_.paths[k].start;
-      const double leave = start_s_[k - 1] + sweep_s_ + config_.dwell_s;
-      const double arrive = start_s_[k] - config_.dwell_s;
+      const double leave = TransitLeave(k - 1);
+      const double arrive = TransitArrive(k - 1);
       if (t_s <= leave) return from;
       if (t_s >= arrive) return to;
       return Interpolate<double>(from, to, (t_s - leave) / (arrive - leave));

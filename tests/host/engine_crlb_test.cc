@@ -115,7 +115,8 @@ Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<doub
       sigma2 << Vec3<double>::Constant(noise.pose_mm * noise.pose_mm), Vec3<double>::Constant(noise.pose_rad * noise.pose_rad);
       cov += jp * sigma2.asDiagonal() * jp.transpose();
     }
-    fisher += jb.transpose() * cov.inverse() * jb;
+    const Eigen::Matrix2d info = cov.inverse();
+    fisher += jb.transpose() * info * jb;
     if (linear != nullptr) {
       // The capture's line (its TLS fit, as the engine reads it) against the
       // true one at the pose the engine was given.
@@ -125,8 +126,8 @@ Eigen::Matrix<double, 6, 6> CramerRao(const sim::Scene& scene, const Engine<doub
       const double b0 = -c.axis().y() / c.axis().x();
       const Eigen::Vector2d seen(b0, -(c.mean().y() + b0 * mx));
       const Eigen::Vector2d e = seen - LineB(reported, he, n, d);
-      gradient += jb.transpose() * cov.inverse() * e;
-      linear->lines_chi2 += e.dot(cov.inverse() * e);
+      gradient += jb.transpose() * info * e;
+      linear->lines_chi2 += e.dot(info * e);
       ++linear->lines;
     }
   }

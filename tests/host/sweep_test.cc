@@ -16,6 +16,8 @@
 namespace planecal {
 namespace {
 
+constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
+
 using sim::SweepCell;
 using sim::SweepConfig;
 using sim::SweepScene;
@@ -204,7 +206,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   if (const char* e = std::getenv("ACCEL")) config.accel_mm_s2 = std::atof(e);
   if (const char* e = std::getenv("JITTER")) config.pose_jitter_us = std::atoi(e);
   if (const char* e = std::getenv("POSE_SIGMA")) config.pose_sigma_mm = std::atof(e);
-  if (const char* e = std::getenv("JOINT_DEG")) config.joint_sigma_rad = std::atof(e) * 3.14159265358979323846 / 180.0;
+  if (const char* e = std::getenv("JOINT_DEG")) config.joint_sigma_rad = std::atof(e) * kDegToRad;
   sim::SweepLayout layout;
   layout.short_turns = std::getenv("SHORT_TURNS") != nullptr && std::atoi(std::getenv("SHORT_TURNS")) != 0;
   if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), layout) != Status::kOk) return false;
@@ -230,7 +232,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
                 run.counts.by_outcome[static_cast<int>(ProfileOutcome::kInconsistent)]);
     if (std::getenv("VERBOSE")) {
       std::printf("  consistency %.3f, pose sigma %.4f mm / %.5f deg, point sigma %.4f mm, worst station %u\n",
-                  run.cal.consistency, run.cal.pose_sigma_translation, run.cal.pose_sigma_rotation * 57.29577951308232,
+                  run.cal.consistency, run.cal.pose_sigma_translation, run.cal.pose_sigma_rotation / kDegToRad,
                   run.cal.point_sigma, run.cal.worst_station_id);
     }
     return true;
@@ -260,13 +262,11 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   for (int a = 0; a < 3; ++a) {
     worst = std::max({worst, std::abs(rot_flange(a)) / run.cal.rotation_sigma(a),
                       std::abs(trans(a)) / run.cal.translation_sigma(a)});
-  }
-  out->worst = std::max(out->worst, worst);
-  if (worst > 5.0) ++out->beyond_5;
-  for (int a = 0; a < 3; ++a) {
     out->rot_z2[a] += rot_flange(a) * rot_flange(a) / (run.cal.rotation_sigma(a) * run.cal.rotation_sigma(a));
     out->trans_z2[a] += trans(a) * trans(a) / (run.cal.translation_sigma(a) * run.cal.translation_sigma(a));
   }
+  out->worst = std::max(out->worst, worst);
+  if (worst > 5.0) ++out->beyond_5;
   if (!bound) return true;
   std::vector<bool> used(outcomes.last.size());
   for (std::size_t i = 0; i < used.size(); ++i) used[i] = outcomes.last[i] == ProfileOutcome::kUsed;
@@ -325,28 +325,6 @@ namespace {
 // solve ok, the offset within 3 us RMS (the goal: 20), and the hand eye's
 // error over its sigma, pooled over the six axes, within [0.75, 1.30]
 // (72 draws: a 15 % error in sigma lies 2.6 standard deviations out).
-// The arm's error in joint space, 0.0015 degrees a joint, held over each
-// sweep (its kinematic error): its rotation turns the reported path, which
-// the drift row's variance carries (engine_refine.cc). Every solve is ok or
-// refused by name, and no ok result lies beyond 5 sigma. Over 100 seeds
-// (JOINT_DEG=0.0015 SEEDS=100 ./scripts/sweep-study) 80 were ok and 20
-// weak_geometry, none beyond 5 sigma (worst 4.18); with the drift row's
-// point noise alone, 42 ok and 57 inconsistent_data.
-TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
-  Spread s;
-  for (std::uint64_t seed = 2000; seed < 2012; ++seed) {
-    ASSERT_TRUE(OneSeed(seed, 100, &s, false, false, 0.0015 * 3.14159265358979323846 / 180.0));
-  }
-  const int named = s.by_status[static_cast<int>(Status::kOk)] +
-                    s.by_status[static_cast<int>(Status::kInconsistentData)] +
-                    s.by_status[static_cast<int>(Status::kWeakGeometry)];
-  std::printf("joint-space error: %d ok, %d inconsistent_data, %d weak_geometry of %d; worst ok %.2f sigma\n",
-              s.by_status[static_cast<int>(Status::kOk)], s.by_status[static_cast<int>(Status::kInconsistentData)],
-              s.by_status[static_cast<int>(Status::kWeakGeometry)], s.n, s.worst);
-  EXPECT_EQ(named, s.n);
-  EXPECT_EQ(s.beyond_5, 0);
-}
-
 TEST(Sweeps, OffsetAndHandEyeOverSeeds) {
   Spread s;
   for (std::uint64_t seed = 2000; seed < 2012; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s));
@@ -360,6 +338,27 @@ TEST(Sweeps, OffsetAndHandEyeOverSeeds) {
   EXPECT_LT(tau_rms, 3.0);
   EXPECT_GT(z, 0.75);
   EXPECT_LT(z, 1.30);
+}
+
+// The arm's error in joint space, 0.0015 degrees a joint, held over each
+// sweep (its kinematic error): its rotation turns the reported path, which
+// the drift row's variance carries (engine_refine.cc). Every solve is ok or
+// refused by name, and no ok result lies beyond 5 sigma. Over 100 seeds
+// (JOINT_DEG=0.0015 SEEDS=100 ./scripts/sweep-study) 80 were ok and 20
+// weak_geometry, none beyond 5 sigma (worst 4.18).
+TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
+  Spread s;
+  for (std::uint64_t seed = 2000; seed < 2012; ++seed) {
+    ASSERT_TRUE(OneSeed(seed, 100, &s, false, false, 0.0015 * kDegToRad));
+  }
+  const int named = s.by_status[static_cast<int>(Status::kOk)] +
+                    s.by_status[static_cast<int>(Status::kInconsistentData)] +
+                    s.by_status[static_cast<int>(Status::kWeakGeometry)];
+  std::printf("joint-space error: %d ok, %d inconsistent_data, %d weak_geometry of %d; worst ok %.2f sigma\n",
+              s.by_status[static_cast<int>(Status::kOk)], s.by_status[static_cast<int>(Status::kInconsistentData)],
+              s.by_status[static_cast<int>(Status::kWeakGeometry)], s.n, s.worst);
+  EXPECT_EQ(named, s.n);
+  EXPECT_EQ(s.beyond_5, 0);
 }
 
 // On a straight path at constant speed (the engine's model) the reported
@@ -632,11 +631,11 @@ ProtocolTimes MeasureProtocolTimes(int seeds, std::size_t plates, std::size_t or
     out.sweep_trans /= seeds - out.refused;
   }
   std::printf("stop-and-go: %.1f s robot time, weakest sigma %.5f deg / %.4f mm\n", out.seed_time,
-              57.29578 * out.seed_rot, out.seed_trans);
+              out.seed_rot / kDegToRad, out.seed_trans);
   std::printf("sweeps (%zu plates x %zu orientations%s x 4 of %.0f mm): %.1f s robot time, weakest sigma %.5f deg / "
               "%.4f mm; %d refused, %d with a larger sigma (at most %.2f times)\n",
               plates, orientations, short_turns ? " in short turns" : "", length_mm, out.sweep_time,
-              57.29578 * out.sweep_rot, out.sweep_trans, out.refused, out.larger_sigma, out.worst_ratio);
+              out.sweep_rot / kDegToRad, out.sweep_trans, out.refused, out.larger_sigma, out.worst_ratio);
   return out;
 }
 

@@ -116,6 +116,11 @@ class SweepCell {
   // Where sweep k is at time u (s from its start): distance along it.
   double Distance(double u) const;
   Transform<double> OnSweep(std::size_t k, double u) const;
+  // The transit from sweep k to k + 1 (k + 1 < count): when it leaves sweep
+  // k's end (after the dwell) and arrives at sweep k + 1's start (before
+  // its dwell), s.
+  double TransitLeave(std::size_t k) const { return start_s_[k] + sweep_s_ + config_.dwell_s; }
+  double TransitArrive(std::size_t k) const { return start_s_[k + 1] - config_.dwell_s; }
   // The reported pose at t_s of true pose `pose` under the joint error.
   Transform<double> WithJointError(const Transform<double>& pose, double t_s) const;
 
