@@ -19,7 +19,7 @@
 #if defined(__ARM_ARCH_PROFILE) && __ARM_ARCH_PROFILE == 'M'
 #define PLANECAL_MAX_SWEEPS 0  ///< of the captures, how many may be sweeps (constant-velocity moves); 64 on a host; 0 (a Cortex-M's default) compiles calibration from motion out
 #else
-#define PLANECAL_MAX_SWEEPS 64  ///< of the captures, how many may be sweeps (constant-velocity moves); 0 on a Cortex-M; 0 compiles calibration from motion out
+#define PLANECAL_MAX_SWEEPS 64  ///< of the captures, how many may be sweeps (constant-velocity moves); 0 on a Cortex-M, which compiles calibration from motion out
 #endif
 #endif
 #ifndef PLANECAL_MAX_STATIONS
