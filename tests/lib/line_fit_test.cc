@@ -343,6 +343,21 @@ void CheckBadInput() {
   PEXPECT_EQ(fit->counts.valid, 61u);
   PEXPECT_EQ(fit->counts.inliers, 61u);
   PEXPECT_TRUE(std::isfinite(fit->line.offset) && std::isfinite(fit->sigma));
+  // Finite points far off the line, whose distances overflow a sum of
+  // them (a Cortex-M's pass counts them again) and whose pairs' lengths
+  // overflow (the consensus once took their zero normal as its best line):
+  // valid, not inliers.
+  const S far = std::numeric_limits<S>::max() / S(4);
+  pts[3] = {S(-29), far};
+  pts[7] = {S(-25), far};
+  pts[9] = {S(-23), -far};
+  pts[11] = {S(-21), -far};
+  pts[13] = {S(-19), far};
+  const Result<LineFit<S>> far_fit = FitLineRobust<S>(pts);
+  PASSERT_TRUE(far_fit.ok());
+  PEXPECT_EQ(far_fit->counts.invalid, 0u);
+  PEXPECT_EQ(far_fit->counts.valid, 64u);
+  PEXPECT_EQ(far_fit->counts.inliers, 59u);
 }
 PTEST(LineFit, BadInputFloat) { CheckBadInput<float>(); }
 

@@ -58,11 +58,18 @@ using Residual = std::uint32_t;
 // apart and then added, so float rounding grows with the block, not the
 // profile, also on a core without SIMD.
 //
-// kGateIsFrame: the gate's normal is the frame's v axis (nx = -s, nz = c),
-// so the distance is v and is not computed twice.
-template <typename S, bool kGateIsFrame>
+// A point is valid when its distance from the gate is finite: both
+// coordinates finite (a coefficient times an infinity or NaN is not), barring
+// a difference that overflows float's range, which counts as not finite.
+//
+// The gate: any line (kAny); the frame's v axis (nx = -s, nz = c: kFrame
+// and kAlongX), so the distance is v and is not computed twice.
+enum class Gate { kAny, kFrame, kAlongX };
+
+template <typename S, Gate kGate>
 [[gnu::always_inline]] inline FrameSums<S> AccumulateFrameKernel(const ProfilePoint<S>* points, std::size_t n, S x0,
                                                                 S z0, S c, S s, S nx, S nz, S band) {
+  constexpr S kInf = std::numeric_limits<S>::infinity();
 #if defined(PLANECAL_SELECT_BY_BISECTION)
   constexpr std::size_t kBlock = 1024;  // 64 points a lane of AVX-512, 256 of SSE2
 #else
@@ -75,34 +82,75 @@ template <typename S, bool kGateIsFrame>
 #if defined(__ARM_ARCH_PROFILE) && (__ARM_ARCH_PROFILE == 'M')
     // A Cortex-M has no vector unit and no select for floats: the same sums
     // in the same order with branches, the rejected points skipped instead
-    // of adding zeros. A point that is not finite has an infinite or NaN
-    // distance (0 inf is NaN) and never passes the gate. The counts are
-    // integers, the valid ones outside the band apart (an inlier adds to
-    // one count, not two); the loop runs on a pointer to its end (one
-    // compare and branch a point: a counted for loop took four more
-    // instructions at -Os).
+    // of adding zeros. The counts are integers, the valid ones outside the
+    // band apart (an inlier adds to one count, not two). Two points a turn
+    // of a loop on a pointer to its end (one compare and branch for two;
+    // a counted for loop took four more instructions a point at -Os).
+    //
+    // kAlongX (a frame gate whose axis is within 60 degrees of x): the
+    // inliers are summed in (dx, v), not (u, v), which saves computing u,
+    // two instructions an inlier; with dx = c u - s v the (u, v) sums are
+    // exact combinations of them (below the loop), and the small v sums,
+    // which carry the line, are the same numbers as before.
+    //
+    // A point off the band adds its distance to a sum instead of testing it
+    // for finite (two instructions, not four); only a block whose sum is
+    // not finite is counted again, point by point.
     std::uint32_t inside = 0;
     std::uint32_t outside = 0;
+    S off_sum = S(0);
     const ProfilePoint<S>* p = points + begin;
     const ProfilePoint<S>* const stop = points + end;
-    do {
-      const S dx = p->x - x0;
-      const S dz = p->z - z0;
+    S sx = S(0), sxx = S(0), sxv = S(0);  // kAlongX: sums of dx, dx^2, dx v
+    const auto take = [&](S x, S z) __attribute__((always_inline)) {
+      const S dx = x - x0;
+      const S dz = z - z0;
       const S v0 = c * dz - s * dx;
-      const S dist = kGateIsFrame ? v0 : nx * dx + nz * dz;
-      if (std::abs(dist) < band) {
-        const S u = c * dx + s * dz;
+      const S dist = std::abs(kGate == Gate::kFrame || kGate == Gate::kAlongX ? v0 : nx * dx + nz * dz);
+      if (dist < band) {
         ++inside;
-        su += u;
         sv += v0;
-        suu += u * u;
-        suv += u * v0;
         svv += v0 * v0;
-      } else if (dx - dx == dz - dz) {
+        if constexpr (kGate == Gate::kAlongX) {
+          sx += dx;
+          sxx += dx * dx;
+          sxv += dx * v0;
+        } else {
+          const S u = c * dx + s * dz;
+          su += u;
+          suu += u * u;
+          suv += u * v0;
+        }
+      } else {
+        __asm__ volatile("");
         ++outside;
+        off_sum += dist;
       }
-      ++p;
-    } while (p != stop);
+    };
+    for (std::size_t k = (end - begin) & 3u; k > 0; --k, ++p) take(p->x, p->z);
+    while (p != stop) {
+      take(p[0].x, p[0].z);
+      take(p[1].x, p[1].z);
+      take(p[2].x, p[2].z);
+      take(p[3].x, p[3].z);
+      p += 4;
+    }
+    if (!(off_sum < kInf)) {  // a point not finite, or distances that overflow the sum
+      outside = 0;
+      for (const ProfilePoint<S>* q = points + begin; q != stop; ++q) {
+        const S dx = q->x - x0;
+        const S dz = q->z - z0;
+        const S dist = std::abs(kGate == Gate::kAny ? nx * dx + nz * dz : c * dz - s * dx);
+        outside += dist >= band && dist < kInf ? 1u : 0u;
+      }
+    }
+    if constexpr (kGate == Gate::kAlongX) {
+      // u = (dx + s v) / c.
+      const S inv_c = S(1) / c;
+      su = (sx + s * sv) * inv_c;
+      suv = (sxv + s * svv) * inv_c;
+      suu = (sxx + s * (S(2) * sxv + s * svv)) * inv_c * inv_c;
+    }
     count = static_cast<S>(inside);
     valid = static_cast<S>(inside + outside);
 #else
@@ -112,14 +160,11 @@ template <typename S, bool kGateIsFrame>
       const S dz = points[i].z - z0;
       const S u0 = c * dx + s * dz;
       const S v0 = c * dz - s * dx;
-      const S dist = kGateIsFrame ? v0 : nx * dx + nz * dz;
-      // Non-finite points give NaN or Inf and fail both tests; only values
-      // are selected, nothing branches: bitwise on purpose (&& would be
-      // kept as control flow and GCC would not vectorise).
-      // d - d is 0 for a finite d and NaN otherwise: both finite when the
-      // two differences are equal (three operations, not five).
-      const int ok = static_cast<int>(dx - dx == dz - dz);
-      const int in = ok & static_cast<int>(std::abs(dist) < band);
+      const S dist = std::abs(kGate == Gate::kAny ? nx * dx + nz * dz : v0);
+      // Only values are selected, nothing branches: bitwise on purpose (&&
+      // would be kept as control flow and GCC would not vectorise).
+      const int ok = static_cast<int>(dist < kInf);
+      const int in = ok & static_cast<int>(dist < band);
       const S u = in != 0 ? u0 : S(0);
       const S v = in != 0 ? v0 : S(0);
       valid += ok != 0 ? S(1) : S(0);
@@ -150,8 +195,15 @@ template <typename S, bool kGateIsFrame>
 template <typename S>
 [[gnu::always_inline]] inline FrameSums<S> AccumulateFrameAny(const ProfilePoint<S>* points, std::size_t n, S x0, S z0,
                                                              S c, S s, S nx, S nz, S band) {
-  if (nx == -s && nz == c) return AccumulateFrameKernel<S, true>(points, n, x0, z0, c, s, nx, nz, band);
-  return AccumulateFrameKernel<S, false>(points, n, x0, z0, c, s, nx, nz, band);
+  const bool frame = nx == -s && nz == c;
+#if defined(__ARM_ARCH_PROFILE) && (__ARM_ARCH_PROFILE == 'M')
+  // A steep frame (rare: the line within 30 degrees of the range axis) takes
+  // the general kernel: one kernel less in flash.
+  if (frame && std::abs(c) >= S(0.5)) return AccumulateFrameKernel<S, Gate::kAlongX>(points, n, x0, z0, c, s, nx, nz, band);
+#else
+  if (frame) return AccumulateFrameKernel<S, Gate::kFrame>(points, n, x0, z0, c, s, nx, nz, band);
+#endif
+  return AccumulateFrameKernel<S, Gate::kAny>(points, n, x0, z0, c, s, nx, nz, band);
 }
 PLANECAL_WIDE_VECTORS FrameSums<float> AccumulateFrame(const ProfilePoint<float>* points, std::size_t n, float x0,
                                                        float z0, float c, float s, float nx, float nz, float band) {
@@ -430,13 +482,14 @@ struct Hypothesis {
 };
 
 // Least median of squares over kRobustHypotheses point pairs of the
-// m-point subsample that are well apart, in a deterministic order.
+// m-point screen that are well apart, in a deterministic order; residual
+// holds n values.
 template <std::uint32_t kFixedM>
-[[gnu::always_inline]] inline Hypothesis ConsensusKernel(const float* sub_x, const float* sub_z, std::uint32_t m) {
+[[gnu::always_inline]] inline Hypothesis ConsensusKernel(const float* sub_x, const float* sub_z, std::uint32_t m,
+                                                         Residual* residual) {
   // The arrays' length: m, or kFixedM with NaN after the m points (their
   // residuals are +inf: never below a best, always above a median).
   const std::uint32_t n = kFixedM != 0 ? kFixedM : m;
-  Residual residual[kRobustSubsample];
   const std::uint32_t median = m / 2;
   float best = std::numeric_limits<float>::infinity();  // the best median bucket's edge
   Hypothesis out;
@@ -453,7 +506,9 @@ template <std::uint32_t kFixedM>
     const float dx = sub_x[j] - xi;
     const float dz = sub_z[j] - zi;
     const float length = std::sqrt(dx * dx + dz * dz);
-    if (i == j || !(length > 0.0f)) continue;
+    // A pair whose distance overflows (a point some 1e19 mm off) would give
+    // a zero normal, every residual 0: skipped, as a pair of one point is.
+    if (i == j || !(length > 0.0f) || !(length < std::numeric_limits<float>::infinity())) continue;
     const float nx = -dz / length;
     const float nz = dx / length;
     const std::uint32_t below = ScoreKernel<kFixedM>(sub_x, sub_z, n, xi, zi, nx, nz, best, median, residual);
@@ -470,21 +525,53 @@ template <std::uint32_t kFixedM>
   return out;
 }
 
-// One function for the whole search, cloned on the host: the scoring and
-// the selection inline into it (no call through the loader's dispatch per
-// hypothesis), and with the subsample's full size a compile-time constant:
-// a shorter one (a short profile, or slots without a valid point) is padded
-// with NaN. sub_x and sub_z hold kRobustSubsample values.
-PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(float* sub_x, float* sub_z, std::uint32_t m) {
+// The median bucket of a hypothesis' residuals over the m points (+inf's
+// bucket: more than half of them beyond float's range).
+template <std::uint32_t kFixedM>
+[[gnu::always_inline]] inline std::uint32_t MedianBucket(const float* sub_x, const float* sub_z, std::uint32_t m,
+                                                         const Hypothesis& h, Residual* residual) {
+  const std::uint32_t n = kFixedM != 0 ? kFixedM : m;
+  // With no best to beat (+inf) every residual is written.
+  ScoreKernel<kFixedM>(sub_x, sub_z, n, h.xi, h.zi, h.nx, h.nz, std::numeric_limits<float>::infinity(), m / 2,
+                       residual);
+  return SelectKthBucket<kFixedM>(residual, n, m / 2, kBucketOfInf);
+}
+
+// The consensus of the m-point subsample, searched among its first
+// `screen` points (the whole subsample, or the half of it that one
+// subsample point in two makes: the same pairs well apart, at half the
+// residuals a hypothesis), its median taken over all m (the noise scale
+// sigma0 of FitLineRobust). One function for the whole search, cloned on
+// the host: the scoring and the selection inline into it (no call through
+// the loader's dispatch per hypothesis), and with the sizes compile-time
+// constants: shorter sets are padded with NaN. sub_x and sub_z hold
+// kRobustSubsample values.
+constexpr std::uint32_t kScreen = (kRobustSubsample + 1) / 2;  // the screen's largest size
+PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(float* sub_x, float* sub_z, std::uint32_t screen, std::uint32_t m) {
+  PLANECAL_DEBUG_ASSERT(screen <= kScreen && screen <= m);
+  Residual residual[kRobustSubsample];
+  Hypothesis out;
 #if defined(PLANECAL_SELECT_BY_BISECTION)  // not on a Cortex-M: flash matters more there than a few cycles
+  constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
   for (std::uint32_t k = m; k < kRobustSubsample; ++k) {
-    sub_x[k] = std::numeric_limits<float>::quiet_NaN();
-    sub_z[k] = std::numeric_limits<float>::quiet_NaN();
+    sub_x[k] = kNaN;
+    sub_z[k] = kNaN;
   }
-  return ConsensusKernel<kRobustSubsample>(sub_x, sub_z, m);
+  float screen_x[kScreen];
+  float screen_z[kScreen];
+  for (std::uint32_t k = 0; k < kScreen; ++k) {
+    screen_x[k] = k < screen ? sub_x[k] : kNaN;
+    screen_z[k] = k < screen ? sub_z[k] : kNaN;
+  }
+  out = ConsensusKernel<kScreen>(screen_x, screen_z, screen, residual);
+  if (screen == m || out.bucket == kBucketOfInf) return out;
+  out.bucket = MedianBucket<kRobustSubsample>(sub_x, sub_z, m, out, residual);
 #else
-  return ConsensusKernel<0>(sub_x, sub_z, m);
+  out = ConsensusKernel<0>(sub_x, sub_z, screen, residual);
+  if (screen == m || out.bucket == kBucketOfInf) return out;
+  out.bucket = MedianBucket<0>(sub_x, sub_z, m, out, residual);
 #endif
+  return out;
 }
 
 // Calls visit(index) for one valid point in each of `slots` even slots of
@@ -778,21 +865,35 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   // 1. A subsample spread evenly over the profile: one valid point per slot,
   // copied in float whatever S is (it only ranks hypotheses; 1.5 KB of stack
   // with the residuals), as two arrays the consensus loop runs over in SIMD.
+  // The first, third, ... points go to the front, the others from kScreen
+  // on, then close up: the subsample's first `evens` points are every other
+  // one of it, the consensus' screen.
   float sub_x[kRobustSubsample];
   float sub_z[kRobustSubsample];
-  std::uint32_t m = 0;
+  std::uint32_t evens = 0;
+  std::uint32_t odds = 0;
   const std::size_t n = points.size();
   if (n > 0xFFFFFFFFu) return Status::kCapacityExceeded;
   const std::size_t slots = n < kRobustSubsample ? n : kRobustSubsample;
   ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) {
-    sub_x[m] = static_cast<float>(points[idx].x);
-    sub_z[m] = static_cast<float>(points[idx].z);
-    ++m;
+    const std::uint32_t at = ((evens + odds) & 1u) == 0 ? evens++ : kScreen + odds++;
+    sub_x[at] = static_cast<float>(points[idx].x);
+    sub_z[at] = static_cast<float>(points[idx].z);
   });
+  const std::uint32_t m = evens + odds;
   if (m < 2) return Status::kTooFewPoints;
+  if (evens < kScreen) {  // fewer slots than the subsample's, or slots without a valid point
+    for (std::uint32_t k = 0; k < odds; ++k) {
+      sub_x[evens + k] = sub_x[kScreen + k];
+      sub_z[evens + k] = sub_z[kScreen + k];
+    }
+  }
+  // Above kScreen points the consensus screens on the evens: its pairs as
+  // well apart, at half the residuals a hypothesis.
+  const auto screen_of = [](std::uint32_t all, std::uint32_t first) { return all > kScreen ? first : all; };
 
   // 2. Least median of squares over point pairs that are well apart.
-  const Hypothesis best = ConsensusSearch(sub_x, sub_z, m);
+  const Hypothesis best = ConsensusSearch(sub_x, sub_z, screen_of(m, evens), m);
   if (best.bucket == kBucketOfInf) return Status::kTooFewPoints;
   Line<S> best_line;
   best_line.normal = Vec2<S>(static_cast<S>(best.nx), static_cast<S>(best.nz));
@@ -877,16 +978,18 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   bool competing = false;
   if (config.competitor_ratio < S(1)) {
     std::uint32_t off = 0;
+    std::uint32_t off_evens = 0;  // of them among the subsample's evens
     for (std::uint32_t i = 0; i < m; ++i) {  // branch-free: every point is copied, off advances past the far ones
       const bool near = std::abs(line1.Distance(static_cast<S>(sub_x[i]), static_cast<S>(sub_z[i]))) < band1;
       sub_x[off] = sub_x[i];
       sub_z[off] = sub_z[i];
       off += near ? 0u : 1u;
+      off_evens = i + 1 == evens ? off : off_evens;
     }
     const std::uint32_t on = m - off;
     const S needed_support = std::max(config.competitor_ratio * static_cast<S>(on), S(kMinCompetitorPoints));
     if (static_cast<S>(off) >= needed_support) {
-      const Hypothesis second = ConsensusSearch(sub_x, sub_z, off);
+      const Hypothesis second = ConsensusSearch(sub_x, sub_z, screen_of(off, off_evens), off);
       if (second.bucket != kBucketOfInf) {
         // Its support within twice line1's band: a surface about as smooth.
         const float band2 = 2.0f * static_cast<float>(band1);
@@ -1004,9 +1107,14 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     const auto units_at = [&](std::size_t place, std::size_t /*idx*/) -> std::int32_t { return units[place]; };
 #else
     // Inlined into the scan (-Os made it a call a place, which reloaded the
-    // line from the closure each time).
-    const auto units_at = [&](std::size_t /*place*/, std::size_t idx) __attribute__((always_inline)) {
-      return StepUnits(fit.line, points[idx], to_units, far);
+    // line from the closure each time), on copies of the line and the
+    // points' address (through the fit and the span -Os reloaded them from
+    // the stack at every place).
+    const Line<S> scan_line = fit.line;
+    const ProfilePoint<S>* const scan_points = points.data();
+    const auto units_at = [scan_line, scan_points, to_units, far](std::size_t /*place*/, std::size_t idx)
+                              __attribute__((always_inline)) {
+      return StepUnits(scan_line, scan_points[idx], to_units, far);
     };
 #endif
     std::int32_t run_up = 0, run_down = 0, best_up = 0, best_down = 0;
