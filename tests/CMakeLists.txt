@@ -72,6 +72,10 @@ else()
   # Instruction counts (scripts/target-bench): the image under QEMU's
   # instruction counting, held to the budgets beside the script (10 %).
   planecal_target_image(target_bench bench/target_bench.cc)
+  # The same image fitting only the float profiles of 3,200 points, for
+  # scripts/target-profile (where the instructions go, function by function).
+  planecal_target_image(target_profile bench/target_bench.cc)
+  target_compile_definitions(target_profile PRIVATE PLANECAL_BENCH_PROFILE_FIT=1)
   add_test(NAME target_bench_budget
     COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/target_bench.py
       --core ${PLANECAL_BENCH_CORE} --machine ${PLANECAL_QEMU_MACHINE} --cpu ${PLANECAL_TARGET_CPU}

@@ -98,7 +98,11 @@ const char* Name() {
 // 22 % background 20 mm behind, 3 % spikes.
 template <typename S>
 int BenchFit() {
+#if defined(PLANECAL_BENCH_PROFILE_FIT)
+  for (std::size_t n : {std::size_t{3200}}) {
+#else
   for (std::size_t n : {std::size_t{800}, std::size_t{3200}}) {
+#endif
     sim::ProfileSpec spec;
     spec.slope = 0.2;
     spec.sigma_z = 0.02;
@@ -216,6 +220,14 @@ int BenchSolve() {
 
 int main() {
   StartTimer();
+#if defined(PLANECAL_BENCH_PROFILE_FIT)
+  // scripts/target-profile: QEMU logs every block executed, so the image
+  // does only the float fits (no calibration loop of eight million
+  // instructions; the counts it prints are 0).
+  const int fitted = BenchFit<float>();
+  std::printf(fitted == 0 ? "bench done\n" : "bench failed: a fit\n");
+  return fitted;
+#endif
   Calibrate();
   if (BenchFit<float>() != 0 || BenchFit<double>() != 0) {
     std::printf("bench failed: a fit\n");

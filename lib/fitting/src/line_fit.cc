@@ -82,10 +82,10 @@ template <typename S, Gate kGate>
 #if defined(__ARM_ARCH_PROFILE) && (__ARM_ARCH_PROFILE == 'M')
     // A Cortex-M has no vector unit and no select for floats: the same sums
     // in the same order with branches, the rejected points skipped instead
-    // of adding zeros. The counts are integers, the valid ones outside the
-    // band apart (an inlier adds to one count, not two). Two points a turn
-    // of a loop on a pointer to its end (one compare and branch for two;
-    // a counted for loop took four more instructions a point at -Os).
+    // of adding zeros. Only the points off the band are counted (an
+    // integer); the inliers are the block's points less those. Four points a
+    // turn of a loop on a pointer to its end (one compare and branch for
+    // four; a counted for loop took four more instructions a point at -Os).
     //
     // kAlongX (a frame gate whose axis is within 60 degrees of x): the
     // inliers are summed in (dx, v), not (u, v), which saves computing u,
@@ -93,9 +93,10 @@ template <typename S, Gate kGate>
     // exact combinations of them (below the loop), and the small v sums,
     // which carry the line, are the same numbers as before.
     //
-    // A point off the band adds its distance to a sum instead of testing it
-    // for finite (two instructions, not four); only a block whose sum is
-    // not finite is counted again, point by point.
+    // A point off the band adds its distance to a sum instead of being
+    // tested for finite (two instructions, not four); only a block whose sum
+    // is not finite (a point that is not, or distances that overflow it) is
+    // counted again, point by point.
     std::uint32_t inside = 0;
     std::uint32_t outside = 0;
     S off_sum = S(0);
@@ -107,8 +108,7 @@ template <typename S, Gate kGate>
       const S dz = z - z0;
       const S v0 = c * dz - s * dx;
       const S dist = std::abs(kGate == Gate::kFrame || kGate == Gate::kAlongX ? v0 : nx * dx + nz * dz);
-      if (dist < band) {
-        ++inside;
+      if (dist < band) {  // an inlier: the block's count less those outside
         sv += v0;
         svv += v0 * v0;
         if constexpr (kGate == Gate::kAlongX) {
@@ -122,6 +122,8 @@ template <typename S, Gate kGate>
           suv += u * v0;
         }
       } else {
+        // An empty asm keeps this branch a branch: without it GCC turns
+        // both into conditional instructions, and every point pays for both.
         __asm__ volatile("");
         ++outside;
         off_sum += dist;
@@ -135,12 +137,15 @@ template <typename S, Gate kGate>
       take(p[3].x, p[3].z);
       p += 4;
     }
-    if (!(off_sum < kInf)) {  // a point not finite, or distances that overflow the sum
+    if (off_sum < kInf) {  // every point off the band finite: the others are inliers
+      inside = static_cast<std::uint32_t>(end - begin) - outside;
+    } else {  // a point not finite, or distances that overflow the sum
       outside = 0;
       for (const ProfilePoint<S>* q = points + begin; q != stop; ++q) {
         const S dx = q->x - x0;
         const S dz = q->z - z0;
         const S dist = std::abs(kGate == Gate::kAny ? nx * dx + nz * dz : c * dz - s * dx);
+        inside += dist < band ? 1u : 0u;
         outside += dist >= band && dist < kInf ? 1u : 0u;
       }
     }

@@ -120,7 +120,7 @@ struct RobustFitConfig {
 
 /// Counts of one pass over a profile or chunk.
 struct PointCounts {
-  std::size_t valid = 0;    ///< finite points
+  std::size_t valid = 0;    ///< finite points (one whose distance from the gate overflows the scalar counts as not)
   std::size_t invalid = 0;  ///< non-finite points, skipped
   std::size_t inliers = 0;  ///< valid points inside the band
 
