@@ -83,9 +83,10 @@ template <typename S, Gate kGate>
     // A Cortex-M has no vector unit and no select for floats: the same sums
     // in the same order with branches, the rejected points skipped instead
     // of adding zeros. Only the points off the band are counted (an
-    // integer); the inliers are the block's points less those. Four points a
-    // turn of a loop on a pointer to its end (one compare and branch for
-    // four; a counted for loop took four more instructions a point at -Os).
+    // integer); the inliers are the block's points less those. A loop on a
+    // pointer to its end (a counted for loop took four more instructions a
+    // point at -Os), four points a turn in the kAlongX kernel (one compare
+    // and branch for four).
     //
     // kAlongX (a frame gate whose axis is within 60 degrees of x): the
     // inliers are summed in (dx, v), not (u, v), which saves computing u,
@@ -129,13 +130,17 @@ template <typename S, Gate kGate>
         off_sum += dist;
       }
     };
-    for (std::size_t k = (end - begin) & 3u; k > 0; --k, ++p) take(p->x, p->z);
-    while (p != stop) {
-      take(p[0].x, p[0].z);
-      take(p[1].x, p[1].z);
-      take(p[2].x, p[2].z);
-      take(p[3].x, p[3].z);
-      p += 4;
+    if constexpr (kGate == Gate::kAlongX) {  // the hot kernel; the general one (steep or any lines) in one loop
+      for (std::size_t k = (end - begin) & 3u; k > 0; --k, ++p) take(p->x, p->z);
+      while (p != stop) {
+        take(p[0].x, p[0].z);
+        take(p[1].x, p[1].z);
+        take(p[2].x, p[2].z);
+        take(p[3].x, p[3].z);
+        p += 4;
+      }
+    } else {
+      for (; p != stop; ++p) take(p->x, p->z);
     }
     if (off_sum < kInf) {  // every point off the band finite: the others are inliers
       inside = static_cast<std::uint32_t>(end - begin) - outside;
