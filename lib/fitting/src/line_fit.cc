@@ -232,7 +232,11 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // above `best` make that impossible it stops early and returns a count at or
 // below `median`, with `residual` partly written. That cannot happen before
 // m - median residuals are seen: the first check comes there, the next
-// every 32 points. kFixedM, when not 0, is the arrays' length known at
+// every 8 points (a hypothesis through an outlier has a few residuals below
+// the best near where it crosses the line, and stops some 8 residuals
+// later; on the M4F's bench profiles checks every 8 points cost 36.9
+// instructions a fit point, every 4 37.0, every 16 37.2, every 32 38.1).
+// kFixedM, when not 0, is the arrays' length known at
 // compile time, passed as m (points past the real ones are NaN, +inf
 // residuals): whole vectors, no remainder loops, no early stop.
 // Inlined into the host's cloned search; on a Cortex-M a call of its own,
@@ -248,7 +252,7 @@ template <std::uint32_t kFixedM>
 PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const float* sub_z, std::uint32_t m_given,
                                                        float xi, float zi, float nx, float nz, float best,
                                                        std::uint32_t median, Residual* residual) {
-  constexpr std::uint32_t kChunk = 32;
+  constexpr std::uint32_t kChunk = 8;
   constexpr float kInf = std::numeric_limits<float>::infinity();
   std::uint32_t best_bits = 0;
   std::memcpy(&best_bits, &best, sizeof best_bits);
