@@ -378,5 +378,26 @@ PTEST(LineFit, HugeDoublePointsEndWithAStatus) {
 }
 PTEST(LineFit, BadInputDouble) { CheckBadInput<double>(); }
 
+// Half of a 256-point subsample beyond float's range, fewer than half of
+// the screen's (one point of each two-point slot is drawn; even slots make
+// the screen): the screen's consensus is finite, the median over the whole
+// subsample +inf, which is kTooFewPoints on every platform. (The
+// Cortex-M's scoring of the whole once stopped early here, at half the
+// subsample at +inf, and the median then read the residuals it had not set;
+// with that half at +inf they could not change it, so this test pins the
+// status, not that read.)
+PTEST(LineFit, HugeDoublePointsInHalfTheSubsample) {
+  static ProfilePoint<double> pts[256];
+  for (int slot = 0; slot < 128; ++slot) {
+    const bool huge = slot % 2 == 0 ? slot / 2 < 31 : (slot - 1) / 2 < 33;
+    for (int k = 0; k < 2; ++k) {
+      const int i = 2 * slot + k;
+      const double x = 0.25 * (i - 128);
+      pts[i] = huge ? ProfilePoint<double>{x, 1e300} : ProfilePoint<double>{x, 150.0 + 0.1 * x};
+    }
+  }
+  PEXPECT_EQ(FitLineRobust<double>(pts).status(), Status::kTooFewPoints);
+}
+
 }  // namespace
 }  // namespace planecal

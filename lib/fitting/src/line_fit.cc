@@ -545,9 +545,11 @@ template <std::uint32_t kFixedM>
 [[gnu::always_inline]] inline std::uint32_t MedianBucket(const float* sub_x, const float* sub_z, std::uint32_t m,
                                                          const Hypothesis& h, Residual* residual) {
   const std::uint32_t n = kFixedM != 0 ? kFixedM : m;
-  // With no best to beat (+inf) every residual is written.
-  ScoreKernel<kFixedM>(sub_x, sub_z, n, h.xi, h.zi, h.nx, h.nz, std::numeric_limits<float>::infinity(), m / 2,
-                       residual);
+  // Every residual written: no best to beat (+inf), and a median of 0, so
+  // that no count of residuals at or above it (+inf's, NaN's) stops the
+  // scoring early (with m / 2 half the subsample at +inf stopped it, and
+  // the selection read residuals never set).
+  ScoreKernel<kFixedM>(sub_x, sub_z, n, h.xi, h.zi, h.nx, h.nz, std::numeric_limits<float>::infinity(), 0, residual);
   return SelectKthBucket<kFixedM>(residual, n, m / 2, kBucketOfInf);
 }
 
