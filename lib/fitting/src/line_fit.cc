@@ -70,6 +70,10 @@ template <typename S, Gate kGate>
 [[gnu::always_inline]] inline FrameSums<S> AccumulateFrameKernel(const ProfilePoint<S>* points, std::size_t n, S x0,
                                                                 S z0, S c, S s, S nx, S nz, S band) {
   constexpr S kInf = std::numeric_limits<S>::infinity();
+  // The gate's distance of (dx, dz), given its frame coordinate v0.
+  const auto gate_distance = [nx, nz](S dx, S dz, S v0) __attribute__((always_inline)) {
+    return std::abs(kGate == Gate::kAny ? nx * dx + nz * dz : v0);
+  };
 #if defined(PLANECAL_SELECT_BY_BISECTION)
   constexpr std::size_t kBlock = 1024;  // 64 points a lane of AVX-512, 256 of SSE2
 #else
@@ -108,7 +112,7 @@ template <typename S, Gate kGate>
       const S dx = x - x0;
       const S dz = z - z0;
       const S v0 = c * dz - s * dx;
-      const S dist = std::abs(kGate == Gate::kFrame || kGate == Gate::kAlongX ? v0 : nx * dx + nz * dz);
+      const S dist = gate_distance(dx, dz, v0);
       if (dist < band) {  // an inlier: the block's count less those outside
         sv += v0;
         svv += v0 * v0;
@@ -149,7 +153,7 @@ template <typename S, Gate kGate>
       for (const ProfilePoint<S>* q = points + begin; q != stop; ++q) {
         const S dx = q->x - x0;
         const S dz = q->z - z0;
-        const S dist = std::abs(kGate == Gate::kAny ? nx * dx + nz * dz : c * dz - s * dx);
+        const S dist = gate_distance(dx, dz, c * dz - s * dx);
         inside += dist < band ? 1u : 0u;
         outside += dist >= band && dist < kInf ? 1u : 0u;
       }
@@ -170,7 +174,7 @@ template <typename S, Gate kGate>
       const S dz = points[i].z - z0;
       const S u0 = c * dx + s * dz;
       const S v0 = c * dz - s * dx;
-      const S dist = std::abs(kGate == Gate::kAny ? nx * dx + nz * dz : v0);
+      const S dist = gate_distance(dx, dz, v0);
       // Only values are selected, nothing branches: bitwise on purpose (&&
       // would be kept as control flow and GCC would not vectorise).
       const int ok = static_cast<int>(dist < kInf);
@@ -566,7 +570,6 @@ constexpr std::uint32_t kScreen = (kRobustSubsample + 1) / 2;  // the screen's l
 PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(float* sub_x, float* sub_z, std::uint32_t screen, std::uint32_t m) {
   PLANECAL_DEBUG_ASSERT(screen <= kScreen && screen <= m);
   Residual residual[kRobustSubsample];
-  Hypothesis out;
 #if defined(PLANECAL_SELECT_BY_BISECTION)  // not on a Cortex-M: flash matters more there than a few cycles
   constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
   for (std::uint32_t k = m; k < kRobustSubsample; ++k) {
@@ -579,14 +582,17 @@ PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(float* sub_x, float* sub_z, std
     screen_x[k] = k < screen ? sub_x[k] : kNaN;
     screen_z[k] = k < screen ? sub_z[k] : kNaN;
   }
-  out = ConsensusKernel<kScreen>(screen_x, screen_z, screen, residual);
-  if (screen == m || out.bucket == kBucketOfInf) return out;
-  out.bucket = MedianBucket<kRobustSubsample>(sub_x, sub_z, m, out, residual);
+  constexpr std::uint32_t kScreenSize = kScreen;
+  constexpr std::uint32_t kAllSize = kRobustSubsample;
 #else
-  out = ConsensusKernel<0>(sub_x, sub_z, screen, residual);
-  if (screen == m || out.bucket == kBucketOfInf) return out;
-  out.bucket = MedianBucket<0>(sub_x, sub_z, m, out, residual);
+  const float* const screen_x = sub_x;  // the screen is the subsample's first points
+  const float* const screen_z = sub_z;
+  constexpr std::uint32_t kScreenSize = 0;  // sizes known at run time
+  constexpr std::uint32_t kAllSize = 0;
 #endif
+  Hypothesis out = ConsensusKernel<kScreenSize>(screen_x, screen_z, screen, residual);
+  if (screen == m || out.bucket == kBucketOfInf) return out;
+  out.bucket = MedianBucket<kAllSize>(sub_x, sub_z, m, out, residual);
   return out;
 }
 
