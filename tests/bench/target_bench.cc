@@ -96,13 +96,15 @@ const char* Name() {
 
 // The host benchmark's profiles: slope 0.2, 0.02 mm z and 0.005 mm x noise,
 // 22 % background 20 mm behind, 3 % spikes.
+#if defined(PLANECAL_BENCH_PROFILE_FIT)
+constexpr std::size_t kFitSizes[] = {3200};
+#else
+constexpr std::size_t kFitSizes[] = {800, 3200};
+#endif
+
 template <typename S>
 int BenchFit() {
-#if defined(PLANECAL_BENCH_PROFILE_FIT)
-  for (std::size_t n : {std::size_t{3200}}) {
-#else
-  for (std::size_t n : {std::size_t{800}, std::size_t{3200}}) {
-#endif
+  for (std::size_t n : kFitSizes) {
     sim::ProfileSpec spec;
     spec.slope = 0.2;
     spec.sigma_z = 0.02;
