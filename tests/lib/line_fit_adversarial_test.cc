@@ -195,6 +195,31 @@ void CheckCleanUntouched(ProfilePoint<S>* storage) {
   PEXPECT_EQ(same, fits);
   PEXPECT_GT(fits, 9 * kSurfaceSeeds);
 }
+// Clean profiles (800 points, slopes in [-1, 1]) are all fitted: a noise
+// scale from the consensus biased low, or spread wide, sends some to
+// kAmbiguous through the scale test (sigma0 from the 64-point screen's own
+// median did so to 50 of 10,000).
+template <typename S>
+void CheckCleanAllFitted(ProfilePoint<S>* storage) {
+#if defined(PTEST_HOST)
+  constexpr int kDraws = 10000;
+#else
+  constexpr int kDraws = 100;
+#endif
+  int refused = 0;
+  for (int seed = 0; seed < kDraws; ++seed) {
+    Rng rng(95000u + static_cast<std::uint64_t>(seed));
+    SurfaceScene scene;
+    scene.slope = rng.Uniform(-1.0, 1.0);
+    Span<ProfilePoint<S>> pts(storage, scene.points);
+    Generate(scene, rng, pts);
+    refused += FitLineRobust<S>(pts).ok() ? 0 : 1;
+  }
+  PEXPECT_EQ(refused, 0);
+}
+PTEST(LineFitAdversarial, CleanProfilesAreAllFittedDouble) { CheckCleanAllFitted<double>(g_surface_d); }
+PTEST(LineFitAdversarial, CleanProfilesAreAllFittedFloat) { CheckCleanAllFitted<float>(g_surface_f); }
+
 PTEST(LineFitAdversarial, StepCheckLeavesCleanProfilesAloneDouble) { CheckCleanUntouched<double>(g_surface_d); }
 PTEST(LineFitAdversarial, StepCheckLeavesCleanProfilesAloneFloat) { CheckCleanUntouched<float>(g_surface_f); }
 PTEST(LineFitAdversarial, StepsFloat) { CheckSteps<float>(g_surface_f); }
