@@ -653,7 +653,14 @@ Status Session<S>::CloseSweep() {
     w.open = false;
     const std::size_t min_profiles =
         config_.sweep_min_profiles < kSweepRecall ? config_.sweep_min_profiles : kSweepRecall;
-    const Vec3<double> v = w.Velocity();
+    // The line's velocity, scaled to the points' mean speed along it: the
+    // speed's deviation e is then zero on average over the points, as the
+    // solve takes it (from their centred moments). With the line's own
+    // speed, a ripple over a part of its period leaves a mean e of order
+    // 1e-4 and the time offset off by tau times it (3 sigmas at 100 mm/s).
+    Vec3<double> v = w.Velocity();
+    const double along = w.direction.dot(v);
+    if (along > 0.0 && w.count > 0 && w.mean(5) > 0.0) v *= w.mean(5) / along;
     Status added = Status::kOk;
     ProfileOutcome lost = ProfileOutcome::kAccelerating;
     if (w.profiles < min_profiles || w.profiles < 2 || !(v.squaredNorm() > 0.0)) {
