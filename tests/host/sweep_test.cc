@@ -53,6 +53,7 @@ namespace {
 
 struct Spread {
   double tau_err2 = 0, tau_z2 = 0, rot_z2[3] = {}, trans_z2[3] = {};
+  double tau_z = 0;  // the offset's error over its sigma, summed with its sign
   // The Cramer-Rao comparison: squared errors and the bound's variances,
   // summed per axis over the seeds (their ratio is the efficiency).
   double rot_e2[3] = {}, trans_e2[3] = {}, rot_b2[3] = {}, trans_b2[3] = {};
@@ -184,20 +185,24 @@ std::size_t SweepsWithSpeedMoments(const Engine<double>& engine) {
 // One seed of the goal's ranges: speed, pose rate, offset drawn per seed.
 // The robot's path: the goal's speed ripple and bow by default; a straight
 // path at constant speed (the engine's model) with clean = true; the arm's
-// joint-space error (SweepConfig::joint_sigma_rad), rad per joint.
+// joint-space error (SweepConfig::joint_sigma_rad), rad per joint; fast:
+// the speed drawn from 80-100 mm/s and the offset from 8-10 ms instead (the
+// same draws, mapped).
 bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = false, bool clean = false,
-             double joint_sigma_rad = 0.0) {
+             double joint_sigma_rad = 0.0, bool fast = false) {
   auto scene = std::make_unique<SweepScene>();
   sim::Rng rng(seed);
   SweepConfig config;
   config.noise.points = points;
   config.speed_mm_s = rng.Uniform(20, 100);
+  if (fast) config.speed_mm_s = 80 + (config.speed_mm_s - 20) / 4;
   // 1 kHz only where the pose history spans the sweeps' still window.
   const double rates[3] = {250, 500, 1000};
   const int choices = HistorySpansAThousandHertzWindow() ? 3 : 2;
   config.pose_period_us = static_cast<std::int64_t>(1e6 / rates[static_cast<int>(rng.Uniform(0, choices))]);
   config.pose_jitter_us = config.pose_period_us / 10;
   config.time_offset_us = rng.Uniform(0, 10000);
+  if (fast) config.time_offset_us = 8000 + config.time_offset_us / 5;
   config.ripple = clean ? 0.0 : 0.002;
   config.path_bow_mm = clean ? 0.0 : 0.005;
   config.joint_sigma_rad = joint_sigma_rad;
@@ -248,6 +253,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
                 run.cal.pose_sigma_translation, run.cal.consistency);
   }
   out->tau_z2 += tau_err * tau_err / (1e12 * run.cal.time_offset_sigma * run.cal.time_offset_sigma);
+  out->tau_z += tau_err / (1e6 * run.cal.time_offset_sigma);
   const Vec3<double> rot = LogSO3<double>(truth.rotation.transpose() * run.cal.flange_T_sensor.rotation);
   const Vec3<double> rot_flange = truth.rotation * rot;
   const Vec3<double> trans = run.cal.flange_T_sensor.translation - truth.translation;
@@ -338,6 +344,21 @@ TEST(Sweeps, OffsetAndHandEyeOverSeeds) {
   EXPECT_LT(tau_rms, 3.0);
   EXPECT_GT(z, 0.75);
   EXPECT_LT(z, 1.30);
+}
+
+// At 80-100 mm/s and 8-10 ms with the 0.2 % ripple at 10 Hz, the offset is
+// unbiased and its sigma not optimistic: over 16 seeds its error over sigma
+// averages within 0.75 of 0 and its RMS is below 1.5. Measured -0.31 and
+// 0.63; with the sweep's velocity the line's own (a mean speed deviation of
+// order 1e-4 left out of the solve) 0.97 and 2.00.
+TEST(Sweeps, FastRippledSweepsLeaveTheOffsetUnbiased) {
+  Spread s;
+  for (std::uint64_t seed = 3000; seed < 3016; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, false, false, 0.0, true));
+  EXPECT_EQ(s.ok, s.n);
+  const double n = s.ok;
+  std::printf("80-100 mm/s: tau error/sigma mean %.2f, RMS %.2f\n", s.tau_z / n, std::sqrt(s.tau_z2 / n));
+  EXPECT_LT(std::abs(s.tau_z / n), 0.75);
+  EXPECT_LT(std::sqrt(s.tau_z2 / n), 1.5);
 }
 
 // The arm's error in joint space, 0.0015 degrees a joint, held over each
