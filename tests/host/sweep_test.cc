@@ -187,9 +187,9 @@ std::size_t SweepsWithSpeedMoments(const Engine<double>& engine) {
 // path at constant speed (the engine's model) with clean = true; the arm's
 // joint-space error (SweepConfig::joint_sigma_rad), rad per joint; fast:
 // the speed drawn from 80-100 mm/s and the offset from 8-10 ms instead (the
-// same draws, mapped).
+// same draws, mapped); short_turns: sim::SweepLayout's.
 bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = false, bool clean = false,
-             double joint_sigma_rad = 0.0, bool fast = false) {
+             double joint_sigma_rad = 0.0, bool fast = false, bool short_turns = false) {
   auto scene = std::make_unique<SweepScene>();
   sim::Rng rng(seed);
   SweepConfig config;
@@ -213,7 +213,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   if (const char* e = std::getenv("POSE_SIGMA")) config.pose_sigma_mm = std::atof(e);
   if (const char* e = std::getenv("JOINT_DEG")) config.joint_sigma_rad = std::atof(e) * kDegToRad;
   sim::SweepLayout layout;
-  layout.short_turns = std::getenv("SHORT_TURNS") != nullptr && std::atoi(std::getenv("SHORT_TURNS")) != 0;
+  layout.short_turns = short_turns || (std::getenv("SHORT_TURNS") != nullptr && std::atoi(std::getenv("SHORT_TURNS")) != 0);
   if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), layout) != Status::kOk) return false;
   // CELLSEED: other noise draws on the same scene and path.
   const std::uint64_t cell_seed = std::getenv("CELLSEED") ? seed + std::strtoull(std::getenv("CELLSEED"), nullptr, 10) : seed;
@@ -359,6 +359,26 @@ TEST(Sweeps, FastRippledSweepsLeaveTheOffsetUnbiased) {
   std::printf("80-100 mm/s: tau error/sigma mean %.2f, RMS %.2f\n", s.tau_z / n, std::sqrt(s.tau_z2 / n));
   EXPECT_LT(std::abs(s.tau_z / n), 0.75);
   EXPECT_LT(std::sqrt(s.tau_z2 / n), 1.5);
+}
+
+// A bowed path (5 um across the sweep's line) in the short-turn layout at
+// 80-100 mm/s and 8-10 ms, where a profile is its sideways velocity times
+// the offset (up to 0.5 um) off the line, along the plate normal more than
+// in the study's layout: over 16 seeds every solve ok, and the hand eye's
+// error over its sigma, pooled over the six axes (96 draws), below 1.2.
+// Measured 1.10; without the sideways velocity's moments 1.47.
+TEST(Sweeps, BowedPathOverTheOffsetIsModelled) {
+  Spread s;
+  for (std::uint64_t seed = 3100; seed < 3116; ++seed) {
+    ASSERT_TRUE(OneSeed(seed, 100, &s, false, false, 0.0, true, true));
+  }
+  EXPECT_EQ(s.ok, s.n);
+  const double n = s.ok;
+  double pooled = 0;
+  for (int a = 0; a < 3; ++a) pooled += s.rot_z2[a] + s.trans_z2[a];
+  const double z = std::sqrt(pooled / (6 * n));
+  std::printf("bowed path, short turns, 80-100 mm/s: hand-eye error/sigma %.3f\n", z);
+  EXPECT_LT(z, 1.2);
 }
 
 // The arm's error in joint space, 0.0015 degrees a joint, held over each
@@ -511,6 +531,13 @@ TEST(Sweeps, EngineRefusesBadSweeps) {
   EXPECT_EQ(engine->AddSweep(0, pose, Vec3<double>(10, 0, 0), m), Status::kBadInput);  // no spread in time
   m.AddProfile(profile, 0.01);
   EXPECT_EQ(engine->AddSweep(0, pose, Vec3<double>(NAN, 0, 0), m), Status::kBadInput);
+  {
+    SweepMoments along = m;  // a sideways direction along the velocity
+    along.sideways = Vec3<double>(1, 0, 0);
+    EXPECT_EQ(engine->AddSweep(0, pose, Vec3<double>(10, 0, 0), along), Status::kBadInput);
+    along.sideways = Vec3<double>(0, NAN, 0);
+    EXPECT_EQ(engine->AddSweep(0, pose, Vec3<double>(10, 0, 0), along), Status::kBadInput);
+  }
   EXPECT_EQ(engine->capture_count(), 0u);
   for (std::size_t k = 0; k < kMaxSweeps; ++k) ASSERT_EQ(engine->AddSweep(0, pose, Vec3<double>(10, 0, 0), m), Status::kOk);
   EXPECT_EQ(engine->AddSweep(0, pose, Vec3<double>(10, 0, 0), m), Status::kCapacityExceeded);

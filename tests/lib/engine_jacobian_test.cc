@@ -233,8 +233,8 @@ double SweepError(const LineWeight<S>* weight) {
   JacobianScene<S> s;
   JacobianScene<double> sd;
   if (!s.ok || !sd.ok) return 1e9;
-  SweepPart<S> part;
-  SweepPart<double> part_d;
+  SweepPart<S> part{};  // no speed or sideways moments: their terms' derivatives are left out
+  SweepPart<double> part_d{};
   const double v[3] = {30.0, -20.0, 40.0};
   for (int i = 0; i < 3; ++i) {
     part.velocity[i] = static_cast<S>(v[i]);

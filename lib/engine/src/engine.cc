@@ -102,8 +102,22 @@ Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_
   if (!(tt > 0.0)) return Status::kBadInput;
   // The line at one instant: the (x, z) scatter with the drift along t
   // removed, S_uu - S_ut S_ut^T / S_tt (method.md, "Sweeps").
-  if (!AllFinite(moments.cross_e) || !std::isfinite(moments.scatter_ee) || moments.scatter_ee < 0.0) {
+  if (!AllFinite(moments.cross_e) || !std::isfinite(moments.scatter_ee) || moments.scatter_ee < 0.0 ||
+      !AllFinite(moments.sideways) || !AllFinite(moments.cross_sideways)) {
     return Status::kBadInput;
+  }
+  // The sideways direction as (cos, sin) of its angle about the velocity
+  // (detail::SidewaysTerm's basis): it must lie across the velocity.
+  float sideways[2] = {0.0f, 0.0f};
+  if (moments.sideways.squaredNorm() > 0.0) {
+    const double speed = velocity.template cast<double>().norm();
+    if (!(speed > 0.0)) return Status::kBadInput;
+    const Eigen::Matrix<double, 3, 2> b = detail::TangentBasis(Vec3<double>(velocity.template cast<double>() / speed));
+    const Vec2<double> e = b.transpose() * moments.sideways;
+    const double length = e.norm();
+    if (!(length > 0.5 * moments.sideways.norm())) return Status::kBadInput;
+    sideways[0] = static_cast<float>(e.x() / length);
+    sideways[1] = static_cast<float>(e.y() / length);
   }
   const Vec2<double> ut = moments.scatter.block<2, 1>(0, 2);
   const Mat2<double> cond = moments.scatter.block<2, 2>(0, 0) - ut * ut.transpose() / tt;
@@ -119,6 +133,11 @@ Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_
   part.slope[1] = static_cast<S>(ut.y() / tt);
   for (int i = 0; i < 3; ++i) part.cross_e[i] = static_cast<S>(moments.cross_e(i));
   part.scatter_ee = static_cast<S>(moments.scatter_ee);
+  part.sideways[0] = sideways[0];
+  part.sideways[1] = sideways[1];
+  const bool with_sideways = sideways[0] != 0.0f || sideways[1] != 0.0f;
+  part.cross_sideways[0] = with_sideways ? static_cast<float>(moments.cross_sideways.x()) : 0.0f;
+  part.cross_sideways[1] = with_sideways ? static_cast<float>(moments.cross_sideways.z()) : 0.0f;
   part.tau_at = S(0);
   captures_[count_ - 1].sweep_ = static_cast<std::uint16_t>(sweep_count_++);
   return Status::kOk;

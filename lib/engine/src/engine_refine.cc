@@ -128,11 +128,11 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   // A capture's squared residual at a state: its rows, and a sweep's drift
   // row (infinite when either cannot be evaluated).
   auto squares = [&](const Capture<S>& c, const CaptureTerms<S>& t, const Transform<S>& x, const Plane<S>& p,
-                     S drift_scale) -> S {
+                     S drift_scale, S tau_at) -> S {
     if (!t.ok) return std::numeric_limits<S>::infinity();
     S sum = t.r.squaredNorm();
     if (c.is_sweep()) {
-      const DriftTerms<S> d = EvaluateDrift(c, x, p, sweeps_[c.sweep()], drift_scale);
+      const DriftTerms<S> d = EvaluateDrift(c, x, p, sweeps_[c.sweep()], drift_scale, tau_at);
       sum = d.ok ? sum + d.r_t * d.r_t : std::numeric_limits<S>::infinity();
     }
     return sum;
@@ -243,7 +243,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = terms_at(j, x, p, tau_at);
-      const S sq = squares(c, t, x, p[c.station()], drift_of(j));
+      const S sq = squares(c, t, x, p[c.station()], drift_of(j), tau_at);
       if (!std::isfinite(sq)) return std::numeric_limits<S>::infinity();
       total += w[j] * sq;
     }
@@ -259,7 +259,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = terms_at(j, flange_T_sensor, planes, tau);
       const S per = pose_weighted ? S(1) : static_cast<S>(c.count());
-      scratch[j] = t.ok ? squares(c, t, flange_T_sensor, planes[c.station()], drift_of(j)) / per : S(0);
+      scratch[j] = t.ok ? squares(c, t, flange_T_sensor, planes[c.station()], drift_of(j), tau) / per : S(0);
       // NaN ranks last for the median (the selection needs ordered values).
       if (!(scratch[j] <= std::numeric_limits<S>::max())) scratch[j] = std::numeric_limits<S>::infinity();
     }
@@ -291,7 +291,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       total += weights[j] * t.r.squaredNorm();
       normal.Add(t, c.station(), weights[j]);
       if (c.is_sweep()) {
-        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j));
+        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j), tau);
         if (!d.ok) return std::numeric_limits<S>::infinity();
         total += weights[j] * d.r_t * d.r_t;
         normal.AddDrift(d, c.station(), weights[j]);
@@ -422,7 +422,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       normal_d.Add(t, c.station(), w);
       double r2 = static_cast<double>(t.r.squaredNorm());
       if (c.is_sweep()) {
-        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j));
+        const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j), tau);
         normal_d.AddDrift(d, c.station(), w);
         r2 += static_cast<double>(d.r_t) * static_cast<double>(d.r_t);
       }
@@ -432,7 +432,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
         misfit = r2;
         const CaptureTerms<S> pt = EvaluateCapture<S>(c, flange_T_sensor, planes[c.station()], nullptr, sweep_of(c), tau,
                                                       &pivots[c.station()]);
-        point_cost += static_cast<double>(squares(c, pt, flange_T_sensor, planes[c.station()], S(1)));
+        point_cost += static_cast<double>(squares(c, pt, flange_T_sensor, planes[c.station()], S(1), tau));
       } else {
         const double rss = static_cast<double>(ObserveLine(c).rss);
         misfit = (r2 - rss) / static_cast<double>(cost_unit);
@@ -517,7 +517,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
         double r_t = 0.0;
         if (c.is_sweep()) {
           const DriftTerms<S> d =
-              EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j));
+              EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j), tau);
           const Eigen::Matrix<double, 1, 3> js1 = d.J_rt_wrt_plane_tangent.template cast<double>();
           reduced_t.template leftCols<6>() = d.J_rt_wrt_hand_eye_right.template cast<double>();
           reduced_t.template leftCols<6>().noalias() -= js1 * k.transpose();

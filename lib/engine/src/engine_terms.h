@@ -92,6 +92,35 @@ Eigen::Matrix<S, 3, 2> TangentBasis(const Vec3<S>& n) {
   return b;
 }
 
+// A sweep's sideways velocity over the offset (SweepMoments::sideways): a
+// point of a profile taken tau after its stamp satisfies its plane's
+// equation with g tau l beside it, g = n . e / a1 (e the sideways
+// direction, l the profile's sideways velocity along it). Left out of the
+// moments' line at one instant, it shifts the line's b0 by g tau gamma
+// (and b2 by -g tau gamma m_x), gamma = (S_xl - s_x S_tl) / S_xx the
+// regression of l on x at one instant; and the drift by g tau S_tl / S_tt
+// (method.md, "Sweeps"). Returns g tau: zero without sideways moments.
+template <typename S>
+S SidewaysTerm(const SweepPart<S>& sweep, const Vec3<S>& n_base, S a1, S tau) {
+  if (sweep.sideways[0] == 0.0f && sweep.sideways[1] == 0.0f) return S(0);
+  const Vec3<S> v(sweep.velocity[0], sweep.velocity[1], sweep.velocity[2]);
+  const S speed = v.norm();
+  if (!(speed > S(0))) return S(0);
+  const Eigen::Matrix<S, 3, 2> b = TangentBasis(Vec3<S>(v / speed));
+  const Vec3<S> e = b.col(0) * static_cast<S>(sweep.sideways[0]) + b.col(1) * static_cast<S>(sweep.sideways[1]);
+  return n_base.dot(e) / a1 * tau;
+}
+// The shift of b0 (gamma g tau) for SidewaysTerm's g tau.
+template <typename S>
+S SidewaysSlopeShift(const Capture<S>& c, const SweepPart<S>& sweep, S g_tau) {
+  if (g_tau == S(0)) return S(0);
+  const Vec2<S> a = c.axis();
+  const S sxx = a.x() * a.x() * c.scatter_along() + a.y() * a.y() * c.scatter_across();
+  if (!(sxx > S(0))) return S(0);
+  const S s_xl = static_cast<S>(sweep.cross_sideways[0]) - sweep.slope[0] * static_cast<S>(sweep.cross_sideways[1]);
+  return g_tau * s_xl / sxx;
+}
+
 // Relative thresholds of the rank tests.
 template <typename S>
 inline constexpr S kRankRatio = S(1e-6);
@@ -199,8 +228,15 @@ template <typename S>
   const S a2 = n_base.dot(sensor_origin_base) + plane.offset + nv * tau;
   out.ok = std::abs(a1) > S(1e-3);
   if (!out.ok) return out;
-  const S b0 = a0 / a1;
-  const S b2 = a2 / a1;
+  S b0 = a0 / a1;
+  S b2 = a2 / a1;
+  if (sweep != nullptr) {
+    // The sideways velocity's shift of the line (SidewaysTerm); its
+    // derivatives, of the size of the shift, are left out.
+    const S shift = SidewaysSlopeShift(c, *sweep, SidewaysTerm(*sweep, n_base, a1, tau));
+    b0 += shift;
+    b2 -= shift * c.mean().x();
+  }
   // d (b0, b2) / d (a0, a1, a2)
   Eigen::Matrix<S, 2, 3> J_b_wrt_a;
   J_b_wrt_a << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
@@ -260,7 +296,8 @@ template <typename S>
 // edge-on.
 template <typename S>
 [[gnu::noinline]] DriftTerms<S> EvaluateDrift(const Capture<S>& c, const Transform<S>& flange_T_sensor,
-                                              const Plane<S>& plane, const SweepPart<S>& sweep, S scale = S(1)) {
+                                              const Plane<S>& plane, const SweepPart<S>& sweep, S scale = S(1),
+                                              S tau = S(0)) {
   DriftTerms<S> out;
   const Mat3<S> base_R_flange = c.rotation();
   const Vec3<S>& n_base = plane.normal;
@@ -275,7 +312,10 @@ template <typename S>
   const S k = scale * std::sqrt(std::max(sweep.scatter_tt, S(0)));
   const S slope_x = sweep.slope[0];
   const S slope_z = sweep.slope[1];
-  out.r_t = k * (nv / a1 + (a0 / a1) * slope_x + slope_z);
+  S sideways = S(0);  // SidewaysTerm's drift, its derivatives left out
+  const S g_tau = SidewaysTerm(sweep, n_base, a1, tau);
+  if (g_tau != S(0) && sweep.scatter_tt > S(0)) sideways = g_tau * static_cast<S>(sweep.cross_sideways[1]) / sweep.scatter_tt;
+  out.r_t = k * (nv / a1 + (a0 / a1) * slope_x + slope_z + sideways);
   // d r_t / d (a0, a1), then (a0, a1) by the hand eye and the plate, as in
   // EvaluateCapture; and d r_t / d (n . v) = k / a1 by the plate.
   const S d0 = k * slope_x / a1;
@@ -320,6 +360,10 @@ bool PoseJacobianLeft(const Capture<S>& c, const Transform<S>& flange_T_sensor, 
   J_a_wrt_pose_left.template block<1, 3>(2, 3) = lever_base.cross(n_base).transpose();
   *J_b_wrt_pose_left = J_b_wrt_a * J_a_wrt_pose_left;
   *b = Vec2<S>(a0 / a1, a2 / a1);
+  if (sweep != nullptr) {
+    const S shift = SidewaysSlopeShift(c, *sweep, SidewaysTerm(*sweep, n_base, a1, tau));
+    *b += Vec2<S>(shift, -shift * c.mean().x());
+  }
   return true;
 }
 

@@ -502,15 +502,16 @@ Vec3<double> Session<S>::OpenSweep::Predict(double t_s) const {
 }
 
 template <typename S>
-void Session<S>::OpenSweep::AddPoints(const Moments<S>& profile, const Vec3<double>& d, double w) {
+void Session<S>::OpenSweep::AddPoints(const Moments<S>& profile, const Vec3<double>& d, double w,
+                                      const Vec3<double>& u) {
   const std::size_t k = profile.count();
   if (k == 0) return;
-  Eigen::Matrix<double, 6, 1> m;
-  m << static_cast<double>(profile.mean().x()), static_cast<double>(profile.mean().y()), d, w;
+  Eigen::Matrix<double, 9, 1> m;
+  m << static_cast<double>(profile.mean().x()), static_cast<double>(profile.mean().y()), d, w, u;
   const double na = static_cast<double>(count);
   const double nb = static_cast<double>(k);
   const double total = na + nb;
-  const Eigen::Matrix<double, 6, 1> delta = m - mean;
+  const Eigen::Matrix<double, 9, 1> delta = m - mean;
   scatter.template topLeftCorner<2, 2>() += SensorScatter(profile);
   scatter += (na * nb / total) * delta * delta.transpose();
   mean += (nb / total) * delta;
@@ -518,16 +519,23 @@ void Session<S>::OpenSweep::AddPoints(const Moments<S>& profile, const Vec3<doub
 }
 
 template <typename S>
-SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& v, bool speed_moments) const {
+SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& v, bool speed_moments,
+                                            const Vec3<double>& sideways) const {
   const double speed2 = v.squaredNorm();
-  Eigen::Matrix<double, 3, 6> p = Eigen::Matrix<double, 3, 6>::Zero();
+  Eigen::Matrix<double, 3, 9> p = Eigen::Matrix<double, 3, 9>::Zero();
   p(0, 0) = 1.0;
   p(1, 1) = 1.0;
   p.template block<1, 3>(2, 2) = v.transpose() / speed2;
   SweepMoments m;
   m.count = count;
   m.mean = p * mean;
-  m.scatter = p * scatter * p.transpose();
+  // Coefficient-based products (a 3 x 9 by 9 x 9 product would take
+  // Eigen's blocked one, which allocates).
+  m.scatter = p.lazyProduct(scatter).lazyProduct(p.transpose());
+  if (sideways.squaredNorm() > 0.0) {
+    m.sideways = sideways;
+    m.cross_sideways = p * scatter.template block<9, 3>(0, 6) * sideways;
+  }
   if (!speed_moments) return m;
   const double speed = std::sqrt(speed2);
   m.cross_e = p * scatter.col(5) / speed;
@@ -633,7 +641,7 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
     w.speed_sum += speed;
     w.speed_sum2 += speed * speed;
     w.speed_noise += static_cast<double>(velocity_noise);
-    w.AddPoints(p.fit.moments, dp, speed);
+    w.AddPoints(p.fit.moments, dp, speed, velocity.template cast<double>());
     w.last_t_us = p.t_us;
     if (w.profiles < kSweepRecall) w.recall[w.profiles] = p.sequence;
     ++w.profiles;
@@ -642,6 +650,35 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
     return Status::kOk;
   }
 }
+
+namespace {
+
+// The principal direction, across v, of the sideways velocity of a sweep's
+// profiles (their velocities' scatter over the points, the 9 x 9 moments'
+// last three), or zero when it varies by no more than twice the noise
+// variance of a profile's velocity (noise: the profiles' mean).
+[[maybe_unused]] Vec3<double> SidewaysOf(const Eigen::Matrix<double, 9, 9>& scatter, std::size_t points, const Vec3<double>& v,
+                        double noise) {
+  const double speed = v.norm();
+  if (!(speed > 0.0) || points == 0) return Vec3<double>::Zero();
+  const Vec3<double> along = v / speed;
+  const Vec3<double> seed = std::abs(along.x()) < 0.9 ? Vec3<double>::UnitX() : Vec3<double>::UnitY();
+  const Vec3<double> b1 = along.cross(seed).normalized();
+  const Vec3<double> b2 = along.cross(b1);
+  const Mat3<double> uu = scatter.template block<3, 3>(6, 6);
+  const double s11 = b1.dot(uu * b1), s12 = b1.dot(uu * b2), s22 = b2.dot(uu * b2);
+  // The larger eigenvalue of the 2 x 2 and its eigenvector.
+  const double half = 0.5 * (s11 - s22);
+  const double root = std::sqrt(half * half + s12 * s12);
+  const double largest = 0.5 * (s11 + s22) + root;
+  if (!(largest / static_cast<double>(points) > 2.0 * noise)) return Vec3<double>::Zero();
+  const Vec2<double> e = s11 >= s22 ? Vec2<double>(half + root, s12) : Vec2<double>(s12, root - half);
+  const double length = e.norm();
+  if (!(length > 0.0)) return Vec3<double>::Zero();
+  return (e.x() * b1 + e.y() * b2) / length;
+}
+
+}  // namespace
 
 template <typename S>
 Status Session<S>::CloseSweep() {
@@ -657,7 +694,8 @@ Status Session<S>::CloseSweep() {
     // speed's deviation e is then zero on average over the points, as the
     // solve takes it (from their centred moments). With the line's own
     // speed, a ripple over a part of its period leaves a mean e of order
-    // 1e-4 and the time offset off by tau times it (3 sigmas at 100 mm/s).
+    // 1e-4 and the time offset off by tau times it (about a sigma above
+    // 60 mm/s).
     Vec3<double> v = w.Velocity();
     const double along = w.direction.dot(v);
     if (along > 0.0 && w.count > 0 && w.mean(5) > 0.0) v *= w.mean(5) / along;
@@ -676,7 +714,11 @@ Status Session<S>::CloseSweep() {
       const double count = static_cast<double>(w.profiles);
       const double variance = (w.speed_sum2 - w.speed_sum * w.speed_sum / count) / (count - 1.0);
       const bool smooth = variance > 0.0 && variance > 2.0 * w.speed_noise / count;
-      const SweepMoments moments = w.Project(v, smooth);
+      // The sideways velocity (a bowed path's): a profile taken tau after
+      // its stamp is its velocity times tau off the sweep's line, across it.
+      // Its principal direction across v goes to the engine, with its
+      // moments, when it varies more than twice its noise (as the speed).
+      const SweepMoments moments = w.Project(v, smooth, SidewaysOf(w.scatter, w.count, v, w.speed_noise / count));
       Transform<S> pose;
       pose.rotation = w.rotation;
       pose.translation = (w.first_position + w.mean.template segment<3>(2)).template cast<S>();

@@ -43,6 +43,14 @@ struct SweepMoments {
   /// takes each profile's time as t + tau e (method.md, "Sweeps").
   Vec3<double> cross_e = Vec3<double>::Zero();
   double scatter_ee = 0.0;  ///< optional (0: none): the sum over the points of (e - mean e)^2
+  /// Optional (zero: none): a unit direction across the velocity (base
+  /// frame) and the flange's sideways velocity along it at each profile,
+  /// l = sideways . u (mm/s, u its velocity), as the sum over the points of
+  /// (p - mean)(l - mean l). A profile taken tau after its stamp is l tau
+  /// off the sweep's line along it (a bowed path): with these moments the
+  /// solve takes that into account (method.md, "Sweeps").
+  Vec3<double> sideways = Vec3<double>::Zero();
+  Vec3<double> cross_sideways = Vec3<double>::Zero();
   /// Adds one profile's inliers: their 2-D moments, all taken at time t_s.
   template <typename S>
   void AddProfile(const Moments<S>& profile, double t_s) {
@@ -63,7 +71,8 @@ struct SweepMoments {
 
 /// What a sweep capture adds to its Capture (Engine::AddSweep): the
 /// flange's constant velocity, how its points spread in time and with the
-/// flange's speed. 44 bytes in float.
+/// flange's speed and sideways velocity. 60 bytes in float (104 in
+/// double): with its capture, within the RAM of two still captures.
 template <typename S>
 struct SweepPart {
   S velocity[3];  ///< of the flange origin in the base frame, mm/s
@@ -71,6 +80,12 @@ struct SweepPart {
   S slope[2];     ///< scatter of (x, z) with t over scatter_tt: (x, z) drift, mm/s
   S cross_e[3];   ///< the speed deviation's cross moments with x, z and t (SweepMoments::cross_e)
   S scatter_ee;   ///< and its own (SweepMoments::scatter_ee); 0: no speed moments
+  /// SweepMoments::sideways as (cos, sin) of its angle about the velocity
+  /// from detail::SidewaysBasis; (0, 0): none.
+  /// In float for either scalar (a correction of micrometres): with its
+  /// capture, a sweep stays within the RAM of two still captures in double too.
+  float sideways[2];
+  float cross_sideways[2];  ///< SweepMoments::cross_sideways' x and t entries (z's is not needed)
   /// The time offset (s) at which t + tau_at e is the time that scatter_tt,
   /// slope, cross_e's t entry and the capture's moments are of.
   S tau_at;

@@ -317,8 +317,10 @@ class Session {
     /// sum of their noise variances, to tell a varying speed from the pose
     /// feed's noise (CloseSweep).
     double speed_sum = 0, speed_sum2 = 0, speed_noise = 0;
-    Eigen::Matrix<double, 6, 1> mean = Eigen::Matrix<double, 6, 1>::Zero();
-    Eigen::Matrix<double, 6, 6> scatter = Eigen::Matrix<double, 6, 6>::Zero();
+    /// The points' moments in (x, z, d, w, u): d the displacement, w the
+    /// speed along the first direction and u the velocity at their profile.
+    Eigen::Matrix<double, 9, 1> mean = Eigen::Matrix<double, 9, 1>::Zero();
+    Eigen::Matrix<double, 9, 9> scatter = Eigen::Matrix<double, 9, 9>::Zero();
     std::size_t profiles = 0;
     S band = S(0);
     std::uint32_t recall[kSweepRecall] = {};
@@ -326,11 +328,13 @@ class Session {
     Vec3<double> Predict(double t_s) const;
     /// The line's velocity (the first profile's until there are two), mm/s.
     Vec3<double> Velocity() const;
-    /// Adds a profile's inliers, taken at displacement d and speed w.
-    void AddPoints(const Moments<S>& profile, const Vec3<double>& d, double w);
+    /// Adds a profile's inliers, taken at displacement d, speed w and velocity u.
+    void AddPoints(const Moments<S>& profile, const Vec3<double>& d, double w, const Vec3<double>& u);
     /// The (x, z, t) moments with t = v . d / |v|^2 (time along the line),
-    /// and, with speed, the speed deviation's, e = w / |v| - 1.
-    SweepMoments Project(const Vec3<double>& v, bool speed = false) const;
+    /// and, with speed, the speed deviation's, e = w / |v| - 1; with a
+    /// sideways direction (non-zero), the sideways velocity's along it.
+    SweepMoments Project(const Vec3<double>& v, bool speed = false,
+                         const Vec3<double>& sideways = Vec3<double>::Zero()) const;
   };
 
   Status ResolvePending(bool final);
