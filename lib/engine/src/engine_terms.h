@@ -230,7 +230,7 @@ template <typename S>
   if (!out.ok) return out;
   S b0 = a0 / a1;
   S b2 = a2 / a1;
-  if (sweep != nullptr) {
+  if (kSweepsCompiled && sweep != nullptr) {
     // The sideways velocity's shift of the line (SidewaysTerm); its
     // derivatives, of the size of the shift, are left out.
     const S shift = SidewaysSlopeShift(c, *sweep, SidewaysTerm(*sweep, n_base, a1, tau));
@@ -313,8 +313,12 @@ template <typename S>
   const S slope_x = sweep.slope[0];
   const S slope_z = sweep.slope[1];
   S sideways = S(0);  // SidewaysTerm's drift, its derivatives left out
-  const S g_tau = SidewaysTerm(sweep, n_base, a1, tau);
-  if (g_tau != S(0) && sweep.scatter_tt > S(0)) sideways = g_tau * static_cast<S>(sweep.cross_sideways[1]) / sweep.scatter_tt;
+  if constexpr (kSweepsCompiled) {
+    const S g_tau = SidewaysTerm(sweep, n_base, a1, tau);
+    if (g_tau != S(0) && sweep.scatter_tt > S(0)) {
+      sideways = g_tau * static_cast<S>(sweep.cross_sideways[1]) / sweep.scatter_tt;
+    }
+  }
   out.r_t = k * (nv / a1 + (a0 / a1) * slope_x + slope_z + sideways);
   // d r_t / d (a0, a1), then (a0, a1) by the hand eye and the plate, as in
   // EvaluateCapture; and d r_t / d (n . v) = k / a1 by the plate.
@@ -360,7 +364,7 @@ bool PoseJacobianLeft(const Capture<S>& c, const Transform<S>& flange_T_sensor, 
   J_a_wrt_pose_left.template block<1, 3>(2, 3) = lever_base.cross(n_base).transpose();
   *J_b_wrt_pose_left = J_b_wrt_a * J_a_wrt_pose_left;
   *b = Vec2<S>(a0 / a1, a2 / a1);
-  if (sweep != nullptr) {
+  if (kSweepsCompiled && sweep != nullptr) {
     const S shift = SidewaysSlopeShift(c, *sweep, SidewaysTerm(*sweep, n_base, a1, tau));
     *b += Vec2<S>(shift, -shift * c.mean().x());
   }
