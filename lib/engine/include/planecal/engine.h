@@ -50,7 +50,7 @@ struct SweepMoments {
   /// off the sweep's line along it (a bowed path): with these moments the
   /// solve takes that into account (method.md, "Sweeps").
   Vec3<double> sideways = Vec3<double>::Zero();
-  Vec3<double> cross_sideways = Vec3<double>::Zero();
+  Vec3<double> cross_sideways = Vec3<double>::Zero();  ///< the moments of l with x, z and t (with sideways)
   /// Adds one profile's inliers: their 2-D moments, all taken at time t_s.
   template <typename S>
   void AddProfile(const Moments<S>& profile, double t_s) {
