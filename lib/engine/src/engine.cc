@@ -75,13 +75,10 @@ namespace {
 // The moments of a sweep's line at one instant: count and mean, and the
 // (x, z) scatter with the drift along t removed (cond), taken into its own
 // principal frame in double, where the small residual scatter is not a
-// difference of large numbers (no trigonometry: the major axis of
-// [[a, b], [b, c]] is (lambda - c, b) or (b, lambda - a)).
+// difference of large numbers (detail::MajorAxis).
 template <typename S>
 Moments<S> InstantMoments(std::size_t count, const Vec2<double>& mean, const Mat2<double>& cond) {
-  const double a = cond(0, 0), b = cond(0, 1), c = cond(1, 1);
-  const double lambda = 0.5 * (a + c) + std::sqrt(0.25 * (a - c) * (a - c) + b * b);
-  Vec2<double> axis = a >= c ? Vec2<double>(lambda - c, b) : Vec2<double>(b, lambda - a);
+  Vec2<double> axis = detail::MajorAxis(cond(0, 0), cond(0, 1), cond(1, 1));
   const double length = axis.norm();
   axis = length > 0.0 ? Vec2<double>(axis / length) : Vec2<double>(1.0, 0.0);
   Mat2<double> frame;
@@ -107,7 +104,8 @@ Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_
     return Status::kBadInput;
   }
   // The sideways direction as (cos, sin) of its angle about the velocity
-  // (detail::SidewaysTerm's basis): it must lie across the velocity.
+  // (detail::TangentBasis of its direction, as SidewaysTerm reads it): it
+  // must lie across the velocity.
   float sideways[2] = {0.0f, 0.0f};
   if (moments.sideways.squaredNorm() > 0.0) {
     const double speed = velocity.template cast<double>().norm();

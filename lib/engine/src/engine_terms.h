@@ -8,6 +8,7 @@
 #include <limits>
 
 #include "planecal/engine.h"
+#include "planecal/internal/small_geometry.h"
 #include "small_matrix.h"
 
 namespace planecal {
@@ -78,20 +79,6 @@ bool FiniteTransform(const Transform<S>& t) {
   return AllFinite(t.rotation) && AllFinite(t.translation);
 }
 
-// Two unit vectors spanning the plane orthogonal to unit n.
-template <typename S>
-Eigen::Matrix<S, 3, 2> TangentBasis(const Vec3<S>& n) {
-  Vec3<S> e = Vec3<S>::Zero();
-  int i = 0;
-  n.cwiseAbs().minCoeff(&i);
-  e(i) = S(1);
-  const Vec3<S> b1 = n.cross(e).normalized();
-  Eigen::Matrix<S, 3, 2> b;
-  b.col(0) = b1;
-  b.col(1) = n.cross(b1);
-  return b;
-}
-
 // A sweep's sideways velocity over the offset (SweepMoments::sideways): a
 // point of a profile taken tau after its stamp satisfies its plane's
 // equation with g tau l beside it, g = n . e / a1 (e the sideways
@@ -110,15 +97,20 @@ S SidewaysTerm(const SweepPart<S>& sweep, const Vec3<S>& n_base, S a1, S tau) {
   const Vec3<S> e = b.col(0) * static_cast<S>(sweep.sideways[0]) + b.col(1) * static_cast<S>(sweep.sideways[1]);
   return n_base.dot(e) / a1 * tau;
 }
-// The shift of b0 (gamma g tau) for SidewaysTerm's g tau.
+// The shift of a sweep's line b = (b0, b2) by SidewaysTerm: (gamma g tau,
+// -gamma g tau m_x); zero when not a sweep or without sideways moments,
+// and with sweeps compiled out.
 template <typename S>
-S SidewaysSlopeShift(const Capture<S>& c, const SweepPart<S>& sweep, S g_tau) {
-  if (g_tau == S(0)) return S(0);
+Vec2<S> SidewaysLineShift(const Capture<S>& c, const SweepPart<S>* sweep, const Vec3<S>& n_base, S a1, S tau) {
+  if (!kSweepsCompiled || sweep == nullptr) return Vec2<S>::Zero();
+  const S g_tau = SidewaysTerm(*sweep, n_base, a1, tau);
+  if (g_tau == S(0)) return Vec2<S>::Zero();
   const Vec2<S> a = c.axis();
   const S sxx = a.x() * a.x() * c.scatter_along() + a.y() * a.y() * c.scatter_across();
-  if (!(sxx > S(0))) return S(0);
-  const S s_xl = static_cast<S>(sweep.cross_sideways[0]) - sweep.slope[0] * static_cast<S>(sweep.cross_sideways[1]);
-  return g_tau * s_xl / sxx;
+  if (!(sxx > S(0))) return Vec2<S>::Zero();
+  const S s_xl = static_cast<S>(sweep->cross_sideways[0]) - sweep->slope[0] * static_cast<S>(sweep->cross_sideways[1]);
+  const S shift = g_tau * s_xl / sxx;
+  return Vec2<S>(shift, -shift * c.mean().x());
 }
 
 // Relative thresholds of the rank tests.
@@ -228,15 +220,11 @@ template <typename S>
   const S a2 = n_base.dot(sensor_origin_base) + plane.offset + nv * tau;
   out.ok = std::abs(a1) > S(1e-3);
   if (!out.ok) return out;
-  S b0 = a0 / a1;
-  S b2 = a2 / a1;
-  if (kSweepsCompiled && sweep != nullptr) {
-    // The sideways velocity's shift of the line (SidewaysTerm); its
-    // derivatives, of the size of the shift, are left out.
-    const S shift = SidewaysSlopeShift(c, *sweep, SidewaysTerm(*sweep, n_base, a1, tau));
-    b0 += shift;
-    b2 -= shift * c.mean().x();
-  }
+  // A sweep's line shifted by its sideways velocity (SidewaysTerm); the
+  // shift's derivatives, of its size, are left out.
+  const Vec2<S> shift = SidewaysLineShift(c, sweep, n_base, a1, tau);
+  const S b0 = a0 / a1 + shift.x();
+  const S b2 = a2 / a1 + shift.y();
   // d (b0, b2) / d (a0, a1, a2)
   Eigen::Matrix<S, 2, 3> J_b_wrt_a;
   J_b_wrt_a << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;
@@ -363,11 +351,7 @@ bool PoseJacobianLeft(const Capture<S>& c, const Transform<S>& flange_T_sensor, 
   J_a_wrt_pose_left.template block<1, 3>(2, 0) = n_base.transpose();
   J_a_wrt_pose_left.template block<1, 3>(2, 3) = lever_base.cross(n_base).transpose();
   *J_b_wrt_pose_left = J_b_wrt_a * J_a_wrt_pose_left;
-  *b = Vec2<S>(a0 / a1, a2 / a1);
-  if (kSweepsCompiled && sweep != nullptr) {
-    const S shift = SidewaysSlopeShift(c, *sweep, SidewaysTerm(*sweep, n_base, a1, tau));
-    *b += Vec2<S>(shift, -shift * c.mean().x());
-  }
+  *b = Vec2<S>(a0 / a1, a2 / a1) + SidewaysLineShift(c, sweep, n_base, a1, tau);
   return true;
 }
 

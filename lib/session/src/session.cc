@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 
+#include "planecal/internal/small_geometry.h"
+
 namespace planecal {
 namespace {
 
@@ -657,25 +659,18 @@ namespace {
 // profiles (their velocities' scatter over the points, the 9 x 9 moments'
 // last three), or zero when it varies by no more than twice the noise
 // variance of a profile's velocity (noise: the profiles' mean).
-[[maybe_unused]] Vec3<double> SidewaysOf(const Eigen::Matrix<double, 9, 9>& scatter, std::size_t points, const Vec3<double>& v,
-                        double noise) {
+[[maybe_unused]] Vec3<double> SidewaysOf(const Eigen::Matrix<double, 9, 9>& scatter, std::size_t points,
+                                         const Vec3<double>& v, double noise) {
   const double speed = v.norm();
   if (!(speed > 0.0) || points == 0) return Vec3<double>::Zero();
-  const Vec3<double> along = v / speed;
-  const Vec3<double> seed = std::abs(along.x()) < 0.9 ? Vec3<double>::UnitX() : Vec3<double>::UnitY();
-  const Vec3<double> b1 = along.cross(seed).normalized();
-  const Vec3<double> b2 = along.cross(b1);
-  const Mat3<double> uu = scatter.template block<3, 3>(6, 6);
-  const double s11 = b1.dot(uu * b1), s12 = b1.dot(uu * b2), s22 = b2.dot(uu * b2);
-  // The larger eigenvalue of the 2 x 2 and its eigenvector.
-  const double half = 0.5 * (s11 - s22);
-  const double root = std::sqrt(half * half + s12 * s12);
-  const double largest = 0.5 * (s11 + s22) + root;
+  const Eigen::Matrix<double, 3, 2> across = detail::TangentBasis(Vec3<double>(v / speed));
+  const Mat2<double> s = across.transpose() * scatter.template block<3, 3>(6, 6) * across;
+  double largest = 0.0;
+  const Vec2<double> e = detail::MajorAxis(s(0, 0), s(0, 1), s(1, 1), &largest);
   if (!(largest / static_cast<double>(points) > 2.0 * noise)) return Vec3<double>::Zero();
-  const Vec2<double> e = s11 >= s22 ? Vec2<double>(half + root, s12) : Vec2<double>(s12, root - half);
   const double length = e.norm();
   if (!(length > 0.0)) return Vec3<double>::Zero();
-  return (e.x() * b1 + e.y() * b2) / length;
+  return across * e / length;
 }
 
 }  // namespace

@@ -80,8 +80,9 @@ struct SweepPart {
   S slope[2];     ///< scatter of (x, z) with t over scatter_tt: (x, z) drift, mm/s
   S cross_e[3];   ///< the speed deviation's cross moments with x, z and t (SweepMoments::cross_e)
   S scatter_ee;   ///< and its own (SweepMoments::scatter_ee); 0: no speed moments
-  /// SweepMoments::sideways as (cos, sin) of its angle about the velocity
-  /// from detail::SidewaysBasis; (0, 0): none.
+  /// SweepMoments::sideways as its coordinates in detail::TangentBasis of
+  /// the velocity's direction (the cosine and sine of its angle about it);
+  /// (0, 0): none.
   /// In float for either scalar (a correction of micrometres): with its
   /// capture, a sweep stays within the RAM of two still captures in double too.
   float sideways[2];
