@@ -127,22 +127,43 @@ SweepCell::SweepCell(const SweepScene& scene, const SweepConfig& config, std::ui
       for (int i = 0; i < 6; ++i) joint_error_[k][i] = config_.joint_sigma_rad * rng.Gaussian();
     }
   }
+  if (config_.held_sigma_mm > 0.0 || config_.held_sigma_rad > 0.0) {
+    for (std::size_t k = 0; k < scene.count; ++k) {
+      Rng rng(SweepMix(seed_, 4, k));
+      for (int i = 0; i < 6; ++i) held_error_[k][i] = (i < 3 ? config_.held_sigma_mm : config_.held_sigma_rad) * rng.Gaussian();
+    }
+  }
 }
 
-Transform<double> SweepCell::WithJointError(const Transform<double>& pose, double t_s) const {
-  // Which sweep's error, and across a transit the blend of the two.
+std::size_t SweepCell::HeldAt(const double (&table)[kMaxSimSweeps][6], double t_s, double out[6]) const {
   std::size_t k = 0;
   while (k + 1 < scene_.count && t_s >= TransitArrive(k)) ++k;
-  double error[6];
-  for (int i = 0; i < 6; ++i) error[i] = joint_error_[k][i];
+  for (int i = 0; i < 6; ++i) out[i] = table[k][i];
   if (k + 1 < scene_.count) {
     const double leave = TransitLeave(k);
     const double arrive = TransitArrive(k);
     if (t_s > leave && arrive > leave) {
       const double f = (t_s - leave) / (arrive - leave);
-      for (int i = 0; i < 6; ++i) error[i] += f * (joint_error_[k + 1][i] - joint_error_[k][i]);
+      for (int i = 0; i < 6; ++i) out[i] += f * (table[k + 1][i] - table[k][i]);
     }
   }
+  return k;
+}
+
+Transform<double> SweepCell::WithHeldError(const Transform<double>& pose, double t_s) const {
+  double error[6];
+  const std::size_t k = HeldAt(held_error_, t_s, error);
+  const Mat3<double> turn = ExpSO3<double>(Vec3<double>(error[3], error[4], error[5]));
+  const Vec3<double>& pivot = scene_.paths[k].start.translation;
+  Transform<double> out;
+  out.rotation = turn * pose.rotation;
+  out.translation = pivot + turn * (pose.translation - pivot) + Vec3<double>(error[0], error[1], error[2]);
+  return out;
+}
+
+Transform<double> SweepCell::WithJointError(const Transform<double>& pose, double t_s) const {
+  double error[6];
+  const std::size_t k = HeldAt(joint_error_, t_s, error);
   double q[6];
   for (int i = 0; i < 6; ++i) q[i] = start_q_[k][i];  // a start near the answer
   if (SimArmInverse(pose, q) != Status::kOk) {
@@ -245,6 +266,9 @@ PoseSample<double> SweepCell::Sample(std::size_t k) const {
   s.kind = PoseKind::kCartesian;
   s.base_T_flange = TruePose(static_cast<double>(t_us) * 1e-6);
   if (config_.joint_sigma_rad > 0.0) s.base_T_flange = WithJointError(s.base_T_flange, static_cast<double>(t_us) * 1e-6);
+  if (config_.held_sigma_mm > 0.0 || config_.held_sigma_rad > 0.0) {
+    s.base_T_flange = WithHeldError(s.base_T_flange, static_cast<double>(t_us) * 1e-6);
+  }
   for (int a = 0; a < 3; ++a) s.base_T_flange.translation(a) += config_.pose_sigma_mm * rng.Gaussian();
   return s;
 }

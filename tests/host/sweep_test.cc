@@ -60,10 +60,14 @@ struct Spread {
   // The reported variances, summed the same way (their ratio to the bound's
   // says whether the solve's information is the data's).
   double rot_s2[3] = {}, trans_s2[3] = {};
+  // The offset's bound and reported variance, summed (s^2).
+  double tau_b2 = 0, tau_s2 = 0;
   // Per seed, each error in units of its own bound: e_a^2 / B_aa per axis
   // and e^T B^-1 e / 6, summed over the seeds (every geometry counts alike;
   // the sums above are ruled by the seeds with the largest bound).
   double rot_n2[3] = {}, trans_n2[3] = {}, maha = 0;
+  // The pose noise the solves estimated, squared and summed (mm^2, rad^2).
+  double pose_t2 = 0, pose_r2 = 0;
   double worst = 0;  // the largest error over sigma of an ok result, any axis or tau
   int beyond_5 = 0;  // ok results with one beyond 5 sigma
   int by_status[32] = {};
@@ -97,7 +101,8 @@ Eigen::Vector2d LineOf(const Transform<double>& pose, const Transform<double>& h
 // and its plate; its points' x positions and the point noise
 // (sigma_z^2 + b0^2 sigma_x^2) give its information. The pose feed is
 // taken as exact; derivatives by central differences.
-Eigen::Matrix<double, 6, 6> SweepBound(const SweepCell& cell, const std::vector<bool>& used) {
+// tau_var: the time offset's bound too (s^2).
+Eigen::Matrix<double, 6, 6> SweepBound(const SweepCell& cell, const std::vector<bool>& used, double* tau_var = nullptr) {
   const sim::Scene& truth = cell.scene().cell;
   const int stations = static_cast<int>(truth.station_count);
   const int p = 6 + 3 * stations + 1;
@@ -154,6 +159,7 @@ Eigen::Matrix<double, 6, 6> SweepBound(const SweepCell& cell, const std::vector<
   }
   const Square full = fisher.inverse();
   Eigen::Matrix<double, 6, 6> out = full.topLeftCorner<6, 6>();
+  if (tau_var != nullptr) *tau_var = full(p - 1, p - 1);
   Eigen::Matrix<double, 6, 6> t = Eigen::Matrix<double, 6, 6>::Identity();
   t.topLeftCorner<3, 3>() = truth.flange_T_sensor.rotation;
   return t * out * t.transpose();
@@ -188,8 +194,17 @@ std::size_t SweepsWithSpeedMoments(const Engine<double>& engine) {
 // joint-space error (SweepConfig::joint_sigma_rad), rad per joint; fast:
 // the speed drawn from 80-100 mm/s and the offset from 8-10 ms instead (the
 // same draws, mapped); short_turns: sim::SweepLayout's.
-bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = false, bool clean = false,
-             double joint_sigma_rad = 0.0, bool fast = false, bool short_turns = false) {
+struct SeedSetup {
+  bool bound = false;        // the Cramer-Rao comparison too
+  bool clean = false;        // a straight path at constant speed
+  double joint_sigma_rad = 0.0;
+  bool fast = false;
+  bool short_turns = false;
+  double held_sigma_mm = 0.0;   // SweepConfig::held_sigma_mm
+  double held_sigma_rad = 0.0;  // SweepConfig::held_sigma_rad
+};
+bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, const SeedSetup& setup = SeedSetup()) {
+  const bool bound = setup.bound, clean = setup.clean, fast = setup.fast, short_turns = setup.short_turns;
   auto scene = std::make_unique<SweepScene>();
   sim::Rng rng(seed);
   SweepConfig config;
@@ -205,16 +220,28 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   if (fast) config.time_offset_us = 8000 + config.time_offset_us / 5;
   config.ripple = clean ? 0.0 : 0.002;
   config.path_bow_mm = clean ? 0.0 : 0.005;
-  config.joint_sigma_rad = joint_sigma_rad;
+  config.joint_sigma_rad = setup.joint_sigma_rad;
+  config.held_sigma_mm = setup.held_sigma_mm;
+  config.held_sigma_rad = setup.held_sigma_rad;
   if (const char* e = std::getenv("RIPPLE")) config.ripple = std::atof(e);
   if (const char* e = std::getenv("BOW")) config.path_bow_mm = std::atof(e);
+  if (const char* e = std::getenv("RIPPLE_PERIOD")) config.ripple_period_s = std::atof(e);
   if (const char* e = std::getenv("ACCEL")) config.accel_mm_s2 = std::atof(e);
   if (const char* e = std::getenv("JITTER")) config.pose_jitter_us = std::atoi(e);
   if (const char* e = std::getenv("POSE_SIGMA")) config.pose_sigma_mm = std::atof(e);
   if (const char* e = std::getenv("JOINT_DEG")) config.joint_sigma_rad = std::atof(e) * kDegToRad;
+  if (const char* e = std::getenv("HELD_MM")) config.held_sigma_mm = std::atof(e);
+  if (const char* e = std::getenv("HELD_DEG")) config.held_sigma_rad = std::atof(e) * kDegToRad;
   sim::SweepLayout layout;
   layout.short_turns = short_turns || (std::getenv("SHORT_TURNS") != nullptr && std::atoi(std::getenv("SHORT_TURNS")) != 0);
-  if (sim::MakeSweepScene(rng, 3, 3, config.length_mm, scene.get(), layout) != Status::kOk) return false;
+  // PLATES, ORIENTATIONS: the study's plates and views a plate (3 and 3).
+  const char* plates = std::getenv("PLATES");
+  const char* views = std::getenv("ORIENTATIONS");
+  if (sim::MakeSweepScene(rng, plates ? static_cast<std::size_t>(std::atoi(plates)) : 3,
+                          views ? static_cast<std::size_t>(std::atoi(views)) : 3, config.length_mm, scene.get(),
+                          layout) != Status::kOk) {
+    return false;
+  }
   // CELLSEED: other noise draws on the same scene and path.
   const std::uint64_t cell_seed = std::getenv("CELLSEED") ? seed + std::strtoull(std::getenv("CELLSEED"), nullptr, 10) : seed;
   SweepCell cell(*scene, config, cell_seed);
@@ -243,6 +270,8 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
     return true;
   }
   ++out->ok;
+  out->pose_t2 += run.cal.pose_sigma_translation * run.cal.pose_sigma_translation;
+  out->pose_r2 += run.cal.pose_sigma_rotation * run.cal.pose_sigma_rotation;
   const Transform<double>& truth = scene->cell.flange_T_sensor;
   const double tau_err = run.cal.time_offset * 1e6 - config.time_offset_us;
   out->tau_err2 += tau_err * tau_err;
@@ -276,7 +305,10 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
   if (!bound) return true;
   std::vector<bool> used(outcomes.last.size());
   for (std::size_t i = 0; i < used.size(); ++i) used[i] = outcomes.last[i] == ProfileOutcome::kUsed;
-  const Eigen::Matrix<double, 6, 6> b = SweepBound(cell, used);
+  double tau_bound = 0;
+  const Eigen::Matrix<double, 6, 6> b = SweepBound(cell, used, &tau_bound);
+  out->tau_b2 += tau_bound;
+  out->tau_s2 += run.cal.time_offset_sigma * run.cal.time_offset_sigma;
   for (int a = 0; a < 3; ++a) {
     out->rot_e2[a] += rot_flange(a) * rot_flange(a);
     out->trans_e2[a] += trans(a) * trans(a);
@@ -298,14 +330,23 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, bool bound = f
 TEST(Sweeps, DISABLED_Study) {
   const char* e = std::getenv("SEEDS");
   const int seeds = e ? std::atoi(e) : 10;
+  const char* first = std::getenv("FIRST");  // the first seed (1000)
+  const std::uint64_t from = first ? std::strtoull(first, nullptr, 10) : 1000;
   Spread s;
-  for (int k = 0; k < seeds; ++k) ASSERT_TRUE(OneSeed(1000 + static_cast<std::uint64_t>(k), 100, &s, true));
+  SeedSetup study;
+  study.bound = true;
+  study.fast = std::getenv("FAST") != nullptr;  // 80-100 mm/s, 8-10 ms
+  for (int k = 0; k < seeds; ++k) {
+    ASSERT_TRUE(OneSeed(from + static_cast<std::uint64_t>(k), 100, &s, study));
+  }
   const double n = s.ok;
   std::printf("ok %d/%d tau rms %.2f us, tau err/sigma rms %.3f; rot %.3f %.3f %.3f trans %.3f %.3f %.3f\n", s.ok, s.n,
               std::sqrt(s.tau_err2 / n), std::sqrt(s.tau_z2 / n), std::sqrt(s.rot_z2[0] / n), std::sqrt(s.rot_z2[1] / n),
               std::sqrt(s.rot_z2[2] / n), std::sqrt(s.trans_z2[0] / n), std::sqrt(s.trans_z2[1] / n),
               std::sqrt(s.trans_z2[2] / n));
   std::printf("ok beyond 5 sigma (any axis or tau): %d, worst %.2f sigma\n", s.beyond_5, s.worst);
+  std::printf("ok pose noise estimated (RMS): %.5f mm, %.6f deg\n", std::sqrt(s.pose_t2 / n),
+              std::sqrt(s.pose_r2 / n) / kDegToRad);
   std::printf("ok error over the bound (RMS over RMS): rot %.3f %.3f %.3f trans %.3f %.3f %.3f\n",
               std::sqrt(s.rot_e2[0] / s.rot_b2[0]), std::sqrt(s.rot_e2[1] / s.rot_b2[1]), std::sqrt(s.rot_e2[2] / s.rot_b2[2]),
               std::sqrt(s.trans_e2[0] / s.trans_b2[0]), std::sqrt(s.trans_e2[1] / s.trans_b2[1]),
@@ -318,6 +359,8 @@ TEST(Sweeps, DISABLED_Study) {
               std::sqrt(s.rot_s2[0] / s.rot_b2[0]), std::sqrt(s.rot_s2[1] / s.rot_b2[1]), std::sqrt(s.rot_s2[2] / s.rot_b2[2]),
               std::sqrt(s.trans_s2[0] / s.trans_b2[0]), std::sqrt(s.trans_s2[1] / s.trans_b2[1]),
               std::sqrt(s.trans_s2[2] / s.trans_b2[2]));
+  std::printf("ok tau: sigma over the bound %.3f, error over the bound %.3f (RMS over RMS)\n",
+              std::sqrt(s.tau_s2 / s.tau_b2), std::sqrt(s.tau_err2 * 1e-12 / s.tau_b2));
 }
 
 }  // namespace
@@ -352,8 +395,10 @@ TEST(Sweeps, OffsetAndHandEyeOverSeeds) {
 // 0.64; with the sweep's velocity the line's own (a mean speed deviation of
 // order 1e-4 left out of the solve) 0.97 and 2.00.
 TEST(Sweeps, FastRippledSweepsLeaveTheOffsetUnbiased) {
+  SeedSetup fast;
+  fast.fast = true;
   Spread s;
-  for (std::uint64_t seed = 3000; seed < 3016; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, false, false, 0.0, true));
+  for (std::uint64_t seed = 3000; seed < 3016; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, fast));
   EXPECT_EQ(s.ok, s.n);
   const double n = s.ok;
   std::printf("80-100 mm/s: tau error/sigma mean %.2f, RMS %.2f\n", s.tau_z / n, std::sqrt(s.tau_z2 / n));
@@ -368,9 +413,12 @@ TEST(Sweeps, FastRippledSweepsLeaveTheOffsetUnbiased) {
 // error over its sigma, pooled over the six axes (96 draws), below 1.2.
 // Measured 1.10; without the sideways velocity's moments 1.47.
 TEST(Sweeps, BowedPathOverTheOffsetIsModelled) {
+  SeedSetup bowed;
+  bowed.fast = true;
+  bowed.short_turns = true;
   Spread s;
   for (std::uint64_t seed = 3100; seed < 3116; ++seed) {
-    ASSERT_TRUE(OneSeed(seed, 100, &s, false, false, 0.0, true, true));
+    ASSERT_TRUE(OneSeed(seed, 100, &s, bowed));
   }
   EXPECT_EQ(s.ok, s.n);
   const double n = s.ok;
@@ -388,9 +436,11 @@ TEST(Sweeps, BowedPathOverTheOffsetIsModelled) {
 // (JOINT_DEG=0.0015 SEEDS=100 ./scripts/sweep-study) 80 were ok and 20
 // weak_geometry, none beyond 5 sigma (worst 4.18).
 TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
+  SeedSetup joint;
+  joint.joint_sigma_rad = 0.0015 * kDegToRad;
   Spread s;
   for (std::uint64_t seed = 2000; seed < 2012; ++seed) {
-    ASSERT_TRUE(OneSeed(seed, 100, &s, false, false, 0.0015 * kDegToRad));
+    ASSERT_TRUE(OneSeed(seed, 100, &s, joint));
   }
   const int named = s.by_status[static_cast<int>(Status::kOk)] +
                     s.by_status[static_cast<int>(Status::kInconsistentData)] +
@@ -402,17 +452,56 @@ TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
   EXPECT_EQ(s.beyond_5, 0);
 }
 
+// A pose error in the engine's own model (SweepConfig::held_sigma_*: 12 um
+// and 0.0008 degrees per axis, held over each sweep, the rotation turning
+// the path too): the solve estimates its levels and weighs the sweeps by
+// them. Over 24 seeds each level is estimated within 10 % (RMS over the
+// seeds), and the hand eye's and the offset's errors over their sigmas,
+// pooled (168 draws), lie within [0.85, 1.15]; every solve is ok or
+// weak_geometry. Measured over 400 seeds (HELD_MM=0.012 HELD_DEG=0.0008
+// SEEDS=400 ./scripts/sweep-study): 378 ok, 22 weak_geometry; levels
+// 0.01154 mm and 0.000802 degrees; error over sigma 0.90-1.04 per axis,
+// tau's 0.99. A level that the solve under-estimates is caught by the
+// goodness-of-fit scaling of the covariance, not by this test.
+TEST(Sweeps, HeldPoseErrorIsEstimatedAndHonest) {
+  SeedSetup held;
+  held.held_sigma_mm = 0.012;
+  held.held_sigma_rad = 0.0008 * kDegToRad;
+  Spread s;
+  for (std::uint64_t seed = 4000; seed < 4024; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, held));
+  const double n = s.ok;
+  ASSERT_GE(s.ok, 18);
+  EXPECT_EQ(s.ok + s.by_status[static_cast<int>(Status::kWeakGeometry)], s.n);
+  const double level_t = std::sqrt(s.pose_t2 / n) / held.held_sigma_mm;
+  const double level_r = std::sqrt(s.pose_r2 / n) / held.held_sigma_rad;
+  double pooled = s.tau_z2;
+  for (int a = 0; a < 3; ++a) pooled += s.rot_z2[a] + s.trans_z2[a];
+  const double z = std::sqrt(pooled / (7 * n));
+  std::printf("held pose error: %d ok of %d; levels over the truth %.3f %.3f; error/sigma pooled %.3f, tau %.3f\n",
+              s.ok, s.n, level_t, level_r, z, std::sqrt(s.tau_z2 / n));
+  EXPECT_GT(level_t, 0.90);
+  EXPECT_LT(level_t, 1.10);
+  EXPECT_GT(level_r, 0.90);
+  EXPECT_LT(level_r, 1.10);
+  EXPECT_GT(z, 0.85);
+  EXPECT_LT(z, 1.15);
+}
+
 // On a straight path at constant speed (the engine's model) the reported
 // sigma is the Cramer-Rao bound of the sweep data (SweepBound, independent
 // of the engine) within a few per cent on every axis, over 24 seeds: a
-// sigma 15 % off in either direction fails, whatever the draws. The errors
+// sigma 15 % off in either direction fails, whatever the draws; tau's sigma
+// too (measured 1.08). The errors
 // over their sigma, pooled over the six axes (144 draws, 6 % spread of
 // their own), lie within [0.80, 1.20]. Measured over 400 seeds
 // (scripts/sweep-study with RIPPLE=0 BOW=0 JITTER=0): sigma over the bound
 // 1.03-1.07 per axis, error over sigma 0.97-1.09.
 TEST(Sweeps, SigmaIsTheBoundOnAStraightPath) {
+  SeedSetup straight;
+  straight.bound = true;
+  straight.clean = true;
   Spread s;
-  for (std::uint64_t seed = 3000; seed < 3024; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, true, true));
+  for (std::uint64_t seed = 3000; seed < 3024; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, straight));
   EXPECT_EQ(s.ok, s.n);
   const double n = s.ok;
   double pooled = 0;
@@ -427,7 +516,11 @@ TEST(Sweeps, SigmaIsTheBoundOnAStraightPath) {
     pooled += s.rot_z2[a] + s.trans_z2[a];
   }
   const double z = std::sqrt(pooled / (6 * n));
-  std::printf("hand-eye error/sigma %.3f, tau rms %.2f us\n", z, std::sqrt(s.tau_err2 / n));
+  const double tau = std::sqrt(s.tau_s2 / s.tau_b2);
+  std::printf("hand-eye error/sigma %.3f, tau rms %.2f us, tau sigma over the bound %.3f\n", z,
+              std::sqrt(s.tau_err2 / n), tau);
+  EXPECT_GT(tau, 0.95);
+  EXPECT_LT(tau, 1.12);
   EXPECT_GT(z, 0.80);
   EXPECT_LT(z, 1.20);
   EXPECT_LT(std::sqrt(s.tau_err2 / n), 3.0);
@@ -647,6 +740,7 @@ ProtocolTimes MeasureProtocolTimes(int seeds, std::size_t plates, std::size_t or
     config.path_bow_mm = 0.005;
     if (const char* e = std::getenv("RIPPLE")) config.ripple = std::atof(e);
     if (const char* e = std::getenv("BOW")) config.path_bow_mm = std::atof(e);
+  if (const char* e = std::getenv("RIPPLE_PERIOD")) config.ripple_period_s = std::atof(e);
     if (const char* e = std::getenv("TAU")) config.time_offset_us = std::atof(e);
     EXPECT_EQ(sim::MakeSweepScene(rng, plates, orientations, config.length_mm, scene.get(),
                                   sim::SweepLayout{true, short_turns}),

@@ -36,6 +36,12 @@ struct SweepConfig {
   // sample to sample); the reported pose is the forward kinematics of the
   // true joint angles plus it.
   double joint_sigma_rad = 0.0;
+  // A pose error in the engine's own model, held and blended as the joint
+  // error: a translation (mm per base axis) added to the flange's position
+  // and a rotation (rad per base axis) that turns the flange and its path
+  // about the sweep's start; drawn independently per axis and sweep.
+  double held_sigma_mm = 0.0;
+  double held_sigma_rad = 0.0;
   double transit_speed_mm_s = 200.0;  // between sweeps (the profiler is off)
   double dwell_s = 0.1;               // still before and after each sweep
   SensorNoise noise;              // the profiler (points, field of view, noise)
@@ -121,8 +127,13 @@ class SweepCell {
   // its dwell), s.
   double TransitLeave(std::size_t k) const { return start_s_[k] + sweep_s_ + config_.dwell_s; }
   double TransitArrive(std::size_t k) const { return start_s_[k + 1] - config_.dwell_s; }
+  // The held error (6 numbers a sweep, table[k]) at t_s: sweep k's, and
+  // across a transit the blend of k's and k + 1's; returns k.
+  std::size_t HeldAt(const double (&table)[kMaxSimSweeps][6], double t_s, double out[6]) const;
   // The reported pose at t_s of true pose `pose` under the joint error.
   Transform<double> WithJointError(const Transform<double>& pose, double t_s) const;
+  // ... and under the held Cartesian error (held_sigma_*).
+  Transform<double> WithHeldError(const Transform<double>& pose, double t_s) const;
 
   const SweepScene& scene_;
   SweepConfig config_;
@@ -135,6 +146,7 @@ class SweepCell {
   std::size_t first_profile_[kMaxSimSweeps + 1] = {};
   double start_q_[kMaxSimSweeps][6] = {};  // joint angles at each sweep's start (joint_sigma_rad > 0)
   double joint_error_[kMaxSimSweeps][6] = {};
+  double held_error_[kMaxSimSweeps][6] = {};  // translation, then rotation (held_sigma_*)
   mutable std::size_t joint_misses_ = 0;  // samples reported without it (inverse kinematics failed)
   std::size_t profile_total_ = 0;
   double duration_s_ = 0.0;
