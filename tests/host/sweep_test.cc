@@ -218,6 +218,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, const SeedSetu
   config.pose_jitter_us = config.pose_period_us / 10;
   config.time_offset_us = rng.Uniform(0, 10000);
   if (fast) config.time_offset_us = 8000 + config.time_offset_us / 5;
+  if (const char* e = std::getenv("TAU_SCALE")) config.time_offset_us *= std::atof(e);
   config.ripple = clean ? 0.0 : 0.002;
   config.path_bow_mm = clean ? 0.0 : 0.005;
   config.joint_sigma_rad = setup.joint_sigma_rad;
