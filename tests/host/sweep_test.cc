@@ -202,6 +202,7 @@ struct SeedSetup {
   bool short_turns = false;
   double held_sigma_mm = 0.0;   // SweepConfig::held_sigma_mm
   double held_sigma_rad = 0.0;  // SweepConfig::held_sigma_rad
+  double tau_scale = 1.0;       // a factor on the drawn offset
 };
 bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, const SeedSetup& setup = SeedSetup()) {
   const bool bound = setup.bound, clean = setup.clean, fast = setup.fast, short_turns = setup.short_turns;
@@ -218,6 +219,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, const SeedSetu
   config.pose_jitter_us = config.pose_period_us / 10;
   config.time_offset_us = rng.Uniform(0, 10000);
   if (fast) config.time_offset_us = 8000 + config.time_offset_us / 5;
+  config.time_offset_us *= setup.tau_scale;
   if (const char* e = std::getenv("TAU_SCALE")) config.time_offset_us *= std::atof(e);
   config.ripple = clean ? 0.0 : 0.002;
   config.path_bow_mm = clean ? 0.0 : 0.005;
@@ -405,6 +407,25 @@ TEST(Sweeps, FastRippledSweepsLeaveTheOffsetUnbiased) {
   std::printf("80-100 mm/s: tau error/sigma mean %.2f, RMS %.2f\n", s.tau_z / n, std::sqrt(s.tau_z2 / n));
   EXPECT_LT(std::abs(s.tau_z / n), 0.75);
   EXPECT_LT(std::sqrt(s.tau_z2 / n), 1.5);
+}
+
+// Under the 0.2 % speed ripple at 80-100 mm/s with offsets of 4-5 ms, the
+// offset's error over its sigma is honest: over 200 seeds its RMS lies
+// within [0.87, 1.13] (200 draws, 5 % spread of their own: a sigma 15 %
+// off either way lies 3 spreads out). Measured 0.99 (TAU_SCALE=0.5 FAST=1
+// SEEDS=200 ./scripts/sweep-study, seeds 1000 on). At 8-10 ms it is 1.15
+// (docs/method.md, "Sweeps"), which this test does not cover.
+TEST(Sweeps, RippledSweepsGiveAnHonestOffsetSigma) {
+  SeedSetup rippled;
+  rippled.fast = true;
+  rippled.tau_scale = 0.5;
+  Spread s;
+  for (std::uint64_t seed = 5000; seed < 5200; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, rippled));
+  EXPECT_EQ(s.ok, s.n);
+  const double z = std::sqrt(s.tau_z2 / s.ok);
+  std::printf("80-100 mm/s, 4-5 ms, 0.2 %% ripple: tau error/sigma %.3f over %d seeds\n", z, s.ok);
+  EXPECT_GT(z, 0.87);
+  EXPECT_LT(z, 1.13);
 }
 
 // A bowed path (5 um across the sweep's line) in the short-turn layout at
