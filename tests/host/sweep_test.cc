@@ -409,21 +409,21 @@ TEST(Sweeps, FastRippledSweepsLeaveTheOffsetUnbiased) {
   EXPECT_LT(std::sqrt(s.tau_z2 / n), 1.5);
 }
 
-// Under the 0.2 % speed ripple at 80-100 mm/s with offsets of 4-5 ms, the
-// offset's error over its sigma is honest: over 200 seeds its RMS lies
-// within [0.87, 1.13] (200 draws, 5 % spread of their own: a sigma 15 %
-// off either way lies 3 spreads out). Measured 0.99 (TAU_SCALE=0.5 FAST=1
-// SEEDS=200 ./scripts/sweep-study, seeds 1000 on). At 8-10 ms it is 1.15
-// (docs/method.md, "Sweeps"), which this test does not cover.
+// Under the 0.2 % speed ripple at 80-100 mm/s with offsets of 8-10 ms (the
+// goal's edge), the offset's error over its sigma is honest: over 200
+// seeds its RMS lies within [0.87, 1.13] (200 draws, 5 % spread of their
+// own: a sigma 15 % off either way lies 3 spreads out). Measured 0.96;
+// without the mean speed's change over the offset (SweepMoments::mean_a)
+// 1.24, and with the sweep's velocity its line's own (not scaled to the
+// points' mean speed) 1.84 at 4-5 ms.
 TEST(Sweeps, RippledSweepsGiveAnHonestOffsetSigma) {
   SeedSetup rippled;
   rippled.fast = true;
-  rippled.tau_scale = 0.5;
   Spread s;
   for (std::uint64_t seed = 5000; seed < 5200; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, rippled));
   EXPECT_EQ(s.ok, s.n);
   const double z = std::sqrt(s.tau_z2 / s.ok);
-  std::printf("80-100 mm/s, 4-5 ms, 0.2 %% ripple: tau error/sigma %.3f over %d seeds\n", z, s.ok);
+  std::printf("80-100 mm/s, 8-10 ms, 0.2 %% ripple: tau error/sigma %.3f over %d seeds\n", z, s.ok);
   EXPECT_GT(z, 0.87);
   EXPECT_LT(z, 1.13);
 }

@@ -100,13 +100,14 @@ Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_
   // The line at one instant: the (x, z) scatter with the drift along t
   // removed, S_uu - S_ut S_ut^T / S_tt (method.md, "Sweeps").
   if (!AllFinite(moments.cross_e) || !std::isfinite(moments.scatter_ee) || moments.scatter_ee < 0.0 ||
+      !std::isfinite(moments.mean_a) ||
       !AllFinite(moments.sideways) || !AllFinite(moments.cross_sideways)) {
     return Status::kBadInput;
   }
   // The sideways direction as (cos, sin) of its angle about the velocity
   // (detail::TangentBasis of its direction, as SidewaysTerm reads it): it
   // must lie across the velocity.
-  float sideways[2] = {0.0f, 0.0f};
+  std::int16_t sideways[2] = {0, 0};
   if (moments.sideways.squaredNorm() > 0.0) {
     const double speed = velocity.template cast<double>().norm();
     if (!(speed > 0.0)) return Status::kBadInput;
@@ -114,8 +115,8 @@ Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_
     const Vec2<double> e = b.transpose() * moments.sideways;
     const double length = e.norm();
     if (!(length > 0.5 * moments.sideways.norm())) return Status::kBadInput;
-    sideways[0] = static_cast<float>(e.x() / length);
-    sideways[1] = static_cast<float>(e.y() / length);
+    sideways[0] = static_cast<std::int16_t>(std::lround(32767.0 * e.x() / length));
+    sideways[1] = static_cast<std::int16_t>(std::lround(32767.0 * e.y() / length));
   }
   const Vec2<double> ut = moments.scatter.block<2, 1>(0, 2);
   const Mat2<double> cond = moments.scatter.block<2, 2>(0, 0) - ut * ut.transpose() / tt;
@@ -131,9 +132,10 @@ Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_
   part.slope[1] = static_cast<S>(ut.y() / tt);
   for (int i = 0; i < 3; ++i) part.cross_e[i] = static_cast<S>(moments.cross_e(i));
   part.scatter_ee = static_cast<S>(moments.scatter_ee);
+  part.mean_a = static_cast<float>(moments.mean_a);
   part.sideways[0] = sideways[0];
   part.sideways[1] = sideways[1];
-  const bool with_sideways = sideways[0] != 0.0f || sideways[1] != 0.0f;
+  const bool with_sideways = sideways[0] != 0 || sideways[1] != 0;
   part.cross_sideways[0] = with_sideways ? static_cast<float>(moments.cross_sideways.x()) : 0.0f;
   part.cross_sideways[1] = with_sideways ? static_cast<float>(moments.cross_sideways.z()) : 0.0f;
   part.tau_at = S(0);

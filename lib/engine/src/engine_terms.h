@@ -89,14 +89,24 @@ bool FiniteTransform(const Transform<S>& t) {
 // (method.md, "Sweeps"). Returns g tau: zero without sideways moments.
 template <typename S>
 S SidewaysTerm(const SweepPart<S>& sweep, const Vec3<S>& n_base, S a1, S tau) {
-  if (sweep.sideways[0] == 0.0f && sweep.sideways[1] == 0.0f) return S(0);
+  if (sweep.sideways[0] == 0 && sweep.sideways[1] == 0) return S(0);
   const Vec3<S> v(sweep.velocity[0], sweep.velocity[1], sweep.velocity[2]);
   const S speed = v.norm();
   if (!(speed > S(0))) return S(0);
   const Eigen::Matrix<S, 3, 2> b = TangentBasis(Vec3<S>(v / speed));
-  const Vec3<S> e = b.col(0) * static_cast<S>(sweep.sideways[0]) + b.col(1) * static_cast<S>(sweep.sideways[1]);
+  const Vec3<S> e = (b.col(0) * static_cast<S>(sweep.sideways[0]) + b.col(1) * static_cast<S>(sweep.sideways[1])) /
+                    S(32767);
   return n_base.dot(e) / a1 * tau;
 }
+// How far along its velocity (in time) a sweep's flange is at offset tau:
+// tau (1 + tau mean_a / 2), the mean speed's change over the offset
+// (SweepMoments::mean_a); tau without a sweep.
+template <typename S>
+S SweepTau(const SweepPart<S>* sweep, S tau) {
+  if (sweep == nullptr) return tau;
+  return tau + S(0.5) * tau * tau * static_cast<S>(sweep->mean_a);
+}
+
 // The shift of a sweep's line b = (b0, b2) by SidewaysTerm: (gamma g tau,
 // -gamma g tau m_x); zero when not a sweep or without sideways moments,
 // and with sweeps compiled out.
@@ -217,7 +227,7 @@ template <typename S>
     velocity = Vec3<S>(sweep->velocity[0], sweep->velocity[1], sweep->velocity[2]);
     nv = n_base.dot(velocity);
   }
-  const S a2 = n_base.dot(sensor_origin_base) + plane.offset + nv * tau;
+  const S a2 = n_base.dot(sensor_origin_base) + plane.offset + nv * SweepTau(sweep, tau);
   out.ok = std::abs(a1) > S(1e-3);
   if (!out.ok) return out;
   // A sweep's line shifted by its sideways velocity (SidewaysTerm); the
@@ -242,10 +252,10 @@ template <typename S>
   J_a_wrt_plane_tangent(0, 2) = S(0);
   J_a_wrt_plane_tangent(1, 2) = S(0);
   J_a_wrt_plane_tangent(2, 2) = S(1);
-  if (sweep != nullptr) J_a_wrt_plane_tangent.template block<1, 2>(2, 0) += tau * (velocity.transpose() * tb);
   if (sweep != nullptr) {
+    J_a_wrt_plane_tangent.template block<1, 2>(2, 0) += SweepTau(sweep, tau) * (velocity.transpose() * tb);
     out.sweep = true;
-    out.nv = nv;
+    out.nv = nv * (S(1) + tau * static_cast<S>(sweep->mean_a));  // d a2 / d tau
   }
   if (weight != nullptr) {
     // Pose-weighted form: r = L^T (b - b_hat), one zero row to keep the shape.
@@ -341,7 +351,9 @@ bool PoseJacobianLeft(const Capture<S>& c, const Transform<S>& flange_T_sensor, 
   const S a1 = n_base.dot(z_base);
   // plane.offset about the pivot when there is one (EvaluateCapture).
   S a2 = n_base.dot(lever_base + (pivot != nullptr ? Vec3<S>(c.translation() - *pivot) : c.translation())) + plane.offset;
-  if (sweep != nullptr) a2 += tau * n_base.dot(Vec3<S>(sweep->velocity[0], sweep->velocity[1], sweep->velocity[2]));
+  if (sweep != nullptr) {
+    a2 += SweepTau(sweep, tau) * n_base.dot(Vec3<S>(sweep->velocity[0], sweep->velocity[1], sweep->velocity[2]));
+  }
   if (!(std::abs(a1) > S(1e-3))) return false;
   Eigen::Matrix<S, 2, 3> J_b_wrt_a;
   J_b_wrt_a << S(1) / a1, -a0 / (a1 * a1), S(0), S(0), -a2 / (a1 * a1), S(1) / a1;

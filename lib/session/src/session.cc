@@ -161,7 +161,7 @@ bool Session<S>::TooFast(std::size_t first, std::size_t last, S max_speed) const
 
 template <typename S>
 bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose,
-                         Vec3<S>* velocity_out, S* velocity_noise_out) const {
+                         Vec3<S>* velocity_out, S* velocity_noise_out, Vec3<S>* acceleration_out) const {
   // prev: the latest sample at or before t; next: the first one after it.
   std::size_t next = history_count_;
   for (std::size_t i = 0; i < history_count_; ++i) {
@@ -222,6 +222,7 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
       (after.pose.translation - before.pose.translation) / static_cast<S>(static_cast<double>(span_us) * 1e-6);
   Transform<S> window_pose;  // with sweeps: the interpolated pose, its position on the velocity's line
   Vec3<S> window_position = Vec3<S>::Zero();
+  Vec3<S> window_acceleration = Vec3<S>::Zero();
   S velocity_noise = std::numeric_limits<S>::infinity();  // unknown from two samples
   bool moving = !WithinMotion(before.pose, after.pose);
   if (SweepsOn()) {
@@ -279,6 +280,34 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
         rss += (k.pose.translation - origin - mean - window_velocity * (dt - t_mean)).squaredNorm();
       }
       velocity_noise = rss / (S(3) * (n - S(2))) / spread;
+      // The acceleration: the line's residuals regressed on the square of
+      // the centred time, made orthogonal to the line's own terms (a
+      // quadratic's leading coefficient, twice).
+      if (n > S(3)) {
+        double sq = 0.0, sqt = 0.0;
+        const double tm = static_cast<double>(t_mean);
+        for (std::size_t i = window_first; i <= window_last; ++i) {
+          if (!in_fit(i)) continue;
+          const double u = static_cast<double>(History(i).t_us - before.t_us) * 1e-6 - tm;
+          sq += u * u;
+          sqt += u * u * u;
+        }
+        const double qm = sq / static_cast<double>(n);
+        const double beta = sqt / static_cast<double>(spread);
+        double qq = 0.0;
+        Vec3<double> qr = Vec3<double>::Zero();
+        for (std::size_t i = window_first; i <= window_last; ++i) {
+          const Sample& k = History(i);
+          if (!in_fit(i)) continue;
+          const double u = static_cast<double>(k.t_us - before.t_us) * 1e-6 - tm;
+          const double q = u * u - qm - beta * u;
+          const Vec3<double> r = (k.pose.translation - origin - mean).template cast<double>() -
+                                 window_velocity.template cast<double>() * u;
+          qq += q * q;
+          qr += q * r;
+        }
+        if (qq > 0.0) window_acceleration = (2.0 * qr / qq).template cast<S>();
+      }
     }
     if (velocity && max_speed > S(0) && !(window_velocity.norm() < max_speed)) moving = true;
     for (std::size_t i = window_first; i <= window_last && !moving; ++i) {
@@ -297,6 +326,7 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
       pose->translation = window_position;
       *velocity_out = window_velocity;
       if (velocity_noise_out != nullptr) *velocity_noise_out = velocity_noise;
+      if (acceleration_out != nullptr) *acceleration_out = window_acceleration;
       // A sweep's profile: the flange on one straight line at one velocity
       // over the whole window, since the profile may have been taken up to
       // the window's half-width before or after its stamp says.
@@ -328,7 +358,8 @@ Status Session<S>::ResolvePending(bool final) {
     Transform<S> pose;
     Vec3<S> velocity = Vec3<S>::Constant(std::numeric_limits<S>::quiet_NaN());
     S velocity_noise = std::numeric_limits<S>::infinity();
-    if (!Bracket(p.t_us, final, &outcome, &pose, &velocity, &velocity_noise)) {
+    Vec3<S> acceleration = Vec3<S>::Zero();
+    if (!Bracket(p.t_us, final, &outcome, &pose, &velocity, &velocity_noise, &acceleration)) {
       return Status::kOk;  // FIFO: later ones wait too
     }
     const bool sweep = SweepsOn() && outcome == ProfileOutcome::kRobotMoving && AllFinite(velocity) &&
@@ -336,7 +367,7 @@ Status Session<S>::ResolvePending(bool final) {
     if (outcome == ProfileOutcome::kUsed && p.fit_status != Status::kOk) {
       outcome = p.fit_status == Status::kAmbiguous ? ProfileOutcome::kAmbiguous : ProfileOutcome::kFitFailed;
     }
-    const Status st = sweep ? AcceptSweep(p, pose, velocity, velocity_noise) : Accept(p, outcome, pose);
+    const Status st = sweep ? AcceptSweep(p, pose, velocity, velocity_noise, acceleration) : Accept(p, outcome, pose);
     pending_head_ = (pending_head_ + 1) % pending_.size();
     --pending_count_;
     if (st != Status::kOk) return st;
@@ -547,7 +578,7 @@ SweepMoments Session<S>::OpenSweep::Project(const Vec3<double>& v, bool speed_mo
 
 template <typename S>
 Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity,
-                               S velocity_noise) {
+                               S velocity_noise, const Vec3<S>& acceleration) {
   if constexpr (!kSweepsCompiled) {
     return Status::kCapacityExceeded;  // AddProfile refuses before a profile gets here
   } else {
@@ -624,6 +655,7 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
       w.direction = first_speed > 0.0 ? Vec3<double>(w.first_velocity / first_speed) : Vec3<double>::Zero();
       w.n = w.st = w.stt = 0.0;
       w.speed_sum = w.speed_sum2 = w.speed_noise = 0.0;
+      w.accel_sum = w.accel_weight = 0.0;
       w.sp.setZero();
       w.stp.setZero();
       w.count = 0;
@@ -643,6 +675,8 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
     w.speed_sum += speed;
     w.speed_sum2 += speed * speed;
     w.speed_noise += static_cast<double>(velocity_noise);
+    w.accel_sum += static_cast<double>(p.fit.moments.count()) * w.direction.dot(acceleration.template cast<double>());
+    w.accel_weight += static_cast<double>(p.fit.moments.count());
     w.AddPoints(p.fit.moments, dp, speed, velocity.template cast<double>());
     w.last_t_us = p.t_us;
     if (w.profiles < kSweepRecall) w.recall[w.profiles] = p.sequence;
@@ -713,7 +747,12 @@ Status Session<S>::CloseSweep() {
       // its stamp is its velocity times tau off the sweep's line, across it.
       // Its principal direction across v goes to the engine, with its
       // moments, when it varies more than twice its noise (as the speed).
-      const SweepMoments moments = w.Project(v, smooth, SidewaysOf(w.scatter, w.count, v, w.speed_noise / count));
+      SweepMoments moments = w.Project(v, smooth, SidewaysOf(w.scatter, w.count, v, w.speed_noise / count));
+      // With the speed's moments, the mean of its rate of change too: the
+      // centred moments leave out the mean speed's change over the offset,
+      // a shift of the whole sweep by tau^2 mean_a / 2 (tau 15 % optimistic
+      // at 80-100 mm/s and 8-10 ms under a 0.2 % ripple without it).
+      if (smooth && w.accel_weight > 0.0) moments.mean_a = w.accel_sum / w.accel_weight / v.norm();
       Transform<S> pose;
       pose.rotation = w.rotation;
       pose.translation = (w.first_position + w.mean.template segment<3>(2)).template cast<S>();

@@ -43,6 +43,12 @@ struct SweepMoments {
   /// takes each profile's time as t + tau e (method.md, "Sweeps").
   Vec3<double> cross_e = Vec3<double>::Zero();
   double scatter_ee = 0.0;  ///< optional (0: none): the sum over the points of (e - mean e)^2
+  /// Optional (with cross_e): the mean over the points of the speed's rate
+  /// of change at their profile, a = de/dt (1/s). Over tau a profile's
+  /// flange covers (1 + e + a tau / 2) |velocity| tau; the centred moments
+  /// carry e's part, this the mean of a's, which moves the sweep's line by
+  /// (n . velocity) tau^2 mean_a / 2 (method.md, "Sweeps").
+  double mean_a = 0.0;
   /// Optional (zero: none): a unit direction across the velocity (base
   /// frame) and the flange's sideways velocity along it at each profile,
   /// l = sideways . u (mm/s, u its velocity), as the sum over the points of
@@ -80,12 +86,14 @@ struct SweepPart {
   S slope[2];     ///< scatter of (x, z) with t over scatter_tt: (x, z) drift, mm/s
   S cross_e[3];   ///< the speed deviation's cross moments with x, z and t (SweepMoments::cross_e)
   S scatter_ee;   ///< and its own (SweepMoments::scatter_ee); 0: no speed moments
+  float mean_a;   ///< SweepMoments::mean_a (1/s; 0: none)
   /// SweepMoments::sideways as its coordinates in detail::TangentBasis of
-  /// the velocity's direction (the cosine and sine of its angle about it);
-  /// (0, 0): none.
-  /// In float for either scalar (a correction of micrometres): with its
-  /// capture, a sweep stays within the RAM of two still captures in double too.
-  float sideways[2];
+  /// the velocity's direction (the cosine and sine of its angle about it),
+  /// in units of 1 / 32767; (0, 0): none. These and the fields around them
+  /// are small and in float (or 16 bits) for either scalar (corrections of
+  /// micrometres): with its capture, a sweep stays within the RAM of two
+  /// still captures in float and in double.
+  std::int16_t sideways[2];
   float cross_sideways[2];  ///< SweepMoments::cross_sideways' x and t entries (z's is not needed)
   /// The time offset (s) at which t + tau_at e is the time that scatter_tt,
   /// slope, cross_e's t entry and the capture's moments are of.

@@ -317,6 +317,9 @@ class Session {
     /// sum of their noise variances, to tell a varying speed from the pose
     /// feed's noise (CloseSweep).
     double speed_sum = 0, speed_sum2 = 0, speed_noise = 0;
+    /// The acceleration along the first direction (a quadratic over each
+    /// profile's velocity window), summed over the points, and their count.
+    double accel_sum = 0, accel_weight = 0;
     /// The points' moments in (x, z, d, w, u): d the displacement, w the
     /// speed along the first direction and u the velocity at their profile.
     Eigen::Matrix<double, 9, 1> mean = Eigen::Matrix<double, 9, 1>::Zero();
@@ -339,11 +342,11 @@ class Session {
 
   Status ResolvePending(bool final);
   /// True when resolved (*outcome set), false when it must wait for a later sample.
-  /// A moving profile's pose, velocity (kSweepVelocityHalfWidthUs) and
-  /// that velocity's noise variance along an axis are set too, when sweeps
-  /// are on.
+  /// A moving profile's pose, velocity (kSweepVelocityHalfWidthUs), that
+  /// velocity's noise variance along an axis and the acceleration over the
+  /// same window are set too, when sweeps are on.
   bool Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome, Transform<S>* pose,
-               Vec3<S>* velocity = nullptr, S* velocity_noise = nullptr) const;
+               Vec3<S>* velocity = nullptr, S* velocity_noise = nullptr, Vec3<S>* acceleration = nullptr) const;
   /// True when poses a and b differ by no more than the motion thresholds
   /// (a NaN difference is not within them).
   bool WithinMotion(const Transform<S>& a, const Transform<S>& b) const;
@@ -365,7 +368,7 @@ class Session {
   /// velocity: the profile's (kSweepVelocityHalfWidthUs), and its noise
   /// variance along an axis (infinite when unknown).
   Status AcceptSweep(const PendingProfile<S>& p, const Transform<S>& pose, const Vec3<S>& velocity,
-                     S velocity_noise);
+                     S velocity_noise, const Vec3<S>& acceleration);
   /// Ends the open sweep: to the engine, or its profiles kAccelerating.
   Status CloseSweep();
   void Count(ProfileOutcome outcome);
