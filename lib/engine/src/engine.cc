@@ -115,8 +115,10 @@ Status Engine<S>::AddSweep(std::uint32_t station_id, const Transform<S>& base_T_
     const Vec2<double> e = b.transpose() * moments.sideways;
     const double length = e.norm();
     if (!(length > 0.5 * moments.sideways.norm())) return Status::kBadInput;
-    sideways[0] = static_cast<std::int16_t>(std::lround(32767.0 * e.x() / length));
-    sideways[1] = static_cast<std::int16_t>(std::lround(32767.0 * e.y() / length));
+    // To the nearest unit of 1 / 32767 (no libm call: the value is within +-32767).
+    const auto units = [](double x) { return static_cast<std::int16_t>(x >= 0.0 ? x + 0.5 : x - 0.5); };
+    sideways[0] = units(32767.0 * e.x() / length);
+    sideways[1] = units(32767.0 * e.y() / length);
   }
   const Vec2<double> ut = moments.scatter.block<2, 1>(0, 2);
   const Mat2<double> cond = moments.scatter.block<2, 2>(0, 0) - ut * ut.transpose() / tt;

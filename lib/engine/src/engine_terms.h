@@ -94,9 +94,10 @@ S SidewaysTerm(const SweepPart<S>& sweep, const Vec3<S>& n_base, S a1, S tau) {
   const S speed = v.norm();
   if (!(speed > S(0))) return S(0);
   const Eigen::Matrix<S, 3, 2> b = TangentBasis(Vec3<S>(v / speed));
-  const Vec3<S> e = (b.col(0) * static_cast<S>(sweep.sideways[0]) + b.col(1) * static_cast<S>(sweep.sideways[1])) /
-                    S(32767);
-  return n_base.dot(e) / a1 * tau;
+  // n . e with e = b (cos, sin), the pair in units of 1 / 32767.
+  const S ne = n_base.dot(b.col(0)) * static_cast<S>(sweep.sideways[0]) +
+               n_base.dot(b.col(1)) * static_cast<S>(sweep.sideways[1]);
+  return ne / (S(32767) * a1) * tau;
 }
 // How far along its velocity (in time) a sweep's flange is at offset tau:
 // tau (1 + tau mean_a / 2), the mean speed's change over the offset
@@ -252,10 +253,12 @@ template <typename S>
   J_a_wrt_plane_tangent(0, 2) = S(0);
   J_a_wrt_plane_tangent(1, 2) = S(0);
   J_a_wrt_plane_tangent(2, 2) = S(1);
+  // The mean speed's change over the offset (SweepTau) is left out of the
+  // derivatives: a part in tau mean_a, about 1e-3.
+  if (sweep != nullptr) J_a_wrt_plane_tangent.template block<1, 2>(2, 0) += tau * (velocity.transpose() * tb);
   if (sweep != nullptr) {
-    J_a_wrt_plane_tangent.template block<1, 2>(2, 0) += SweepTau(sweep, tau) * (velocity.transpose() * tb);
     out.sweep = true;
-    out.nv = nv * (S(1) + tau * static_cast<S>(sweep->mean_a));  // d a2 / d tau
+    out.nv = nv;
   }
   if (weight != nullptr) {
     // Pose-weighted form: r = L^T (b - b_hat), one zero row to keep the shape.
