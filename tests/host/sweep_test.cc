@@ -394,9 +394,10 @@ TEST(Sweeps, OffsetAndHandEyeOverSeeds) {
 
 // At 80-100 mm/s and 8-10 ms with the 0.2 % ripple at 10 Hz, the offset is
 // unbiased and its sigma not optimistic: over 16 seeds its error over sigma
-// averages within 0.75 of 0 and its RMS is below 1.5. Measured -0.31 and
-// 0.64; with the sweep's velocity the line's own (a mean speed deviation of
-// order 1e-4 left out of the solve) 0.97 and 2.00.
+// averages within 0.75 of 0 and its RMS is below 1.5. Measured 0.20 and
+// 0.66; with the sweep's velocity the line's own (a mean speed deviation of
+// order 1e-4 left out of the solve) 0.97 and 2.00. Its sigma over 200
+// seeds: RippledSweepsGiveAnHonestOffsetSigma.
 TEST(Sweeps, FastRippledSweepsLeaveTheOffsetUnbiased) {
   SeedSetup fast;
   fast.fast = true;
