@@ -101,10 +101,11 @@ S SidewaysTerm(const SweepPart<S>& sweep, const Vec3<S>& n_base, S a1, S tau) {
 }
 // How far along its velocity (in time) a sweep's flange is at offset tau:
 // tau (1 + tau mean_a / 2), the mean speed's change over the offset
-// (SweepMoments::mean_a); tau without a sweep.
+// (SweepMoments::mean_a); tau without a sweep, and with sweeps compiled
+// out.
 template <typename S>
 S SweepTau(const SweepPart<S>* sweep, S tau) {
-  if (sweep == nullptr) return tau;
+  if (!kSweepsCompiled || sweep == nullptr) return tau;
   return tau + S(0.5) * tau * tau * static_cast<S>(sweep->mean_a);
 }
 
