@@ -270,42 +270,43 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
       // noise as well.
       const S t_rel = static_cast<S>(static_cast<double>(t_us - before.t_us) * 1e-6);
       window_position = origin + mean + window_velocity * (t_rel - t_mean);
-      // The velocity's noise variance along one axis: the samples' scatter
-      // about the line per axis and degree of freedom, over the spread.
+      // One pass over the residuals r about that line, for two things:
+      // - the velocity's noise variance along one axis: their scatter per
+      //   axis and degree of freedom, over the spread;
+      // - the acceleration: r regressed on q = u^2 - mean(u^2) - beta u,
+      //   the square of the centred time u made orthogonal to the line's
+      //   own terms (a quadratic's leading coefficient, twice). With the
+      //   sums of u^k and of u^k r, sum q r and sum q^2 follow in closed
+      //   form.
       S rss = S(0);
+      const double tm = static_cast<double>(t_mean);
+      double s1 = 0.0, s2 = 0.0, s3 = 0.0, s4 = 0.0;
+      Vec3<double> r0 = Vec3<double>::Zero(), r1 = Vec3<double>::Zero(), r2 = Vec3<double>::Zero();
       for (std::size_t i = window_first; i <= window_last; ++i) {
         const Sample& k = History(i);
         if (!in_fit(i)) continue;
         const S dt = static_cast<S>(static_cast<double>(k.t_us - before.t_us) * 1e-6);
-        rss += (k.pose.translation - origin - mean - window_velocity * (dt - t_mean)).squaredNorm();
+        const Vec3<S> r = k.pose.translation - origin - mean - window_velocity * (dt - t_mean);
+        rss += r.squaredNorm();
+        const double u = static_cast<double>(k.t_us - before.t_us) * 1e-6 - tm;
+        const double uu = u * u;
+        const Vec3<double> rd = r.template cast<double>();
+        s1 += u;
+        s2 += uu;
+        s3 += uu * u;
+        s4 += uu * uu;
+        r0 += rd;
+        r1 += u * rd;
+        r2 += uu * rd;
       }
       velocity_noise = rss / (S(3) * (n - S(2))) / spread;
-      // The acceleration: the line's residuals regressed on the square of
-      // the centred time, made orthogonal to the line's own terms (a
-      // quadratic's leading coefficient, twice).
-      if (n > S(3)) {
-        double sq = 0.0, sqt = 0.0;
-        const double tm = static_cast<double>(t_mean);
-        for (std::size_t i = window_first; i <= window_last; ++i) {
-          if (!in_fit(i)) continue;
-          const double u = static_cast<double>(History(i).t_us - before.t_us) * 1e-6 - tm;
-          sq += u * u;
-          sqt += u * u * u;
-        }
-        const double qm = sq / static_cast<double>(n);
-        const double beta = sqt / static_cast<double>(spread);
-        double qq = 0.0;
-        Vec3<double> qr = Vec3<double>::Zero();
-        for (std::size_t i = window_first; i <= window_last; ++i) {
-          const Sample& k = History(i);
-          if (!in_fit(i)) continue;
-          const double u = static_cast<double>(k.t_us - before.t_us) * 1e-6 - tm;
-          const double q = u * u - qm - beta * u;
-          const Vec3<double> r = (k.pose.translation - origin - mean).template cast<double>() -
-                                 window_velocity.template cast<double>() * u;
-          qq += q * q;
-          qr += q * r;
-        }
+      if (n > S(3) && s2 > 0.0) {
+        const double count = static_cast<double>(n);
+        const double qm = s2 / count;
+        const double beta = s3 / s2;
+        // sum q^2 and sum q r, expanded in the sums above.
+        const double qq = s4 - s2 * s2 / count - beta * s3 + 2.0 * qm * beta * s1;
+        const Vec3<double> qr = r2 - qm * r0 - beta * r1;
         if (qq > 0.0) window_acceleration = (2.0 * qr / qq).template cast<S>();
       }
     }
