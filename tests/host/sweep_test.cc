@@ -392,31 +392,14 @@ TEST(Sweeps, OffsetAndHandEyeOverSeeds) {
   EXPECT_LT(z, 1.30);
 }
 
-// At 80-100 mm/s and 8-10 ms with the 0.2 % ripple at 10 Hz, the offset is
-// unbiased and its sigma not optimistic: over 16 seeds its error over sigma
-// averages within 0.75 of 0 and its RMS is below 1.5. Measured 0.20 and
-// 0.66; with the sweep's velocity the line's own (a mean speed deviation of
-// order 1e-4 left out of the solve) 0.97 and 2.00. Its sigma over 200
-// seeds: RippledSweepsGiveAnHonestOffsetSigma.
-TEST(Sweeps, FastRippledSweepsLeaveTheOffsetUnbiased) {
-  SeedSetup fast;
-  fast.fast = true;
-  Spread s;
-  for (std::uint64_t seed = 3000; seed < 3016; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, fast));
-  EXPECT_EQ(s.ok, s.n);
-  const double n = s.ok;
-  std::printf("80-100 mm/s: tau error/sigma mean %.2f, RMS %.2f\n", s.tau_z / n, std::sqrt(s.tau_z2 / n));
-  EXPECT_LT(std::abs(s.tau_z / n), 0.75);
-  EXPECT_LT(std::sqrt(s.tau_z2 / n), 1.5);
-}
-
 // Under the 0.2 % speed ripple at 80-100 mm/s with offsets of 8-10 ms (the
-// goal's edge), the offset's error over its sigma is honest: over 200
-// seeds its RMS lies within [0.87, 1.13] (200 draws, 5 % spread of their
-// own: a sigma 15 % off either way lies 3 spreads out). Measured 0.96;
-// without the mean speed's change over the offset (SweepMoments::mean_a)
-// 1.24, and with the sweep's velocity its line's own (not scaled to the
-// points' mean speed) 1.84 at 4-5 ms.
+// goal's edge), the offset is unbiased and its sigma honest over 200
+// seeds: its error over sigma averages within 0.25 of 0 (the mean of 200
+// draws spreads by 0.07) and its RMS lies within [0.87, 1.13] (5 % spread
+// of its own: a sigma 15 % off either way lies 3 spreads out). Measured
+// mean 0.02 and RMS 0.96. Without the mean speed's change over the offset
+// (SweepMoments::mean_a) the RMS is 1.24; with the sweep's velocity its
+// line's own (not scaled to the points' mean speed) mean 2.37, RMS 3.29.
 TEST(Sweeps, RippledSweepsGiveAnHonestOffsetSigma) {
   SeedSetup rippled;
   rippled.fast = true;
@@ -424,7 +407,10 @@ TEST(Sweeps, RippledSweepsGiveAnHonestOffsetSigma) {
   for (std::uint64_t seed = 5000; seed < 5200; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, rippled));
   EXPECT_EQ(s.ok, s.n);
   const double z = std::sqrt(s.tau_z2 / s.ok);
-  std::printf("80-100 mm/s, 8-10 ms, 0.2 %% ripple: tau error/sigma %.3f over %d seeds\n", z, s.ok);
+  const double mean = s.tau_z / s.ok;
+  std::printf("80-100 mm/s, 8-10 ms, 0.2 %% ripple: tau error/sigma mean %.3f, RMS %.3f over %d seeds\n", mean, z,
+              s.ok);
+  EXPECT_LT(std::abs(mean), 0.25);
   EXPECT_GT(z, 0.87);
   EXPECT_LT(z, 1.13);
 }
