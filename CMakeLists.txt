@@ -29,24 +29,38 @@ include(CMakePackageConfigHelpers)
 # from motion is an option on a Cortex-M (20 KB of flash, 2.2 KB of RAM:
 # PLANECAL_MAX_SWEEPS=32, as the cortex-m4f preset builds), on by default
 # on a host.
+# The pose history: 16 samples on a Cortex-M without sweeps; with them a
+# session's still test looks 12 ms either side of a profile, which takes
+# 25 samples of a 1 kHz feed: 32 there (64 on a host).
 if(PLANECAL_TARGET_BUILD)
   set(planecal_default_captures 128)
-  set(planecal_default_history 16)
   set(planecal_default_sweeps 0)
 else()
   set(planecal_default_captures 256)
-  # A host session may see a 1 kHz feed with sweeps, whose still test looks
-  # 12 ms either side of a profile.
-  set(planecal_default_history 64)
   set(planecal_default_sweeps 64)
 endif()
 set(PLANECAL_MAX_CAPTURES ${planecal_default_captures} CACHE STRING "Captures an engine holds")
 set(PLANECAL_MAX_SWEEPS ${planecal_default_sweeps} CACHE STRING
   "Of the captures, how many may be sweeps (calibration from motion); 0 compiles it out")
+if(NOT PLANECAL_TARGET_BUILD)
+  set(planecal_default_history 64)
+elseif(PLANECAL_MAX_SWEEPS GREATER 0)
+  set(planecal_default_history 32)
+else()
+  set(planecal_default_history 16)
+endif()
 set(PLANECAL_MAX_STATIONS 16 CACHE STRING "Plate placements an engine holds")
 set(PLANECAL_MAX_DH_JOINTS 7 CACHE STRING "Joints of a DH pose feed")
 set(PLANECAL_MAX_PROFILE_POINTS 4096 CACHE STRING "Points in one profile")
-set(PLANECAL_POSE_HISTORY ${planecal_default_history} CACHE STRING "Pose samples a session keeps for late profiles")
+# Empty: the default above, which follows PLANECAL_MAX_SWEEPS when that
+# changes in an existing build.
+set(PLANECAL_POSE_HISTORY "" CACHE STRING
+  "Pose samples a session keeps for late profiles and the sweeps' still test (empty: 16 on a Cortex-M, 32 with sweeps, 64 on a host)")
+if(PLANECAL_POSE_HISTORY STREQUAL "")
+  set(planecal_pose_history ${planecal_default_history})
+else()
+  set(planecal_pose_history ${PLANECAL_POSE_HISTORY})
+endif()
 set(PLANECAL_ROBUST_SUBSAMPLE 128 CACHE STRING "Points the robust line fit's consensus search draws")
 set(PLANECAL_ROBUST_HYPOTHESES 32 CACHE STRING "Line hypotheses the robust fit tries")
 set(PLANECAL_CONFIG_DEFINITIONS
@@ -55,7 +69,7 @@ set(PLANECAL_CONFIG_DEFINITIONS
   PLANECAL_MAX_STATIONS=${PLANECAL_MAX_STATIONS}
   PLANECAL_MAX_DH_JOINTS=${PLANECAL_MAX_DH_JOINTS}
   PLANECAL_MAX_PROFILE_POINTS=${PLANECAL_MAX_PROFILE_POINTS}
-  PLANECAL_POSE_HISTORY=${PLANECAL_POSE_HISTORY}
+  PLANECAL_POSE_HISTORY=${planecal_pose_history}
   PLANECAL_ROBUST_SUBSAMPLE=${PLANECAL_ROBUST_SUBSAMPLE}
   PLANECAL_ROBUST_HYPOTHESES=${PLANECAL_ROBUST_HYPOTHESES})
 

@@ -97,7 +97,7 @@ int Calibrate(const char* label, planecal::Session<S>* session, planecal::Span<p
 }
 
 // The sweep session: 2 plates x 3 wrist orientations x 4 sweeps at
-// 50 mm/s with ramps, a 250 Hz pose feed with jitter, 100-point profiles
+// 50 mm/s with ramps, a 1 kHz pose feed with jitter, 100-point profiles
 // at 250 Hz whose clock lags the feed by 3 ms; float, samples and profiles
 // fed in time order as they would stream in.
 int CalibrateSweeps(planecal::Session<float>* session, planecal::Span<planecal::ProfilePoint<float>> buffer) {
@@ -114,6 +114,7 @@ int CalibrateSweeps(planecal::Session<float>* session, planecal::Span<planecal::
   sim::SweepConfig config;
   config.noise.points = 100;
   config.profile_period_us = 4000;
+  config.pose_period_us = 1000;  // the goal's fastest feed: the still test's 12 ms either side take 25 samples
   config.pose_jitter_us = 400;
   config.ripple = 0.002;
   config.path_bow_mm = 0.005;

@@ -29,10 +29,12 @@
 #define PLANECAL_MAX_DH_JOINTS 7  ///< joints of a DH pose feed (contract: at most 7)
 #endif
 #ifndef PLANECAL_POSE_HISTORY
-#if defined(__ARM_ARCH_PROFILE) && __ARM_ARCH_PROFILE == 'M'
-#define PLANECAL_POSE_HISTORY 16  ///< pose samples a session keeps for profiles that arrive late (64 on a host; sweeps with a 1 kHz feed need 32)
+#if defined(__ARM_ARCH_PROFILE) && __ARM_ARCH_PROFILE == 'M' && PLANECAL_MAX_SWEEPS > 0
+#define PLANECAL_POSE_HISTORY 32  ///< pose samples a session keeps for profiles that arrive late and for the sweeps' still test (12 ms either side of a profile: 25 samples of a 1 kHz feed); 16 on a Cortex-M without sweeps, 64 on a host
+#elif defined(__ARM_ARCH_PROFILE) && __ARM_ARCH_PROFILE == 'M'
+#define PLANECAL_POSE_HISTORY 16  ///< pose samples a session keeps for profiles that arrive late (32 on a Cortex-M with sweeps, 64 on a host)
 #else
-#define PLANECAL_POSE_HISTORY 64  ///< pose samples a session keeps for profiles that arrive late (16 on a Cortex-M)
+#define PLANECAL_POSE_HISTORY 64  ///< pose samples a session keeps for profiles that arrive late (16 on a Cortex-M, 32 with sweeps)
 #endif
 #endif
 #ifndef PLANECAL_C_PENDING_PROFILES
