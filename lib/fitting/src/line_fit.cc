@@ -293,7 +293,10 @@ PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const floa
         std::uint32_t bits = 0;
         std::memcpy(&bits, &r, sizeof bits);
         residual[k] = static_cast<Residual>(bits);
-        chunk_below += bits < best_bits ? 1u : 0u;
+        // Both below 2^31 (no sign bit: r is an absolute value, best is not
+        // negative), so bits < best_bits is the sign of their difference:
+        // a subtraction and a shifted add, not a compare and a conditional.
+        chunk_below += (bits - best_bits) >> 31;
       }
     }
     below += chunk_below;
@@ -633,6 +636,24 @@ void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t 
   }
 }
 
+// The subsample: one valid point in each of `slots` slots (ForEachSlotPoint),
+// copied in float, the first, third, ... to sub_x[0, ...) and the others to
+// sub_x[kScreen, ...); returns how many. A frame of its own on plain
+// arguments: inlined into FitLineRobust, -Os kept the loop's state on the
+// stack.
+template <typename S>
+[[gnu::noinline]] std::uint32_t DrawSubsample(const ProfilePoint<S>* points, std::size_t n, std::size_t slots,
+                                              float* sub_x, float* sub_z) {
+  std::uint32_t count = 0;
+  ForEachSlotPoint(points, n, slots, [&](std::size_t idx) {
+    const std::uint32_t at = (count >> 1) + ((count & 1u) != 0 ? kScreen : 0u);
+    sub_x[at] = static_cast<float>(points[idx].x);
+    sub_z[at] = static_cast<float>(points[idx].z);
+    ++count;
+  });
+  return count;
+}
+
 constexpr double kMinNormalZ = 0.1;  // |normal.z| below this: line along the range axis
 
 // The inlier half-width for noise sigma: band_sigmas sigmas within
@@ -646,6 +667,7 @@ S BandFor(S sigma, const RobustFitConfig<S>& config) {
 // kStepHoldUnits (4 sigmas) either way.
 constexpr std::int32_t kStepUnit = 16;
 constexpr std::int32_t kStepHoldUnits = 4 * kStepUnit;
+constexpr std::int32_t kStepDrift = kStepUnit;  // the scan's drift: 1 sigma a place
 
 // A point's residual from `line` in the step scan's integer units
 // (to_units a unit of length), held to [-kStepHoldUnits, kStepHoldUnits);
@@ -654,7 +676,9 @@ constexpr std::int32_t kStepHoldUnits = 4 * kStepUnit;
 template <typename S>
 [[gnu::always_inline]] inline std::int32_t StepUnits(const Line<S>& line, const ProfilePoint<S>& p, S to_units,
                                                     S far) {
-  const S t = line.Distance(p.x, p.z) * to_units;
+  // Line::Distance spelled out (the same operations): -Os would call it
+  // once the scan's loops are more than two.
+  const S t = (line.normal.x() * p.x + line.normal.y() * p.z + line.offset) * to_units;
   const std::int32_t raw = std::abs(t) < far ? static_cast<std::int32_t>(t) : 0;
 #if defined(__ARM_FEATURE_SAT)
   // [-64, 64) is a signed 7-bit saturation: one SSAT.
@@ -693,6 +717,51 @@ PLANECAL_WIDE_VECTORS void StepUnitsAt(const ProfilePoint<double>* points, std::
                                        double nx, double nz, double offset, double to_units, double far,
                                        std::int8_t* out) {
   StepUnitsKernel<double>(points, n, stride, nx, nz, offset, to_units, far, out);
+}
+#endif
+
+// max(v, 0): one USAT on a core with the saturating instructions.
+[[gnu::always_inline]] inline std::int32_t AtLeastZero(std::int32_t v) {
+#if defined(__ARM_FEATURE_SAT)
+  return static_cast<std::int32_t>(__usat(v, 31));
+#else
+  return v > 0 ? v : 0;
+#endif
+}
+
+// The step scan's largest sums of units less kStepDrift a place, up and
+// down (Kadane's scan, branch-free: the restarts follow the noise, which a
+// branch predictor cannot), over the places' units from units_at(place,
+// idx). Where the stretch ends is wanted only for a step (rarely): the
+// caller scans again for the first place its sum reaches the largest.
+template <typename UnitsAt>
+[[gnu::always_inline]] inline void LargestStepSums(const UnitsAt& units_at, std::size_t n, std::size_t stride,
+                                                   std::int32_t* best_up, std::int32_t* best_down) {
+  std::int32_t run_up = 0, run_down = 0, up = 0, down = 0;
+  for (std::size_t place = 0, idx = 0; idx < n; ++place, idx += stride) {
+    const std::int32_t z = units_at(place, idx);
+    run_up = AtLeastZero(run_up) + z - kStepDrift;
+    run_down = AtLeastZero(run_down) - z - kStepDrift;
+    up = std::max(up, run_up);
+    down = std::max(down, run_down);
+  }
+  *best_up = up;
+  *best_down = down;
+}
+
+#if !defined(PLANECAL_SELECT_BY_BISECTION)
+// The Cortex-M's scan from the points themselves (StepUnits at each
+// place), in a frame of its own on plain arguments: inlined into
+// FitLineRobust, or with the line in a closure, -Os kept a place's units
+// and the stride on the stack or reloaded the line at every place.
+template <typename S>
+[[gnu::noinline]] void LargestStepSumsAt(const ProfilePoint<S>* points, std::size_t n, std::size_t stride, S nx, S nz,
+                                         S offset, S to_units, S far, std::int32_t* best_up, std::int32_t* best_down) {
+  Line<S> line;
+  line.normal = Vec2<S>(nx, nz);
+  line.offset = offset;
+  LargestStepSums([&](std::size_t, std::size_t idx) { return StepUnits(line, points[idx], to_units, far); }, n, stride,
+                  best_up, best_down);
 }
 #endif
 
@@ -892,17 +961,12 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
   // one of it, the consensus' screen.
   float sub_x[kRobustSubsample];
   float sub_z[kRobustSubsample];
-  std::uint32_t evens = 0;
-  std::uint32_t odds = 0;
   const std::size_t n = points.size();
   if (n > 0xFFFFFFFFu) return Status::kCapacityExceeded;
   const std::size_t slots = n < kRobustSubsample ? n : kRobustSubsample;
-  ForEachSlotPoint(points.data(), n, slots, [&](std::size_t idx) {
-    const std::uint32_t at = ((evens + odds) & 1u) == 0 ? evens++ : kScreen + odds++;
-    sub_x[at] = static_cast<float>(points[idx].x);
-    sub_z[at] = static_cast<float>(points[idx].z);
-  });
-  const std::uint32_t m = evens + odds;
+  const std::uint32_t m = DrawSubsample(points.data(), n, slots, sub_x, sub_z);
+  const std::uint32_t evens = (m + 1) / 2;  // the points alternate: first, third, ... to the front
+  const std::uint32_t odds = m / 2;
   if (m < 2) return Status::kTooFewPoints;
   if (evens < kScreen) {  // fewer slots than the subsample's, or slots without a valid point
     for (std::uint32_t k = 0; k < odds; ++k) {
@@ -1106,7 +1170,6 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     // stretch is left out and the passes run again. The sums run in
     // integers, kStepUnit to a sigma: on a Cortex-M4 a float compare and
     // select takes four instructions, an integer one two or three.
-    constexpr std::int32_t kStepDrift = kStepUnit;           // 1 sigma a place
     constexpr std::int32_t kStepThreshold = 10 * kStepUnit;  // 10 sigmas
     const std::size_t stride = n / (2 * slots) > 0 ? n / (2 * slots) : 1;
     // The noise no smaller than the band's floor allows: a noise-free
@@ -1116,10 +1179,10 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     // bound is at most 4 band_sigmas kStepUnit, so the conversion is in
     // range; NaN fails the test.
     const S far = std::min(S(4) * fit.band * to_units, S(1 << 20));
-    // Kadane's scan for each side, branch-free (the restarts follow the
-    // noise, which a branch predictor cannot): a running sum that restarts
-    // at 0 where it fell to 0, its largest value and where that was. Where
-    // the stretch began is found afterwards, walking back from its end.
+    // Kadane's scan for each side (LargestStepSums): a running sum that
+    // restarts at 0 where it fell to 0, and its largest value; where that
+    // was, for a step only, by a second scan, and where the stretch began
+    // walking back from its end.
 #if defined(PLANECAL_SELECT_BY_BISECTION)
     // On the host the places' units first, in one vectorised pass (the
     // scan below is a chain of dependent steps that cannot be).
@@ -1139,21 +1202,27 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
       return StepUnits(scan_line, scan_points[idx], to_units, far);
     };
 #endif
-    std::int32_t run_up = 0, run_down = 0, best_up = 0, best_down = 0;
-    std::size_t end_up = 0, end_down = 0;
-    for (std::size_t place = 0, idx = 0; idx < n; ++place, idx += stride) {
-      const std::int32_t z = units_at(place, idx);
-      run_up = std::max<std::int32_t>(run_up, 0) + z - kStepDrift;
-      run_down = std::max<std::int32_t>(run_down, 0) - z - kStepDrift;
-      end_up = run_up > best_up ? idx : end_up;
-      best_up = std::max(best_up, run_up);
-      end_down = run_down > best_down ? idx : end_down;
-      best_down = std::max(best_down, run_down);
-    }
+    std::int32_t best_up = 0, best_down = 0;
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+    LargestStepSums(units_at, n, stride, &best_up, &best_down);
+#else
+    LargestStepSumsAt(points.data(), n, stride, fit.line.normal.x(), fit.line.normal.y(), fit.line.offset, to_units,
+                      far, &best_up, &best_down);
+#endif
     const bool up = best_up >= best_down;
     const std::int32_t best_sum = up ? best_up : best_down;
     if (best_sum < kStepThreshold) break;
-    const std::size_t best_hi = (up ? end_up : end_down) + 1;
+    std::size_t best_end = 0;
+    std::int32_t run = 0;
+    for (std::size_t place = 0, idx = 0; idx < n; ++place, idx += stride) {
+      const std::int32_t z = units_at(place, idx);
+      run = AtLeastZero(run) + (up ? z : -z) - kStepDrift;
+      if (run >= best_sum) {
+        best_end = idx;
+        break;
+      }
+    }
+    const std::size_t best_hi = best_end + 1;
     // Back from the end, the stretch's start: where the sum from there to
     // the end first reaches the largest sum.
     std::size_t best_lo = best_hi - 1;
