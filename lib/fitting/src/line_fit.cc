@@ -252,7 +252,11 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 #else
 #define PLANECAL_SCORE_INLINING [[gnu::noinline]]
 #endif
-template <std::uint32_t kFixedM>
+// kCompact (a Cortex-M's search): the residuals below `best` only, packed
+// at the front of `residual` in their order (the others overwritten), so
+// that the median is selected among those alone: when more than `median`
+// lie below the best, the median of all is one of them.
+template <std::uint32_t kFixedM, bool kCompact = false>
 PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const float* sub_z, std::uint32_t m_given,
                                                        float xi, float zi, float nx, float nz, float best,
                                                        std::uint32_t median, Residual* residual) {
@@ -271,6 +275,26 @@ PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const floa
 #if !defined(PLANECAL_SELECT_BY_BISECTION)
   // A Cortex-M takes the line's offset once: three operations a point, not four.
   const float offset = nx * xi + nz * zi;
+  if constexpr (kCompact) {
+    for (;;) {
+      // begin < end: at least one residual a chunk (ruled_out >= 1).
+      const float* x = sub_x + begin;
+      const float* z = sub_z + begin;
+      const float* const x_end = sub_x + end;
+      do {
+        const float r = std::abs(nx * *x++ + nz * *z++ - offset);
+        std::uint32_t bits = 0;
+        std::memcpy(&bits, &r, sizeof bits);
+        residual[below] = bits;
+        below += (bits - best_bits) >> 31;  // as below: bits < best_bits
+      } while (x != x_end);
+      if (end == m || end - below >= ruled_out) return below;
+      begin = end;
+      end = m - end > kChunk ? end + kChunk : m;
+    }
+  }
+#else
+  static_assert(!kCompact, "the packed residuals are the Cortex-M's");
 #endif
   for (;;) {
     std::uint32_t chunk_below = 0;
@@ -495,6 +519,14 @@ std::uint32_t SelectKthBucket(std::uint32_t* a, std::uint32_t n, std::uint32_t k
 }
 #endif
 
+// A Cortex-M's consensus selects each new best median among the residuals
+// below the old best only (ScoreKernel's kCompact).
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+constexpr bool kPackedScores = false;
+#else
+constexpr bool kPackedScores = true;
+#endif
+
 // The best hypothesis of the consensus search (bucket kBucketOfInf: none).
 struct Hypothesis {
   float xi = 0.0f, zi = 0.0f;  // a point on it
@@ -532,11 +564,13 @@ template <std::uint32_t kFixedM>
     if (i == j || !(length > 0.0f) || !(length < std::numeric_limits<float>::infinity())) continue;
     const float nx = -dz / length;
     const float nz = dx / length;
-    const std::uint32_t below = ScoreKernel<kFixedM>(sub_x, sub_z, n, xi, zi, nx, nz, best, median, residual);
+    const std::uint32_t below =
+        ScoreKernel<kFixedM, kPackedScores>(sub_x, sub_z, n, xi, zi, nx, nz, best, median, residual);
     if (below <= median) continue;  // its median's bucket is not below the best's
     // More than `median` residuals below the best bucket's edge: its median
     // lies in a lower bucket (never +inf's).
-    out.bucket = SelectKthBucket<kFixedM>(residual, n, median, (BitsOf(best) >> kBucketShift) - 1u);
+    out.bucket =
+        SelectKthBucket<kFixedM>(residual, kPackedScores ? below : n, median, (BitsOf(best) >> kBucketShift) - 1u);
     best = BucketEdge(out.bucket);
     out.xi = xi;
     out.zi = zi;
