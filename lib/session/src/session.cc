@@ -285,10 +285,11 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
       for (std::size_t i = window_first; i <= window_last; ++i) {
         const Sample& k = History(i);
         if (!in_fit(i)) continue;
-        const S dt = static_cast<S>(static_cast<double>(k.t_us - before.t_us) * 1e-6);
+        const double dt_s = static_cast<double>(k.t_us - before.t_us) * 1e-6;
+        const S dt = static_cast<S>(dt_s);
         const Vec3<S> r = k.pose.translation - origin - mean - window_velocity * (dt - t_mean);
         rss += r.squaredNorm();
-        const double u = static_cast<double>(k.t_us - before.t_us) * 1e-6 - tm;
+        const double u = dt_s - tm;
         const double uu = u * u;
         const Vec3<double> rd = r.template cast<double>();
         s1 += u;
@@ -656,7 +657,7 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
       w.direction = first_speed > 0.0 ? Vec3<double>(w.first_velocity / first_speed) : Vec3<double>::Zero();
       w.n = w.st = w.stt = 0.0;
       w.speed_sum = w.speed_sum2 = w.speed_noise = 0.0;
-      w.accel_sum = w.accel_weight = 0.0;
+      w.accel_sum = 0.0;
       w.sp.setZero();
       w.stp.setZero();
       w.count = 0;
@@ -677,7 +678,6 @@ Status Session<S>::AcceptSweep(const PendingProfile<S>& p, const Transform<S>& p
     w.speed_sum2 += speed * speed;
     w.speed_noise += static_cast<double>(velocity_noise);
     w.accel_sum += static_cast<double>(p.fit.moments.count()) * w.direction.dot(acceleration.template cast<double>());
-    w.accel_weight += static_cast<double>(p.fit.moments.count());
     w.AddPoints(p.fit.moments, dp, speed, velocity.template cast<double>());
     w.last_t_us = p.t_us;
     if (w.profiles < kSweepRecall) w.recall[w.profiles] = p.sequence;
@@ -753,7 +753,7 @@ Status Session<S>::CloseSweep() {
       // centred moments leave out the mean speed's change over the offset,
       // a shift of the whole sweep by tau^2 mean_a / 2 (tau 15 % optimistic
       // at 80-100 mm/s and 8-10 ms under a 0.2 % ripple without it).
-      if (smooth && w.accel_weight > 0.0) moments.mean_a = w.accel_sum / w.accel_weight / v.norm();
+      if (smooth && w.count > 0) moments.mean_a = w.accel_sum / static_cast<double>(w.count) / v.norm();
       Transform<S> pose;
       pose.rotation = w.rotation;
       pose.translation = (w.first_position + w.mean.template segment<3>(2)).template cast<S>();

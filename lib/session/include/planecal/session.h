@@ -318,8 +318,9 @@ class Session {
     /// feed's noise (CloseSweep).
     double speed_sum = 0, speed_sum2 = 0, speed_noise = 0;
     /// The acceleration along the first direction (a quadratic over each
-    /// profile's velocity window), summed over the points, and their count.
-    double accel_sum = 0, accel_weight = 0;
+    /// profile's velocity window), summed over the points (their number is
+    /// `count`).
+    double accel_sum = 0;
     /// The points' moments in (x, z, d, w, u): d the displacement, w the
     /// speed along the first direction and u the velocity at their profile.
     Eigen::Matrix<double, 9, 1> mean = Eigen::Matrix<double, 9, 1>::Zero();
