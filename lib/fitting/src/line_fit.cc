@@ -275,8 +275,12 @@ PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const floa
 #if !defined(PLANECAL_SELECT_BY_BISECTION)
   // A Cortex-M takes the line's offset once: three operations a point, not four.
   const float offset = nx * xi + nz * zi;
-  if constexpr (kCompact) {
-    for (;;) {
+#else
+  static_assert(!kCompact, "the packed residuals are the Cortex-M's");
+#endif
+  for (;;) {
+    if constexpr (kCompact) {
+#if !defined(PLANECAL_SELECT_BY_BISECTION)
       // begin < end: at least one residual a chunk (ruled_out >= 1).
       const float* x = sub_x + begin;
       const float* z = sub_z + begin;
@@ -288,42 +292,36 @@ PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const floa
         residual[below] = bits;
         below += (bits - best_bits) >> 31;  // as below: bits < best_bits
       } while (x != x_end);
-      if (end == m || end - below >= ruled_out) return below;
-      begin = end;
-      end = m - end > kChunk ? end + kChunk : m;
-    }
-  }
-#else
-  static_assert(!kCompact, "the packed residuals are the Cortex-M's");
 #endif
-  for (;;) {
-    std::uint32_t chunk_below = 0;
+    } else {
+      std::uint32_t chunk_below = 0;
 #pragma omp simd reduction(+ : chunk_below)
-    for (std::uint32_t k = begin; k < end; ++k) {
+      for (std::uint32_t k = begin; k < end; ++k) {
 #if defined(PLANECAL_SELECT_BY_BISECTION)
-      const float r = std::abs(nx * (sub_x[k] - xi) + nz * (sub_z[k] - zi));
+        const float r = std::abs(nx * (sub_x[k] - xi) + nz * (sub_z[k] - zi));
 #else
-      const float r = std::abs(nx * sub_x[k] + nz * sub_z[k] - offset);
+        const float r = std::abs(nx * sub_x[k] + nz * sub_z[k] - offset);
 #endif
-      if constexpr (std::is_same_v<Residual, float>) {
-        // NaN (a double point beyond float's range) ranks as infinitely
-        // far: the median selection needs ordered values to make progress.
-        // (The casts are no-ops: each branch stores the type it computes.
-        // Clang checks the discarded one too, Residual not being a
-        // template parameter.)
-        residual[k] = static_cast<Residual>(r < kInf ? r : kInf);
-        chunk_below += r < best ? 1u : 0u;
-      } else {  // the bits order NaN above +inf by themselves
-        std::uint32_t bits = 0;
-        std::memcpy(&bits, &r, sizeof bits);
-        residual[k] = static_cast<Residual>(bits);
-        // Both below 2^31 (no sign bit: r is an absolute value, best is not
-        // negative), so bits < best_bits is the sign of their difference:
-        // a subtraction and a shifted add, not a compare and a conditional.
-        chunk_below += (bits - best_bits) >> 31;
+        if constexpr (std::is_same_v<Residual, float>) {
+          // NaN (a double point beyond float's range) ranks as infinitely
+          // far: the median selection needs ordered values to make progress.
+          // (The casts are no-ops: each branch stores the type it computes.
+          // Clang checks the discarded one too, Residual not being a
+          // template parameter.)
+          residual[k] = static_cast<Residual>(r < kInf ? r : kInf);
+          chunk_below += r < best ? 1u : 0u;
+        } else {  // the bits order NaN above +inf by themselves
+          std::uint32_t bits = 0;
+          std::memcpy(&bits, &r, sizeof bits);
+          residual[k] = static_cast<Residual>(bits);
+          // Both below 2^31 (no sign bit: r is an absolute value, best is not
+          // negative), so bits < best_bits is the sign of their difference:
+          // a subtraction and a shifted add, not a compare and a conditional.
+          chunk_below += (bits - best_bits) >> 31;
+        }
       }
+      below += chunk_below;
     }
-    below += chunk_below;
     if (end == m || end - below >= ruled_out) return below;  // when it stops early, below <= median
     begin = end;
     end = m - end > kChunk ? end + kChunk : m;
