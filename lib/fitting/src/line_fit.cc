@@ -238,8 +238,10 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // m - median residuals are seen: the first check comes there, the next
 // every 8 points (a hypothesis through an outlier has a few residuals below
 // the best near where it crosses the line, and stops some 8 residuals
-// later; on the M4F's bench profiles checks every 8 points cost 36.9
-// instructions a fit point, every 4 37.0, every 16 37.2, every 32 38.1).
+// later; on the M4F's bench profiles of 3,200 points checks every 8
+// points cost 34.36 instructions a fit point, every 2 34.74, every 4
+// 34.35, every 16 34.72, every 32 35.52; at 800 points every 4 and 8 are
+// 93.4 and 93.6).
 // kFixedM, when not 0, is the arrays' length known at
 // compile time, passed as m (points past the real ones are NaN, +inf
 // residuals): whole vectors, no remainder loops, no early stop.
