@@ -203,6 +203,7 @@ struct SeedSetup {
   double held_sigma_mm = 0.0;   // SweepConfig::held_sigma_mm
   double held_sigma_rad = 0.0;  // SweepConfig::held_sigma_rad
   double tau_scale = 1.0;       // a factor on the drawn offset
+  std::size_t plates = 3;       // the scene's plates (PLATES overrides)
 };
 bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, const SeedSetup& setup = SeedSetup()) {
   const bool bound = setup.bound, clean = setup.clean, fast = setup.fast, short_turns = setup.short_turns;
@@ -240,7 +241,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, const SeedSetu
   // PLATES, ORIENTATIONS: the study's plates and views a plate (3 and 3).
   const char* plates = std::getenv("PLATES");
   const char* views = std::getenv("ORIENTATIONS");
-  if (sim::MakeSweepScene(rng, plates ? static_cast<std::size_t>(std::atoi(plates)) : 3,
+  if (sim::MakeSweepScene(rng, plates ? static_cast<std::size_t>(std::atoi(plates)) : setup.plates,
                           views ? static_cast<std::size_t>(std::atoi(views)) : 3, config.length_mm, scene.get(),
                           layout) != Status::kOk) {
     return false;
@@ -459,6 +460,41 @@ TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
               s.by_status[static_cast<int>(Status::kWeakGeometry)], s.n, s.worst);
   EXPECT_EQ(named, s.n);
   EXPECT_EQ(s.beyond_5, 0);
+}
+
+// The same error on five plates, where the sweeps' sigma is honest (three
+// plates are about a fifth optimistic in translation: docs/method.md,
+// "Sweeps"). 36 seeds: at least 30 ok, the others refused by name, none
+// beyond 5 sigma, and the error over sigma pooled over the translation's
+// three axes (99 draws measured, spread about 0.07) and over the
+// rotation's and the offset's four each within [0.85, 1.15]. Measured
+// (PLATES=5 JOINT_DEG=0.0015 SEEDS=36 FIRST=5000 ./scripts/sweep-study):
+// 33 ok, translation 1.06, rotation and offset 1.00, worst 2.79 sigma.
+// Without the pose error's weighting (IGNORE=1) no seed of the first 12 is
+// ok (inconsistent_data). The same seeds on three plates give 1.12 and
+// 1.11, inside the band: the test catches a sigma 15 % optimistic on five
+// plates (1.22), not the three plates' smaller excess on these seeds.
+TEST(Sweeps, JointSpaceErrorOnFivePlatesIsHonest) {
+  SeedSetup joint;
+  joint.joint_sigma_rad = 0.0015 * kDegToRad;
+  joint.plates = 5;
+  Spread s;
+  for (std::uint64_t seed = 5000; seed < 5036; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, joint));
+  const int named = s.by_status[static_cast<int>(Status::kOk)] +
+                    s.by_status[static_cast<int>(Status::kInconsistentData)] +
+                    s.by_status[static_cast<int>(Status::kWeakGeometry)];
+  EXPECT_EQ(named, s.n);
+  ASSERT_GE(s.ok, 30);
+  EXPECT_EQ(s.beyond_5, 0);
+  const double n = s.ok;
+  const double trans = std::sqrt((s.trans_z2[0] + s.trans_z2[1] + s.trans_z2[2]) / (3 * n));
+  const double rot_tau = std::sqrt((s.rot_z2[0] + s.rot_z2[1] + s.rot_z2[2] + s.tau_z2) / (4 * n));
+  std::printf("joint-space error, five plates: %d ok of %d; error/sigma translation %.3f, rotation and offset %.3f\n",
+              s.ok, s.n, trans, rot_tau);
+  EXPECT_GT(trans, 0.85);
+  EXPECT_LT(trans, 1.15);
+  EXPECT_GT(rot_tau, 0.85);
+  EXPECT_LT(rot_tau, 1.15);
 }
 
 // A pose error in the engine's own model (SweepConfig::held_sigma_*: 12 um

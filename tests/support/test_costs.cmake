@@ -14,6 +14,7 @@ foreach(entry
     "Tool.MemoryDoesNotGrowWithTheSession|10"
     # host-release (the Monte Carlo studies)
     "EnginePlan.PredictionUnderJointSpaceNoise|52"
+    "Sweeps.JointSpaceErrorOnFivePlatesIsHonest|52"
     "EngineCrlb.FixedPlatePoseNoiseWeightedReachesTheBound|51"
     "ToolPlan.NextRepairsEachRefusal|36"
     "EngineCrlb.SeedProtocolPoseNoiseWeightedReachesTheBound|26")
