@@ -154,7 +154,8 @@ Transform<double> SweepCell::WithHeldError(const Transform<double>& pose, double
   double error[6];
   const std::size_t k = HeldAt(held_error_, t_s, error);
   const Mat3<double> turn = ExpSO3<double>(Vec3<double>(error[3], error[4], error[5]));
-  const Vec3<double>& pivot = scene_.paths[k].start.translation;
+  Vec3<double> pivot = scene_.paths[k].start.translation;
+  if (config_.held_pivot_mm > 0.0 && pivot.norm() > 0.0) pivot -= config_.held_pivot_mm * pivot.normalized();
   Transform<double> out;
   out.rotation = turn * pose.rotation;
   out.translation = pivot + turn * (pose.translation - pivot) + Vec3<double>(error[0], error[1], error[2]);

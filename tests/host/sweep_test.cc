@@ -236,6 +236,7 @@ bool OneSeed(std::uint64_t seed, std::size_t points, Spread* out, const SeedSetu
   if (const char* e = std::getenv("JOINT_DEG")) config.joint_sigma_rad = std::atof(e) * kDegToRad;
   if (const char* e = std::getenv("HELD_MM")) config.held_sigma_mm = std::atof(e);
   if (const char* e = std::getenv("HELD_DEG")) config.held_sigma_rad = std::atof(e) * kDegToRad;
+  if (const char* e = std::getenv("HELD_PIVOT_MM")) config.held_pivot_mm = std::atof(e);
   sim::SweepLayout layout;
   layout.short_turns = short_turns || (std::getenv("SHORT_TURNS") != nullptr && std::atoi(std::getenv("SHORT_TURNS")) != 0);
   // PLATES, ORIENTATIONS: the study's plates and views a plate (3 and 3).

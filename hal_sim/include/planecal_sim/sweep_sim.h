@@ -42,6 +42,12 @@ struct SweepConfig {
   // about the sweep's start; drawn independently per axis and sweep.
   double held_sigma_mm = 0.0;
   double held_sigma_rad = 0.0;
+  // When above 0, the held rotation turns the flange about a point this far
+  // from the sweep's start towards the base frame's origin instead (as an
+  // arm's joint error does, about an axis far from the flange): the
+  // flange's translation error is then correlated with its rotation error,
+  // which the engine's model takes as independent.
+  double held_pivot_mm = 0.0;
   double transit_speed_mm_s = 200.0;  // between sweeps (the profiler is off)
   double dwell_s = 0.1;               // still before and after each sweep
   SensorNoise noise;              // the profiler (points, field of view, noise)
