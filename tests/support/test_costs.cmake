@@ -13,8 +13,8 @@ foreach(entry
     "Tool.HostileSessionsExitWithTheirCodeAndLine|15"
     "Tool.MemoryDoesNotGrowWithTheSession|10"
     # host-release (the Monte Carlo studies)
+    "Sweeps.JointSpaceErrorOnFivePlatesIsHonest|113"
     "EnginePlan.PredictionUnderJointSpaceNoise|52"
-    "Sweeps.JointSpaceErrorOnFivePlatesIsHonest|52"
     "EngineCrlb.FixedPlatePoseNoiseWeightedReachesTheBound|51"
     "ToolPlan.NextRepairsEachRefusal|36"
     "EngineCrlb.SeedProtocolPoseNoiseWeightedReachesTheBound|26")
