@@ -72,6 +72,11 @@ struct Spread {
   int beyond_5 = 0;  // ok results with one beyond 5 sigma
   int by_status[32] = {};
   int n = 0, ok = 0;
+  // The solves that are ok or refused by name (inconsistent_data, weak_geometry).
+  int Named() const {
+    return by_status[static_cast<int>(Status::kOk)] + by_status[static_cast<int>(Status::kInconsistentData)] +
+           by_status[static_cast<int>(Status::kWeakGeometry)];
+  }
 };
 
 // The last outcome the session told of each profile.
@@ -453,9 +458,7 @@ TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
   for (std::uint64_t seed = 2000; seed < 2012; ++seed) {
     ASSERT_TRUE(OneSeed(seed, 100, &s, joint));
   }
-  const int named = s.by_status[static_cast<int>(Status::kOk)] +
-                    s.by_status[static_cast<int>(Status::kInconsistentData)] +
-                    s.by_status[static_cast<int>(Status::kWeakGeometry)];
+  const int named = s.Named();
   std::printf("joint-space error: %d ok, %d inconsistent_data, %d weak_geometry of %d; worst ok %.2f sigma\n",
               s.by_status[static_cast<int>(Status::kOk)], s.by_status[static_cast<int>(Status::kInconsistentData)],
               s.by_status[static_cast<int>(Status::kWeakGeometry)], s.n, s.worst);
@@ -474,16 +477,16 @@ TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
 // Without the pose error's weighting (IGNORE=1) no seed of the first 12 is
 // ok (inconsistent_data). The same seeds on three plates give 1.12 and
 // 1.11, inside the band: the test catches a sigma 15 % optimistic on five
-// plates (1.22), not the three plates' smaller excess on these seeds.
+// plates (1.22), not the three plates' smaller excess on these seeds, nor
+// one 15 % conservative (0.92; SigmaIsTheBoundOnAStraightPath holds the
+// sigma to the bound from below).
 TEST(Sweeps, JointSpaceErrorOnFivePlatesIsHonest) {
   SeedSetup joint;
   joint.joint_sigma_rad = 0.0015 * kDegToRad;
   joint.plates = 5;
   Spread s;
   for (std::uint64_t seed = 5000; seed < 5036; ++seed) ASSERT_TRUE(OneSeed(seed, 100, &s, joint));
-  const int named = s.by_status[static_cast<int>(Status::kOk)] +
-                    s.by_status[static_cast<int>(Status::kInconsistentData)] +
-                    s.by_status[static_cast<int>(Status::kWeakGeometry)];
+  const int named = s.Named();
   EXPECT_EQ(named, s.n);
   ASSERT_GE(s.ok, 30);
   EXPECT_EQ(s.beyond_5, 0);
