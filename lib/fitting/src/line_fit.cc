@@ -62,6 +62,84 @@ using Residual = std::uint32_t;
 // coordinates finite (a coefficient times an infinity or NaN is not), barring
 // a difference that overflows float's range, which counts as not finite.
 //
+#if defined(__ARM_ARCH_PROFILE) && (__ARM_ARCH_PROFILE == 'M') && defined(__thumb2__) && defined(__ARM_FP) && \
+    ((__ARM_FP & 4) != 0) && !defined(PLANECAL_NO_ARM_ASM)
+// A Cortex-M4F/M7's kAlongX pass over whole groups of four points, p to
+// stop (a multiple of four points apart), in assembly: the same operations
+// in the same order as take() below for each accumulator, so the same
+// sums to the bit, in fewer instructions than GCC makes of it (12 an
+// inlier and 10 a point off the band, against 15 and 13):
+// - one VLDM loads four points, where GCC loads each coordinate apart;
+// - the gate compares |v| < band on the integers: v's bits shifted left
+//   by one (the sign dropped) against band's, one compare with a shifted
+//   operand and a branch, against an absolute value, a float compare, the
+//   flags' transfer and a branch. Both order the same for any v with band
+//   positive and finite (a NaN's shifted bits lie above +inf's: off the
+//   band, as its float compare is);
+// - a point off the band adds its signed v to off_sum (its caller tests
+//   that sum for finite, which a NaN or an infinity among them spoils).
+#define PLANECAL_ARM_FP_ASM 1
+#define PLANECAL_ALONG_X_POINT(X, Z, OUT, BACK)          \
+  "vsub.f32 " X ", " X ", %[x0]\n\t"                     \
+  "vsub.f32 " Z ", " Z ", %[z0]\n\t"                     \
+  "vnmul.f32 s8, " X ", %[s]\n\t"                        \
+  "vfma.f32 s8, %[c], " Z "\n\t"                         \
+  "vmov %[bits], s8\n\t"                                 \
+  "cmp.w %[band2], %[bits], lsl #1\n\t"                  \
+  "bls " OUT "f\n\t"                                     \
+  "vfma.f32 %[svv], s8, s8\n\t"                          \
+  "vfma.f32 %[sxx], " X ", " X "\n\t"                    \
+  "vfma.f32 %[sxv], " X ", s8\n\t"                       \
+  "vadd.f32 %[sv], %[sv], s8\n\t"                        \
+  "vadd.f32 %[sx], %[sx], " X "\n"                       \
+  BACK ":\n\t"
+#define PLANECAL_ALONG_X_OFF(OUT, BACK)                  \
+  OUT ":\n\t"                                            \
+  "vadd.f32 %[off], %[off], s8\n\t"                      \
+  "adds %[outside], %[outside], #1\n\t"                  \
+  "b " BACK "b\n\t"
+[[gnu::always_inline]] inline void AlongXPassAsm(const float* p, const float* stop, float x0, float z0, float c,
+                                                 float s, float band, float* sv, float* svv, float* sx, float* sxx,
+                                                 float* sxv, float* off_sum, std::uint32_t* outside) {
+  std::uint32_t band2 = 0;
+  std::memcpy(&band2, &band, sizeof band2);
+  band2 <<= 1;
+  std::uint32_t bits = 0;
+  float a_sv = *sv, a_svv = *svv, a_sx = *sx, a_sxx = *sxx, a_sxv = *sxv, a_off = *off_sum;
+  std::uint32_t a_outside = *outside;
+  __asm__(
+      "cmp %[p], %[stop]\n\t"
+      "beq 9f\n"
+      "1:\n\t"
+      "vldmia %[p]!, {s0-s7}\n\t"
+      PLANECAL_ALONG_X_POINT("s0", "s1", "11", "21")
+      PLANECAL_ALONG_X_POINT("s2", "s3", "12", "22")
+      PLANECAL_ALONG_X_POINT("s4", "s5", "13", "23")
+      PLANECAL_ALONG_X_POINT("s6", "s7", "14", "24")
+      "cmp %[p], %[stop]\n\t"
+      "bne 1b\n\t"
+      "b 9f\n\t"
+      PLANECAL_ALONG_X_OFF("11", "21")
+      PLANECAL_ALONG_X_OFF("12", "22")
+      PLANECAL_ALONG_X_OFF("13", "23")
+      PLANECAL_ALONG_X_OFF("14", "24")
+      "9:\n\t"
+      : [p] "+r"(p), [bits] "=&r"(bits), [outside] "+r"(a_outside), [sv] "+t"(a_sv), [svv] "+t"(a_svv),
+        [sx] "+t"(a_sx), [sxx] "+t"(a_sxx), [sxv] "+t"(a_sxv), [off] "+t"(a_off)
+      : [stop] "r"(stop), [band2] "r"(band2), [x0] "t"(x0), [z0] "t"(z0), [c] "t"(c), [s] "t"(s)
+      : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "cc", "memory");
+  *sv = a_sv;
+  *svv = a_svv;
+  *sx = a_sx;
+  *sxx = a_sxx;
+  *sxv = a_sxv;
+  *off_sum = a_off;
+  *outside = a_outside;
+}
+#undef PLANECAL_ALONG_X_POINT
+#undef PLANECAL_ALONG_X_OFF
+#endif
+
 // The gate: any line (kAny); the frame's v axis (nx = -s, nz = c: kFrame
 // and kAlongX), so the distance is v and is not computed twice.
 enum class Gate { kAny, kFrame, kAlongX };
@@ -136,6 +214,15 @@ template <typename S, Gate kGate>
     };
     if constexpr (kGate == Gate::kAlongX) {  // the hot kernel; the general one (steep or any lines) in one loop
       for (std::size_t k = (end - begin) & 3u; k > 0; --k, ++p) take(p->x, p->z);
+#if defined(PLANECAL_ARM_FP_ASM)
+      if constexpr (std::is_same_v<S, float>) {
+        if (band > S(0) && band < kInf) {
+          AlongXPassAsm(reinterpret_cast<const float*>(p), reinterpret_cast<const float*>(stop), x0, z0, c, s, band, &sv,
+                        &svv, &sx, &sxx, &sxv, &off_sum, &outside);
+          p = stop;
+        }
+      }
+#endif
       while (p != stop) {
         take(p[0].x, p[0].z);
         take(p[1].x, p[1].z);
@@ -146,7 +233,7 @@ template <typename S, Gate kGate>
     } else {
       for (; p != stop; ++p) take(p->x, p->z);
     }
-    if (off_sum < kInf) {  // every point off the band finite: the others are inliers
+    if (off_sum - off_sum == S(0)) {  // every point off the band finite: the others are inliers
       inside = static_cast<std::uint32_t>(end - begin) - outside;
     } else {  // a point not finite, or distances that overflow the sum
       outside = 0;
