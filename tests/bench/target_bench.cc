@@ -6,6 +6,7 @@
 // Prints one "bench <scalar> <name> <size> <instructions>" line a result.
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <new>
 
 #include "planecal/engine.h"
@@ -120,6 +121,17 @@ int BenchFit() {
       }
     });
     if (failed != 0) return 1;
+    {  // TEMP digest
+      std::uint32_t h = 2166136261u;
+      auto mix = [&](S v) { unsigned char b[sizeof(S)]; std::memcpy(b, &v, sizeof(S)); for (unsigned char c : b) { h ^= c; h *= 16777619u; } };
+      for (int k = 0; k < kProfiles; ++k) {
+        const auto f = FitLineRobust<S>(Span<const ProfilePoint<S>>(Points<S>()[k], n));
+        const auto& v = f.value();
+        mix(v.line.normal.x()); mix(v.line.normal.y()); mix(v.line.offset); mix(v.sigma); mix(v.band);
+        mix(v.gate.normal.x()); mix(v.gate.offset); mix(static_cast<S>(v.counts.inliers));
+      }
+      std::printf("digest %s %u %08lx\n", Name<S>(), static_cast<unsigned>(n), static_cast<unsigned long>(h));
+    }
     std::printf("bench %s fit_instructions_per_point %u %.2f\n", Name<S>(), static_cast<unsigned>(n),
                 instructions / (kProfiles * static_cast<double>(n)));
   }

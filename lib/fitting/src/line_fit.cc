@@ -316,6 +316,49 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
   return AccumulateFrameAny<double>(points, n, x0, z0, c, s, nx, nz, band);
 }
 
+#if defined(PLANECAL_ARM_FP_ASM)
+// The Cortex-M4F/M7's packed scoring (ScoreKernel's kCompact loop) over x to
+// x_end, a multiple of eight residuals, in assembly: two VLDMs load eight
+// x and eight z, and each residual takes the loop's operations in its
+// order (so the same bits: |fma(x, nx, nz z) - offset|), 8.25 instructions
+// a residual against GCC's 12. Returns the new count below.
+#define PLANECAL_SCORE_ONE(X, Z)                                  \
+  "vmul.f32 " Z ", %[nz], " Z "\n\t"                              \
+  "vfma.f32 " Z ", " X ", %[nx]\n\t"                              \
+  "vsub.f32 " Z ", " Z ", %[off]\n\t"                             \
+  "vabs.f32 " Z ", " Z "\n\t"                                     \
+  "vmov %[bits], " Z "\n\t"                                       \
+  "str.w %[bits], [%[res], %[below], lsl #2]\n\t"                 \
+  "sub.w %[bits], %[bits], %[best]\n\t"                           \
+  "add.w %[below], %[below], %[bits], lsr #31\n\t"
+[[gnu::always_inline]] inline std::uint32_t ScorePackedAsm(const float* x, const float* z, const float* x_end, float nx,
+                                                          float nz, float offset, std::uint32_t best_bits,
+                                                          std::uint32_t below, std::uint32_t* residual) {
+  std::uint32_t bits = 0;
+  __asm__(
+      "1:\n\t"
+      "vldmia %[x]!, {s0-s7}\n\t"
+      "vldmia %[z]!, {s8-s15}\n\t"
+      PLANECAL_SCORE_ONE("s0", "s8")
+      PLANECAL_SCORE_ONE("s1", "s9")
+      PLANECAL_SCORE_ONE("s2", "s10")
+      PLANECAL_SCORE_ONE("s3", "s11")
+      PLANECAL_SCORE_ONE("s4", "s12")
+      PLANECAL_SCORE_ONE("s5", "s13")
+      PLANECAL_SCORE_ONE("s6", "s14")
+      PLANECAL_SCORE_ONE("s7", "s15")
+      "cmp %[x], %[x_end]\n\t"
+      "bne 1b\n\t"
+      : [x] "+r"(x), [z] "+r"(z), [below] "+r"(below), [bits] "=&r"(bits)
+      : [x_end] "r"(x_end), [res] "r"(residual), [best] "r"(best_bits), [nx] "t"(nx), [nz] "t"(nz),
+        [off] "t"(offset)
+      : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "s10", "s11", "s12", "s13", "s14", "s15", "cc",
+        "memory");
+  return below;
+}
+#undef PLANECAL_SCORE_ONE
+#endif
+
 // One consensus hypothesis, the line through (xi, zi) with unit normal
 // (nx, nz), against the m-point subsample: writes the absolute residuals and
 // returns how many are below `best`. The hypothesis can beat the best
@@ -374,13 +417,24 @@ PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const floa
       const float* x = sub_x + begin;
       const float* z = sub_z + begin;
       const float* const x_end = sub_x + end;
+#if defined(PLANECAL_ARM_FP_ASM)
+      // The residuals short of a multiple of eight here, the rest eight at a
+      // time in assembly (ScorePackedAsm), in order.
+      for (std::uint32_t k = (end - begin) & 7u; k > 0; --k) {
+#else
       do {
+#endif
         const float r = std::abs(nx * *x++ + nz * *z++ - offset);
         std::uint32_t bits = 0;
         std::memcpy(&bits, &r, sizeof bits);
         residual[below] = bits;
         below += (bits - best_bits) >> 31;  // as below: bits < best_bits
+#if defined(PLANECAL_ARM_FP_ASM)
+      }
+      if (x != x_end) below = ScorePackedAsm(x, z, x_end, nx, nz, offset, best_bits, below, residual);
+#else
       } while (x != x_end);
+#endif
 #endif
     } else {
       std::uint32_t chunk_below = 0;
