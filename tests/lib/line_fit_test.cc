@@ -261,6 +261,79 @@ PTEST(LineFit, FloatWithinTwiceDoubleError) {
   PEXPECT_LE(std::sqrt(sqz_f), 2.0 * std::sqrt(sqz_d));
 }
 
+// The gate's pass point by point, on a level line z = 5 (GateIntoMoments,
+// whose moments' frame is the line's: the robust fit's kernel), where a
+// point's distance is its z less 5, exact in either scalar. Inliers lie
+// strictly inside the band (the largest z short of its edges in), points
+// on the edges outside; a NaN or infinite coordinate is invalid; finite
+// points far off are valid, and their distances' sum overflows (the block
+// is counted again) with or without signs. Every length from 1 to 41
+// points (the Cortex-M kernels take four and eight at a time, the rest
+// apart) and one over three blocks (256 points a block on a Cortex-M).
+template <typename S>
+void CheckGateCountsEveryPoint() {
+  constexpr S kInf = std::numeric_limits<S>::infinity();
+  constexpr S kNaN = std::numeric_limits<S>::quiet_NaN();
+  const S band = S(0.25);
+  const S big = std::numeric_limits<S>::max() / S(3);
+  const S kZ[] = {S(5),  S(5.1), S(4.9), std::nextafter(S(5.25), S(0)), std::nextafter(S(4.75), S(10)),
+                  S(5.25), S(4.75), S(6), S(3), big, big, S(5.2), big, -big, big, kNaN, kInf, -kInf, big, S(5),
+                  S(5), S(5.01), S(4.8)};
+  constexpr std::size_t kPattern = sizeof(kZ) / sizeof(kZ[0]);
+  ProfilePoint<S>* points = std::is_same_v<S, float> ? reinterpret_cast<ProfilePoint<S>*>(g_points_f)
+                                                     : reinterpret_cast<ProfilePoint<S>*>(g_points_d);
+  constexpr std::size_t kLong = 700;
+  for (std::size_t i = 0; i < kLong; ++i) {
+    const std::size_t k = (i * 7) % kPattern;  // the kinds at every place of a group of four or eight
+    points[i].z = kZ[k];
+    points[i].x = k == 19 ? kNaN : (k == 20 ? -kInf : S(-10) + S(0.03) * static_cast<S>(i % 600));
+  }
+  Line<S> line;
+  line.normal = Vec2<S>(S(0), S(1));
+  line.offset = S(-5);
+  std::size_t lengths[42];
+  for (std::size_t n = 1; n <= 41; ++n) lengths[n - 1] = n;
+  lengths[41] = kLong;
+  for (std::size_t n : lengths) {
+    std::size_t valid = 0, inliers = 0;
+    double sum_x = 0.0, sum_z = 0.0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double x = static_cast<double>(points[i].x);
+      const double dz = static_cast<double>(points[i].z) - 5.0;
+      if (!std::isfinite(x) || !std::isfinite(dz)) continue;
+      ++valid;
+      if (std::abs(dz) < static_cast<double>(band)) {
+        ++inliers;
+        sum_x += x;
+        sum_z += static_cast<double>(points[i].z);
+      }
+    }
+    Moments<S> moments(Vec2<S>(S(1), S(0)));
+    const PointCounts counts = GateIntoMoments<S>(Span<const ProfilePoint<S>>(points, n), line,
+                                                  Vec2<S>(S(0), S(5)), band, &moments);
+    PEXPECT_EQ(counts.valid, valid);
+    PEXPECT_EQ(counts.invalid, n - valid);
+    PEXPECT_EQ(counts.inliers, inliers);
+    PEXPECT_EQ(moments.count(), inliers);
+    if (inliers > 0) {
+      PEXPECT_NEAR(static_cast<double>(moments.mean().x()), sum_x / static_cast<double>(inliers), 1e-4);
+      PEXPECT_NEAR(static_cast<double>(moments.mean().y()), sum_z / static_cast<double>(inliers), 1e-5);
+    }
+  }
+  // A band that is not positive passes nothing; +inf passes every finite point.
+  const Span<const ProfilePoint<S>> all(points, kLong);
+  for (S no_band : {S(0), -band, kNaN}) {
+    Moments<S> none(Vec2<S>(S(1), S(0)));
+    PEXPECT_EQ(GateIntoMoments<S>(all, line, Vec2<S>(S(0), S(5)), no_band, &none).inliers, 0u);
+  }
+  Moments<S> every(Vec2<S>(S(1), S(0)));
+  const PointCounts wide = GateIntoMoments<S>(all, line, Vec2<S>(S(0), S(5)), kInf, &every);
+  PEXPECT_EQ(wide.inliers, wide.valid);
+}
+
+PTEST(LineFit, GateCountsEveryPointFloat) { CheckGateCountsEveryPoint<float>(); }
+PTEST(LineFit, GateCountsEveryPointDouble) { CheckGateCountsEveryPoint<double>(); }
+
 PTEST(LineFit, ChunkedCaptureMatchesWhole) {
   ProfileSpec spec;
   spec.sigma_z = 0.02;

@@ -73,9 +73,10 @@ using Residual = std::uint32_t;
 // - the gate compares |v| < band on the integers: v's bits shifted left
 //   by one (the sign dropped) against band's, one compare with a shifted
 //   operand and a branch, against an absolute value, a float compare, the
-//   flags' transfer and a branch. Both order the same for any v with band
-//   positive and finite (a NaN's shifted bits lie above +inf's: off the
-//   band, as its float compare is);
+//   flags' transfer and a branch. Both order the same for any v (a NaN's
+//   shifted bits lie above +inf's: off the band, as its float compare is)
+//   with band positive, +inf included; a band that is not positive (or
+//   NaN) compares as 0, below every v, as its float compare does;
 // - a point off the band adds its signed v to off_sum (its caller tests
 //   that sum for finite, which a NaN or an infinity among them spoils).
 #define PLANECAL_ARM_FP_ASM 1
@@ -102,8 +103,10 @@ using Residual = std::uint32_t;
                                                  float s, float band, float* sv, float* svv, float* sx, float* sxx,
                                                  float* sxv, float* off_sum, std::uint32_t* outside) {
   std::uint32_t band2 = 0;
-  std::memcpy(&band2, &band, sizeof band2);
-  band2 <<= 1;
+  if (band > 0.0f) {
+    std::memcpy(&band2, &band, sizeof band2);
+    band2 <<= 1;
+  }
   std::uint32_t bits = 0;
   float a_sv = *sv, a_svv = *svv, a_sx = *sx, a_sxx = *sxx, a_sxv = *sxv, a_off = *off_sum;
   std::uint32_t a_outside = *outside;
@@ -215,12 +218,9 @@ template <typename S, Gate kGate>
     if constexpr (kGate == Gate::kAlongX) {  // the hot kernel; the general one (steep or any lines) in one loop
       for (std::size_t k = (end - begin) & 3u; k > 0; --k, ++p) take(p->x, p->z);
 #if defined(PLANECAL_ARM_FP_ASM)
-      if constexpr (std::is_same_v<S, float>) {
-        if (band > S(0) && band < kInf) {
-          AlongXPassAsm(reinterpret_cast<const float*>(p), reinterpret_cast<const float*>(stop), x0, z0, c, s, band, &sv,
-                        &svv, &sx, &sxx, &sxv, &off_sum, &outside);
-          p = stop;
-        }
+      if constexpr (std::is_same_v<S, float>) {  // the loop below is then dead code, not compiled
+        AlongXPassAsm(&p->x, &stop->x, x0, z0, c, s, band, &sv, &svv, &sx, &sxx, &sxv, &off_sum, &outside);
+        p = stop;
       }
 #endif
       while (p != stop) {
@@ -368,10 +368,10 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // m - median residuals are seen: the first check comes there, the next
 // every 8 points (a hypothesis through an outlier has a few residuals below
 // the best near where it crosses the line, and stops some 8 residuals
-// later; on the M4F's bench profiles of 3,200 points checks every 8
-// points cost 34.36 instructions a fit point, every 2 34.74, every 4
-// 34.35, every 16 34.72, every 32 35.52; at 800 points every 4 and 8 are
-// 93.4 and 93.6).
+// later; on the M4F's bench profiles, with the Cortex-M's scoring eight
+// residuals at a time (ScorePackedAsm), checks every 8 points cost 29.89
+// instructions a fit point at 3,200 points, every 16 30.00, every 32
+// 30.50; at 800 points 84.44, 84.99 and 86.88).
 // kFixedM, when not 0, is the arrays' length known at
 // compile time, passed as m (points past the real ones are NaN, +inf
 // residuals): whole vectors, no remainder loops, no early stop.
