@@ -103,6 +103,38 @@ constexpr std::size_t kFitSizes[] = {3200};
 constexpr std::size_t kFitSizes[] = {800, 3200};
 #endif
 
+// FNV-1a over the bits of the bench profiles' fits (the lines, the gates,
+// sigma, band, inliers): a kernel change that is to leave the results
+// unchanged to the bit leaves this unchanged (scripts/target_bench.py
+// prints it beside the counts).
+template <typename S>
+std::uint32_t FitDigest(std::size_t n) {
+  std::uint32_t h = 2166136261u;
+  const auto mix = [&h](S value) {
+    unsigned char bytes[sizeof(S)];
+    std::memcpy(bytes, &value, sizeof(S));
+    for (unsigned char b : bytes) {
+      h ^= b;
+      h *= 16777619u;
+    }
+  };
+  for (int k = 0; k < kProfiles; ++k) {
+    const Result<LineFit<S>> fit = FitLineRobust<S>(Span<const ProfilePoint<S>>(Points<S>()[k], n));
+    if (!fit.ok()) return 0;
+    const LineFit<S>& f = fit.value();
+    mix(f.line.normal.x());
+    mix(f.line.normal.y());
+    mix(f.line.offset);
+    mix(f.sigma);
+    mix(f.band);
+    mix(f.gate.normal.x());
+    mix(f.gate.normal.y());
+    mix(f.gate.offset);
+    mix(static_cast<S>(f.counts.inliers));
+  }
+  return h;
+}
+
 template <typename S>
 int BenchFit() {
   for (std::size_t n : kFitSizes) {
@@ -121,17 +153,10 @@ int BenchFit() {
       }
     });
     if (failed != 0) return 1;
-    {  // TEMP digest
-      std::uint32_t h = 2166136261u;
-      auto mix = [&](S v) { unsigned char b[sizeof(S)]; std::memcpy(b, &v, sizeof(S)); for (unsigned char c : b) { h ^= c; h *= 16777619u; } };
-      for (int k = 0; k < kProfiles; ++k) {
-        const auto f = FitLineRobust<S>(Span<const ProfilePoint<S>>(Points<S>()[k], n));
-        const auto& v = f.value();
-        mix(v.line.normal.x()); mix(v.line.normal.y()); mix(v.line.offset); mix(v.sigma); mix(v.band);
-        mix(v.gate.normal.x()); mix(v.gate.offset); mix(static_cast<S>(v.counts.inliers));
-      }
-      std::printf("digest %s %u %08lx\n", Name<S>(), static_cast<unsigned>(n), static_cast<unsigned long>(h));
-    }
+#if !defined(PLANECAL_BENCH_PROFILE_FIT)  // the profile image counts the measured fits alone
+    std::printf("digest %s fit %u %08lx\n", Name<S>(), static_cast<unsigned>(n),
+                static_cast<unsigned long>(FitDigest<S>(n)));
+#endif
     std::printf("bench %s fit_instructions_per_point %u %.2f\n", Name<S>(), static_cast<unsigned>(n),
                 instructions / (kProfiles * static_cast<double>(n)));
   }
