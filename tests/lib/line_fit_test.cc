@@ -261,6 +261,53 @@ PTEST(LineFit, FloatWithinTwiceDoubleError) {
   PEXPECT_LE(std::sqrt(sqz_f), 2.0 * std::sqrt(sqz_d));
 }
 
+// Half or nearly half the profile spikes (0.5-8 mm off the plate), where
+// the consensus' median residual can lie among them and the band, widened
+// to that scale, takes in the spikes nearest the plate: a fit whose noise
+// is the spikes' (the plate's 0.02 mm times 5 to 30) is no fit of the
+// plate, whatever its own sigma says. With 45 % spikes (55 % plate) the
+// plate's fit, within 5 times its noise, at least 95 % of the time; with
+// 50 % spikes and 10 % background (45 % plate, under the inliers' floor)
+// no fit of that kind either, and next to none at all. 20,000 profiles of
+// 800 points measured: 329 such fits at 45 % and 530 at 50 % before
+// FitLineRobust's step 5c; 0 after.
+template <typename S>
+void CheckSpikesNearTheFloor() {
+#if defined(PTEST_HOST)
+  constexpr int kProfiles = 400;
+#else
+  constexpr int kProfiles = 60;
+#endif
+  ProfilePoint<S>* points = std::is_same_v<S, float> ? reinterpret_cast<ProfilePoint<S>*>(g_points_f)
+                                                     : reinterpret_cast<ProfilePoint<S>*>(g_points_d);
+  const Span<ProfilePoint<S>> profile(points, 800);
+  for (const double background : {0.0, 0.1}) {
+    ProfileSpec spec;
+    spec.sigma_z = 0.02;
+    spec.sigma_x = 0.005;
+    spec.spike_fraction = background == 0.0 ? 0.45 : 0.5;
+    spec.background_fraction = background;
+    Rng rng(background == 0.0 ? 515 : 516);
+    int ok = 0;
+    int spread = 0;  // ok with a noise over 5 times the plate's
+    for (int k = 0; k < kProfiles; ++k) {
+      sim::GenerateProfile(spec, rng, profile);
+      const Result<LineFit<S>> fit = FitLineRobust<S>(Span<const ProfilePoint<S>>(profile.data(), profile.size()));
+      if (!fit.ok()) continue;
+      ++ok;
+      spread += fit->sigma > S(5 * spec.sigma_z) ? 1 : 0;
+    }
+    PEXPECT_EQ(spread, 0);
+    if (background == 0.0) {
+      PEXPECT_GE(ok, kProfiles * 95 / 100);
+    } else {
+      PEXPECT_LE(ok, kProfiles / 50);
+    }
+  }
+}
+PTEST(LineFit, SpikesNearTheFloorFloat) { CheckSpikesNearTheFloor<float>(); }
+PTEST(LineFit, SpikesNearTheFloorDouble) { CheckSpikesNearTheFloor<double>(); }
+
 // The gate's pass point by point, on a level line z = 5 (GateIntoMoments,
 // whose moments' frame is the line's: the robust fit's kernel), where a
 // point's distance is its z less 5, exact in either scalar. Inliers lie

@@ -943,6 +943,39 @@ template <typename S>
 }
 #endif
 
+// The noise scale of the points nearest a line, from one point in each of
+// `slots` slots (the subsample's places): the median of |distance| / cut
+// over those below cut, in quarter octaves (a histogram of the ratio's
+// float bits), times cut over 0.4418, that median for a normal line's
+// residuals cut at one sigma. For a normal line cut far above its sigma
+// it is 1.53 sigmas (the median of all, 0.6745 sigma, over 0.4418). 0
+// with fewer than 8 below the cut. A call of its own: inlined, it cost
+// every fit 0.13 instructions a point on the M4F, where it rarely runs.
+template <typename S>
+[[gnu::noinline]] S CoreScale(const ProfilePoint<S>* points, std::size_t n, std::size_t slots, const Line<S>& line,
+                              S cut) {
+  constexpr std::uint32_t kBins = 48;  // 12 octaves below the cut
+  std::uint16_t bins[kBins] = {};
+  std::uint32_t below = 0;
+  const S inv_cut = S(1) / cut;
+  ForEachSlotPoint(points, n, slots, [&](std::size_t idx) {
+    const float ratio = static_cast<float>(std::abs(line.Distance(points[idx].x, points[idx].z)) * inv_cut);
+    if (!(ratio < 1.0f)) return;  // NaN too
+    // Bin 0 holds the ratios just below 1, each next one a quarter octave
+    // lower (the exponent and the mantissa's top two bits); the last, every
+    // smaller one.
+    const std::uint32_t bin = (0x3F7FFFFFu - BitsOf(ratio)) >> 21;
+    ++bins[bin < kBins ? bin : kBins - 1];
+    ++below;
+  });
+  if (below < 8) return S(0);
+  std::uint32_t seen = 0;
+  std::uint32_t bin = kBins;
+  while (bin > 0 && 2 * seen < below) seen += bins[--bin];  // from the smallest up to the median's bin
+  const float middle = FloatOf(0x3F7FFFFFu - (bin << 21) - (1u << 20));
+  return static_cast<S>(middle) * cut / S(0.4418);
+}
+
 // Fewest subsample points off the first line that can make a competing
 // surface.
 constexpr std::uint32_t kMinCompetitorPoints = 8;
@@ -1297,130 +1330,157 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
     if (end > hi) counts += GateIntoMoments(points.subspan(hi, end - hi), gate, anchor, band, into);
     return counts;
   };
-  // Round 0: the passes; round 1 (5b below found a step): again without it.
-  for (int round = 0; round < 2; ++round) {
-    for (std::size_t pass = 0; pass < passes; ++pass) {
-      first_half = Moments<S>(Direction(gate));
-      second_half = first_half;
-      fit.counts = gate_part(0, half, &first_half);
-      fit.counts += gate_part(half, n, &second_half);
-      fit.moments = first_half;
-      fit.moments.Merge(second_half);
-      fit.band = band;
-      fit.gate = gate;
-      if (fit.counts.valid < 2) return Status::kTooFewPoints;
-      if (!EnoughInliers(fit.counts, config)) return Status::kTooFewInliers;
-      const Result<LineEstimate<S>> estimate = FitLine(fit.moments);
-      if (!estimate.ok()) return estimate.status();
-      fit.line = estimate->line;
-      fit.sigma = std::sqrt(estimate->residual_variance / truncation);
-      const S next_band = BandFor(fit.sigma, config);
-      // How far the refit departs from the gate over the inliers' extent
-      // (their mean plus and minus sqrt(3) standard deviations along the gate,
-      // the moments' frame axis).
-      const Vec2<S> mean = fit.moments.mean();
-      const Vec2<S> along = Direction(fit.line);
-      const S half_extent =
-          std::sqrt(S(3) * fit.moments.frame_scatter()(0, 0) / static_cast<S>(fit.moments.count()));
-      const Vec2<S> end_a = mean + half_extent * along;
-      const Vec2<S> end_b = mean - half_extent * along;
-      const S moved =
-          std::max(std::abs(gate.Distance(end_a.x(), end_a.y())), std::abs(gate.Distance(end_b.x(), end_b.y())));
-      if (std::abs(next_band - band) <= S(0.1) * band && moved <= S(0.1) * band) break;
-      gate = fit.line;
-      band = next_band;
-      anchor = mean;
-    }
-    if (round == 1 || config.min_step_points == 0) break;
-
-    // 5b. A step beside the plate, a few sigma high: the points of it that
-    // the noise carries into the band tilt the line (which then leaves most
-    // of the others inside it too), and the halves' test below has too
-    // little resolution for a narrow one. What shows it is the mean of the
-    // residuals over its stretch. A stride through the profile (twice as
-    // many points as the subsample, or every point) gives each side a sum
-    // of the residual in sigmas (held to 4; a spike beyond four bands counts
-    // as 0) less kStepDrift; the stretch with the largest sum (Kadane's
-    // scan) holds a step when that sum reaches kStepThreshold and it spans
-    // min_step_points stride points. On a clean profile the sum falls by
-    // kStepDrift a point on average, and a rise to the threshold has a
-    // chance of about exp(-2 kStepDrift kStepThreshold) from each start. The
-    // stretch is left out and the passes run again. The sums run in
-    // integers, kStepUnit to a sigma: on a Cortex-M4 a float compare and
-    // select takes four instructions, an integer one two or three.
-    constexpr std::int32_t kStepThreshold = 10 * kStepUnit;  // 10 sigmas
-    const std::size_t stride = n / (2 * slots) > 0 ? n / (2 * slots) : 1;
-    // The noise no smaller than the band's floor allows: a noise-free
-    // line's residuals are rounding, which is no step.
-    const S to_units = S(kStepUnit) / std::max(fit.sigma, config.min_band / config.band_sigmas);
-    // Beyond four bands (a spike) a point counts as one on the line. The
-    // bound is at most 4 band_sigmas kStepUnit, so the conversion is in
-    // range; NaN fails the test.
-    const S far = std::min(S(4) * fit.band * to_units, S(1 << 20));
-    // Kadane's scan for each side (LargestStepSums): a running sum that
-    // restarts at 0 where it fell to 0, and its largest value; where that
-    // was, for a step only, by a second scan, and where the stretch began
-    // walking back from its end.
-#if defined(PLANECAL_SELECT_BY_BISECTION)
-    // On the host the places' units first, in one vectorised pass (the
-    // scan below is a chain of dependent steps that cannot be).
-    std::int8_t units[kMaxStepPlaces];
-    StepUnitsAt(points.data(), n, stride, fit.line.normal.x(), fit.line.normal.y(), fit.line.offset, to_units, far,
-                units);
-    const auto units_at = [&](std::size_t place, std::size_t /*idx*/) -> std::int32_t { return units[place]; };
-#else
-    // Inlined into the scan (-Os made it a call a place, which reloaded the
-    // line from the closure each time), on copies of the line and the
-    // points' address (through the fit and the span -Os reloaded them from
-    // the stack at every place).
-    const Line<S> scan_line = fit.line;
-    const ProfilePoint<S>* const scan_points = points.data();
-    const auto units_at = [scan_line, scan_points, to_units, far](std::size_t /*place*/, std::size_t idx)
-                              __attribute__((always_inline)) {
-      return StepUnits(scan_line, scan_points[idx], to_units, far);
-    };
-#endif
-    std::int32_t best_up = 0, best_down = 0;
-#if defined(PLANECAL_SELECT_BY_BISECTION)
-    LargestStepSums(units_at, n, stride, &best_up, &best_down);
-#else
-    LargestStepSumsAt(points.data(), n, stride, fit.line.normal.x(), fit.line.normal.y(), fit.line.offset, to_units,
-                      far, &best_up, &best_down);
-#endif
-    const bool up = best_up >= best_down;
-    const std::int32_t best_sum = up ? best_up : best_down;
-    if (best_sum < kStepThreshold) break;
-    std::size_t best_end = 0;
-    std::int32_t run = 0;
-    for (std::size_t place = 0, idx = 0; idx < n; ++place, idx += stride) {
-      const std::int32_t z = units_at(place, idx);
-      run = AtLeastZero(run) + (up ? z : -z) - kStepDrift;
-      if (run >= best_sum) {
-        best_end = idx;
-        break;
+  // The passes, and (5c) once more from a narrower band when the one they
+  // settled on took in outliers.
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    // Round 0: the passes; round 1 (5b below found a step): again without it.
+    for (int round = 0; round < 2; ++round) {
+      for (std::size_t pass = 0; pass < passes; ++pass) {
+        first_half = Moments<S>(Direction(gate));
+        second_half = first_half;
+        fit.counts = gate_part(0, half, &first_half);
+        fit.counts += gate_part(half, n, &second_half);
+        fit.moments = first_half;
+        fit.moments.Merge(second_half);
+        fit.band = band;
+        fit.gate = gate;
+        if (fit.counts.valid < 2) return Status::kTooFewPoints;
+        if (!EnoughInliers(fit.counts, config)) return Status::kTooFewInliers;
+        const Result<LineEstimate<S>> estimate = FitLine(fit.moments);
+        if (!estimate.ok()) return estimate.status();
+        fit.line = estimate->line;
+        fit.sigma = std::sqrt(estimate->residual_variance / truncation);
+        const S next_band = BandFor(fit.sigma, config);
+        // How far the refit departs from the gate over the inliers' extent
+        // (their mean plus and minus sqrt(3) standard deviations along the gate,
+        // the moments' frame axis).
+        const Vec2<S> mean = fit.moments.mean();
+        const Vec2<S> along = Direction(fit.line);
+        const S half_extent =
+            std::sqrt(S(3) * fit.moments.frame_scatter()(0, 0) / static_cast<S>(fit.moments.count()));
+        const Vec2<S> end_a = mean + half_extent * along;
+        const Vec2<S> end_b = mean - half_extent * along;
+        const S moved =
+            std::max(std::abs(gate.Distance(end_a.x(), end_a.y())), std::abs(gate.Distance(end_b.x(), end_b.y())));
+        if (std::abs(next_band - band) <= S(0.1) * band && moved <= S(0.1) * band) break;
+        gate = fit.line;
+        band = next_band;
+        anchor = mean;
       }
+      if (round == 1 || config.min_step_points == 0) break;
+
+      // 5b. A step beside the plate, a few sigma high: the points of it that
+      // the noise carries into the band tilt the line (which then leaves most
+      // of the others inside it too), and the halves' test below has too
+      // little resolution for a narrow one. What shows it is the mean of the
+      // residuals over its stretch. A stride through the profile (twice as
+      // many points as the subsample, or every point) gives each side a sum
+      // of the residual in sigmas (held to 4; a spike beyond four bands counts
+      // as 0) less kStepDrift; the stretch with the largest sum (Kadane's
+      // scan) holds a step when that sum reaches kStepThreshold and it spans
+      // min_step_points stride points. On a clean profile the sum falls by
+      // kStepDrift a point on average, and a rise to the threshold has a
+      // chance of about exp(-2 kStepDrift kStepThreshold) from each start. The
+      // stretch is left out and the passes run again. The sums run in
+      // integers, kStepUnit to a sigma: on a Cortex-M4 a float compare and
+      // select takes four instructions, an integer one two or three.
+      constexpr std::int32_t kStepThreshold = 10 * kStepUnit;  // 10 sigmas
+      const std::size_t stride = n / (2 * slots) > 0 ? n / (2 * slots) : 1;
+      // The noise no smaller than the band's floor allows: a noise-free
+      // line's residuals are rounding, which is no step.
+      const S to_units = S(kStepUnit) / std::max(fit.sigma, config.min_band / config.band_sigmas);
+      // Beyond four bands (a spike) a point counts as one on the line. The
+      // bound is at most 4 band_sigmas kStepUnit, so the conversion is in
+      // range; NaN fails the test.
+      const S far = std::min(S(4) * fit.band * to_units, S(1 << 20));
+      // Kadane's scan for each side (LargestStepSums): a running sum that
+      // restarts at 0 where it fell to 0, and its largest value; where that
+      // was, for a step only, by a second scan, and where the stretch began
+      // walking back from its end.
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+      // On the host the places' units first, in one vectorised pass (the
+      // scan below is a chain of dependent steps that cannot be).
+      std::int8_t units[kMaxStepPlaces];
+      StepUnitsAt(points.data(), n, stride, fit.line.normal.x(), fit.line.normal.y(), fit.line.offset, to_units, far,
+                  units);
+      const auto units_at = [&](std::size_t place, std::size_t /*idx*/) -> std::int32_t { return units[place]; };
+#else
+      // Inlined into the scan (-Os made it a call a place, which reloaded the
+      // line from the closure each time), on copies of the line and the
+      // points' address (through the fit and the span -Os reloaded them from
+      // the stack at every place).
+      const Line<S> scan_line = fit.line;
+      const ProfilePoint<S>* const scan_points = points.data();
+      const auto units_at = [scan_line, scan_points, to_units, far](std::size_t /*place*/, std::size_t idx)
+                                __attribute__((always_inline)) {
+        return StepUnits(scan_line, scan_points[idx], to_units, far);
+      };
+#endif
+      std::int32_t best_up = 0, best_down = 0;
+#if defined(PLANECAL_SELECT_BY_BISECTION)
+      LargestStepSums(units_at, n, stride, &best_up, &best_down);
+#else
+      LargestStepSumsAt(points.data(), n, stride, fit.line.normal.x(), fit.line.normal.y(), fit.line.offset, to_units,
+                        far, &best_up, &best_down);
+#endif
+      const bool up = best_up >= best_down;
+      const std::int32_t best_sum = up ? best_up : best_down;
+      if (best_sum < kStepThreshold) break;
+      std::size_t best_end = 0;
+      std::int32_t run = 0;
+      for (std::size_t place = 0, idx = 0; idx < n; ++place, idx += stride) {
+        const std::int32_t z = units_at(place, idx);
+        run = AtLeastZero(run) + (up ? z : -z) - kStepDrift;
+        if (run >= best_sum) {
+          best_end = idx;
+          break;
+        }
+      }
+      const std::size_t best_hi = best_end + 1;
+      // Back from the end, the stretch's start: where the sum from there to
+      // the end first reaches the largest sum.
+      std::size_t best_lo = best_hi - 1;
+      for (std::int32_t sum = 0;; best_lo -= stride) {
+        const std::int32_t z = units_at(best_lo / stride, best_lo);  // stride points are places: exact
+        sum += (up ? z : -z) - kStepDrift;
+        if (sum >= best_sum || best_lo < stride) break;
+      }
+      const std::size_t spanned = (best_hi - 1 - best_lo) / stride + 1;
+      if (spanned < config.min_step_points) break;
+      // Out to the neighbouring stride points either way, a few points more
+      // and an eighth of the stretch (the sum starts to rise only some way
+      // into the step, where its points first outweigh the drift).
+      const std::size_t margin = 2 * stride + 4 + (best_hi - best_lo) / 8;
+      skip_lo = best_lo > margin ? best_lo - margin : 0;
+      skip_hi = std::min(best_hi + margin, n);
+      if (2 * (skip_hi - skip_lo) > n) return Status::kAmbiguous;
+      gate = fit.line;
+      band = fit.band;
+      anchor = fit.moments.mean();
     }
-    const std::size_t best_hi = best_end + 1;
-    // Back from the end, the stretch's start: where the sum from there to
-    // the end first reaches the largest sum.
-    std::size_t best_lo = best_hi - 1;
-    for (std::int32_t sum = 0;; best_lo -= stride) {
-      const std::int32_t z = units_at(best_lo / stride, best_lo);  // stride points are places: exact
-      sum += (up ? z : -z) - kStepDrift;
-      if (sum >= best_sum || best_lo < stride) break;
-    }
-    const std::size_t spanned = (best_hi - 1 - best_lo) / stride + 1;
-    if (spanned < config.min_step_points) break;
-    // Out to the neighbouring stride points either way, a few points more
-    // and an eighth of the stretch (the sum starts to rise only some way
-    // into the step, where its points first outweigh the drift).
-    const std::size_t margin = 2 * stride + 4 + (best_hi - best_lo) / 8;
-    skip_lo = best_lo > margin ? best_lo - margin : 0;
-    skip_hi = std::min(best_hi + margin, n);
-    if (2 * (skip_hi - skip_lo) > n) return Status::kAmbiguous;
+
+    // 5c. A band widened by outliers. With half the subsample or more off
+    // the plate, the consensus' median residual (sigma0) can lie among the
+    // outliers, and the band then takes in those nearest the plate (spikes
+    // a few tenths of a millimetre off a 0.02 mm line): their share lifts
+    // the inliers over min_inlier_fraction, their spread becomes the noise,
+    // and the line, right within that noise, is not the plate's fit. The
+    // plate's own scale shows in the smallest distances (CoreScale): where
+    // the noise is more than twice it, the passes run again from the band
+    // of twice that scale (some 9 of the plate's sigmas: CoreScale gives
+    // 1.53 of them there; on a clean line that happens to pass the test,
+    // about 3), and the plate's points decide alone: a fit of them, or too
+    // few inliers. Only where the inliers are under two thirds of the
+    // valid points: with a third or more of the profile off the plate can
+    // the subsample's median fall among them.
+    if (attempt == 1 || !(3 * fit.counts.inliers < 2 * fit.counts.valid)) break;
+    const S core = CoreScale(points.data(), n, slots, fit.line, fit.sigma);
+    if (!(core > S(0)) || !(fit.sigma > S(2) * core)) break;
     gate = fit.line;
-    band = fit.band;
+    band = BandFor(S(2) * core, config);
     anchor = fit.moments.mean();
+    skip_lo = 0;
+    skip_hi = 0;
   }
 
   // 6. A competing surface, or a final noise far above the consensus'
