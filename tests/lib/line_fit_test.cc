@@ -5,6 +5,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <limits>
 #include <type_traits>
 
@@ -307,6 +309,58 @@ void CheckSpikesNearTheFloor() {
 }
 PTEST(LineFit, SpikesNearTheFloorFloat) { CheckSpikesNearTheFloor<float>(); }
 PTEST(LineFit, SpikesNearTheFloorDouble) { CheckSpikesNearTheFloor<double>(); }
+
+#if defined(PTEST_HOST)
+// The measurement behind SpikesNearTheFloor and docs/line-fitting.md
+// ("Half the profile off the plate"): PLANECAL_SPIKE_STUDY=N fits N
+// profiles (float) a row of spike and background shares at 800 and 3,200
+// points and prints, of the ok fits, those whose noise is over 5 times the
+// plate's, and the error over the fit's own sigma (RMS, in position at the
+// inliers' centre and in angle, pooled). Without the variable, nothing.
+PTEST(LineFit, SpikeStudy) {
+  const char* count = std::getenv("PLANECAL_SPIKE_STUDY");
+  if (count == nullptr) return;
+  const int profiles = std::atoi(count);
+  for (const std::size_t n : {std::size_t{800}, std::size_t{3200}}) {
+    for (const double spikes : {0.3, 0.4, 0.45, 0.5}) {
+      for (const double background : {0.0, 0.1, 0.2}) {
+        ProfileSpec spec;
+        spec.sigma_z = 0.02;
+        spec.sigma_x = 0.005;
+        spec.spike_fraction = spikes;
+        spec.background_fraction = background;
+        const Line<double> truth = sim::TrueLine<double>(spec);
+        Rng rng(7);
+        const Span<ProfilePoint<float>> profile(g_points_f, n);
+        int ok = 0, spread = 0, too_few = 0, ambiguous = 0;
+        double z2 = 0.0;
+        for (int k = 0; k < profiles; ++k) {
+          sim::GenerateProfile(spec, rng, profile);
+          const Result<LineFit<float>> fit = FitLineRobust<float>(Span<const ProfilePoint<float>>(g_points_f, n));
+          if (!fit.ok()) {
+            too_few += fit.status() == Status::kTooFewInliers ? 1 : 0;
+            ambiguous += fit.status() == Status::kAmbiguous ? 1 : 0;
+            continue;
+          }
+          ++ok;
+          const double sigma = fit->sigma;
+          spread += sigma > 5.0 * spec.sigma_z ? 1 : 0;
+          const Vec2<float>& centre = fit->moments.mean();
+          const double offset = truth.Distance(centre.x(), centre.y());
+          const double count_in = static_cast<double>(fit->moments.count());
+          const double spread_u = static_cast<double>(fit->moments.frame_scatter()(0, 0));
+          const double z_offset = offset / (sigma / std::sqrt(count_in));
+          const double z_angle = AngleError(fit->line, truth) / (sigma / std::sqrt(spread_u));
+          z2 += z_offset * z_offset + z_angle * z_angle;
+        }
+        std::printf("spikes %.2f background %.2f n %zu: ok %d (noise over 5 x the plate's %d), too_few_inliers %d, "
+                    "ambiguous %d; error/sigma %.3f\n",
+                    spikes, background, n, ok, spread, too_few, ambiguous, ok > 0 ? std::sqrt(z2 / (2.0 * ok)) : 0.0);
+      }
+    }
+  }
+}
+#endif
 
 // The gate's pass point by point, on a level line z = 5 (GateIntoMoments,
 // whose moments' frame is the line's: the robust fit's kernel), where a
