@@ -369,9 +369,9 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // every 8 points (a hypothesis through an outlier has a few residuals below
 // the best near where it crosses the line, and stops some 8 residuals
 // later; on the M4F's bench profiles, with the Cortex-M's scoring eight
-// residuals at a time (ScorePackedAsm), checks every 8 points cost 29.89
-// instructions a fit point at 3,200 points, every 16 30.00, every 32
-// 30.50; at 800 points 84.44, 84.99 and 86.88).
+// residuals at a time (ScorePackedAsm), checks every 8 points cost 29.90
+// instructions a fit point at 3,200 points, every 16 30.01, every 32
+// 30.51; at 800 points 84.47, 85.04 and 86.91).
 // kFixedM, when not 0, is the arrays' length known at
 // compile time, passed as m (points past the real ones are NaN, +inf
 // residuals): whole vectors, no remainder loops, no early stop.
