@@ -50,18 +50,6 @@ using Residual = float;
 using Residual = std::uint32_t;
 #endif
 
-// The hot loop. Points are valid when both coordinates are finite; they pass
-// when also |nx dx + nz dz| < band. Branch-free, and the sums are declared
-// a SIMD reduction (OpenMP simd, -fopenmp-simd: no runtime) so the compiler
-// may keep one partial sum per vector lane: without it the strict order of
-// the additions forbids vectorising. Blocks of kBlock points are summed
-// apart and then added, so float rounding grows with the block, not the
-// profile, also on a core without SIMD.
-//
-// A point is valid when its distance from the gate is finite: both
-// coordinates finite (a coefficient times an infinity or NaN is not), barring
-// a difference that overflows float's range, which counts as not finite.
-//
 #if defined(__ARM_ARCH_PROFILE) && (__ARM_ARCH_PROFILE == 'M') && defined(__thumb2__) && defined(__ARM_FP) && \
     ((__ARM_FP & 4) != 0) && !defined(PLANECAL_NO_ARM_ASM)
 // A Cortex-M4F/M7's kAlongX pass over whole groups of four points, p to
@@ -143,6 +131,18 @@ using Residual = std::uint32_t;
 #undef PLANECAL_ALONG_X_OFF
 #endif
 
+// The hot loop. Points are valid when both coordinates are finite; they pass
+// when also |nx dx + nz dz| < band. Branch-free, and the sums are declared
+// a SIMD reduction (OpenMP simd, -fopenmp-simd: no runtime) so the compiler
+// may keep one partial sum per vector lane: without it the strict order of
+// the additions forbids vectorising. Blocks of kBlock points are summed
+// apart and then added, so float rounding grows with the block, not the
+// profile, also on a core without SIMD.
+//
+// A point is valid when its distance from the gate is finite: both
+// coordinates finite (a coefficient times an infinity or NaN is not), barring
+// a difference that overflows float's range, which counts as not finite.
+//
 // The gate: any line (kAny); the frame's v axis (nx = -s, nz = c: kFrame
 // and kAlongX), so the distance is v and is not computed twice.
 enum class Gate { kAny, kFrame, kAlongX };
