@@ -369,9 +369,9 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // every 8 points (a hypothesis through an outlier has a few residuals below
 // the best near where it crosses the line, and stops some 8 residuals
 // later; on the M4F's bench profiles, with the Cortex-M's scoring eight
-// residuals at a time (ScorePackedAsm), checks every 8 points cost 29.90
-// instructions a fit point at 3,200 points, every 16 30.01, every 32
-// 30.51; at 800 points 84.47, 85.04 and 86.91).
+// residuals at a time (ScorePackedAsm), checks every 8 points cost 29.56
+// instructions a fit point at 3,200 points, every 16 29.67, every 32
+// 30.17; at 800 points 83.10, 83.65 and 85.54).
 // kFixedM, when not 0, is the arrays' length known at
 // compile time, passed as m (points past the real ones are NaN, +inf
 // residuals): whole vectors, no remainder loops, no early stop.
@@ -654,12 +654,38 @@ template <std::uint32_t kFixedN>
 }
 #else
 
-// Elsewhere (a Cortex-M has no vector unit) the exact quickselect of
-// small_matrix.h, then its bucket: the same bucket.
+// Elsewhere (a Cortex-M has no vector unit) an exact selection, then its
+// bucket: the same bucket. A new best's packed residuals are mostly a few
+// more than the median needs, so the k-th smallest is among the few
+// largest: kept in order in a short list while the others are passed with
+// one compare (about 5 instructions a residual, against the quickselect's
+// 9 a residual and pass); otherwise the quickselect of small_matrix.h. On
+// the M4F's bench profiles a list of up to 16 costs the fit 29.56
+// instructions a point at 3,200 points, of 4 or 8 29.63, of 32 31.04, the
+// quickselect alone 29.90.
+constexpr std::uint32_t kFewLargest = 16;
 template <std::uint32_t kFixedN>
 std::uint32_t SelectKthBucket(std::uint32_t* a, std::uint32_t n, std::uint32_t k, std::uint32_t /*last*/) {
   static_assert(kFixedN == 0, "one instance on a Cortex-M");
-  return detail::SelectKth<std::uint32_t>(a, n, k) >> kBucketShift;
+  const std::uint32_t rank = n - 1 - k;  // from the largest, 0 the largest
+  if (rank >= kFewLargest) return detail::SelectKth<std::uint32_t>(a, n, k) >> kBucketShift;
+  std::uint32_t top[kFewLargest];  // the rank + 1 largest so far, largest first
+  const std::uint32_t size = rank + 1;
+  for (std::uint32_t i = 0; i < size; ++i) {  // the first ones, in order
+    std::uint32_t j = i;
+    for (; j > 0 && top[j - 1] < a[i]; --j) top[j] = top[j - 1];
+    top[j] = a[i];
+  }
+  std::uint32_t least = top[rank];
+  for (std::uint32_t i = size; i < n; ++i) {
+    const std::uint32_t v = a[i];
+    if (v <= least) continue;
+    std::uint32_t j = rank;
+    for (; j > 0 && top[j - 1] < v; --j) top[j] = top[j - 1];
+    top[j] = v;
+    least = top[rank];
+  }
+  return least >> kBucketShift;
 }
 #endif
 
