@@ -7,7 +7,7 @@
 #include <cstring>
 #include <limits>
 #include <type_traits>
-#if defined(__ARM_FEATURE_SAT)
+#if defined(__ARM_FEATURE_SAT) || defined(__ARM_FEATURE_SIMD32)
 #include <arm_acle.h>
 #endif
 
@@ -883,7 +883,22 @@ template <typename S>
   // Line::Distance spelled out (the same operations): -Os would call it
   // once the scan's loops are more than two.
   const S t = (line.normal.x() * p.x + line.normal.y() * p.z + line.offset) * to_units;
+#if !defined(PLANECAL_SELECT_BY_BISECTION)
+  // |t| < far on a Cortex-M's integer registers for float (as the pass's
+  // gate: the bits shifted past the sign; a NaN t lies above every far).
+  // far is not negative and not NaN (FitLineRobust makes it 0 then).
+  std::int32_t raw = 0;
+  if constexpr (std::is_same_v<S, float>) {
+    std::uint32_t t_bits = 0, far_bits = 0;
+    std::memcpy(&t_bits, &t, sizeof t_bits);
+    std::memcpy(&far_bits, &far, sizeof far_bits);
+    raw = (t_bits << 1) < (far_bits << 1) ? static_cast<std::int32_t>(t) : 0;
+  } else {
+    raw = std::abs(t) < far ? static_cast<std::int32_t>(t) : 0;
+  }
+#else
   const std::int32_t raw = std::abs(t) < far ? static_cast<std::int32_t>(t) : 0;
+#endif
 #if defined(__ARM_FEATURE_SAT)
   // [-64, 64) is a signed 7-bit saturation: one SSAT.
   static_assert(kStepHoldUnits == 64, "SSAT to 7 bits holds +-64 units");
@@ -941,6 +956,28 @@ PLANECAL_WIDE_VECTORS void StepUnitsAt(const ProfilePoint<double>* points, std::
 template <typename UnitsAt>
 [[gnu::always_inline]] inline void LargestStepSums(const UnitsAt& units_at, std::size_t n, std::size_t stride,
                                                    std::int32_t* best_up, std::int32_t* best_down) {
+#if defined(__ARM_FEATURE_SIMD32)
+  // Both sides at once, as the halves of one word (up low, down high): the
+  // DSP extension's halfword add, saturation and select do each step for
+  // both. The sums stay within a halfword: a place adds at most
+  // kStepHoldUnits - kStepDrift = 48 units to either (the units lie in
+  // [-64, 64)), and takes at most 80 from one at or above 0, over fewer
+  // than kMaxStepPlaces places.
+  static_assert((kStepHoldUnits - kStepDrift) * static_cast<std::int32_t>(kMaxStepPlaces) < 32768,
+                "the step sums fit a halfword");
+  int16x2_t runs = 0, best = 0;
+  for (std::size_t place = 0, idx = 0; idx < n; ++place, idx += stride) {
+    const std::int32_t z = units_at(place, idx);
+    const std::uint32_t steps = (static_cast<std::uint32_t>(z - kStepDrift) & 0xFFFFu) |
+                                (static_cast<std::uint32_t>(-z - kStepDrift) << 16);
+    runs = __sadd16(__usat16(runs, 15), static_cast<int16x2_t>(steps));
+    (void)__ssub16(runs, best);  // the lanes' GE flags: runs >= best
+    best = __sel(runs, best);
+  }
+  const std::uint32_t both = static_cast<std::uint32_t>(best);
+  *best_up = static_cast<std::int16_t>(both & 0xFFFFu);
+  *best_down = static_cast<std::int16_t>(both >> 16);
+#else
   std::int32_t run_up = 0, run_down = 0, up = 0, down = 0;
   for (std::size_t place = 0, idx = 0; idx < n; ++place, idx += stride) {
     const std::int32_t z = units_at(place, idx);
@@ -951,6 +988,7 @@ template <typename UnitsAt>
   }
   *best_up = up;
   *best_down = down;
+#endif
 }
 
 #if !defined(PLANECAL_SELECT_BY_BISECTION)
@@ -1417,8 +1455,10 @@ Result<LineFit<S>> FitLineRobust(Span<const ProfilePoint<S>> points, const Robus
       const S to_units = S(kStepUnit) / std::max(fit.sigma, config.min_band / config.band_sigmas);
       // Beyond four bands (a spike) a point counts as one on the line. The
       // bound is at most 4 band_sigmas kStepUnit, so the conversion is in
-      // range; NaN fails the test.
-      const S far = std::min(S(4) * fit.band * to_units, S(1 << 20));
+      // range. A NaN bound passes no point; 0 does the same on StepUnits'
+      // integer test, which takes no NaN.
+      S far = std::min(S(4) * fit.band * to_units, S(1 << 20));
+      if (!(far > S(0))) far = S(0);
       // Kadane's scan for each side (LargestStepSums): a running sum that
       // restarts at 0 where it fell to 0, and its largest value; where that
       // was, for a step only, by a second scan, and where the stretch began
