@@ -369,9 +369,9 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // every 8 points (a hypothesis through an outlier has a few residuals below
 // the best near where it crosses the line, and stops some 8 residuals
 // later; on the M4F's bench profiles, with the Cortex-M's scoring eight
-// residuals at a time (ScorePackedAsm), checks every 8 points cost 29.56
-// instructions a fit point at 3,200 points, every 16 29.67, every 32
-// 30.17; at 800 points 83.10, 83.65 and 85.54).
+// residuals at a time (ScorePackedAsm), checks every 8 points cost 29.14
+// instructions a fit point at 3,200 points, every 16 29.26, every 32
+// 29.76; at 800 points 81.44, 81.99 and 83.88).
 // kFixedM, when not 0, is the arrays' length known at
 // compile time, passed as m (points past the real ones are NaN, +inf
 // residuals): whole vectors, no remainder loops, no early stop.
@@ -660,9 +660,9 @@ template <std::uint32_t kFixedN>
 // largest: kept in order in a short list while the others are passed with
 // one compare (about 5 instructions a residual, against the quickselect's
 // 9 a residual and pass); otherwise the quickselect of small_matrix.h. On
-// the M4F's bench profiles a list of up to 16 costs the fit 29.56
+// the M4F's bench profiles a list of up to 16 cost the fit 29.56
 // instructions a point at 3,200 points, of 4 or 8 29.63, of 32 31.04, the
-// quickselect alone 29.90.
+// quickselect alone 29.90 (measured before the step scan's halfwords).
 constexpr std::uint32_t kFewLargest = 16;
 template <std::uint32_t kFixedN>
 std::uint32_t SelectKthBucket(std::uint32_t* a, std::uint32_t n, std::uint32_t k, std::uint32_t /*last*/) {
