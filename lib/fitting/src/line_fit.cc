@@ -810,8 +810,10 @@ PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(float* sub_x, float* sub_z, std
 // repeats every p points (a spike on every 25th point of 3,200 would
 // otherwise fill the subsample). The slot bounds floor(j n / slots) advance
 // by exact integer steps: no division per slot.
-template <typename S, typename Visit>
-void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t slots, Visit visit) {
+// Calls slot(begin, start, end) for each of `slots` even slots of n points:
+// its bounds and the start ForEachSlotPoint's walk takes in it.
+template <typename Slot>
+[[gnu::always_inline]] inline void ForEachSlotStart(std::size_t n, std::size_t slots, Slot slot) {
   if (slots == 0) return;
   const std::size_t step = n / slots;
   const std::size_t rem = n % slots;
@@ -829,6 +831,15 @@ void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t 
     const std::size_t start =
         begin + static_cast<std::size_t>((static_cast<std::uint64_t>(weyl) * width) >> 32);  // < end
     weyl += 0x9E3779B9u;  // 2^32 / phi
+    slot(begin, start, end);
+    begin = end;
+  }
+}
+
+template <typename S, typename Visit>
+void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t slots, Visit visit) {
+  ForEachSlotStart(n, slots, [&](std::size_t begin, std::size_t start, std::size_t end) {
+    const std::size_t width = end - begin;
     for (std::size_t k = 0; k < width; ++k) {
       const std::size_t idx = start + k < end ? start + k : start + k - width;
       if (IsFinitePoint(points[idx].x, points[idx].z)) {
@@ -836,8 +847,7 @@ void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t 
         break;
       }
     }
-    begin = end;
-  }
+  });
 }
 
 // The subsample: one valid point in each of `slots` slots (ForEachSlotPoint),
@@ -849,6 +859,34 @@ template <typename S>
 [[gnu::noinline]] std::uint32_t DrawSubsample(const ProfilePoint<S>* points, std::size_t n, std::size_t slots,
                                               float* sub_x, float* sub_z) {
   std::uint32_t count = 0;
+#if !defined(PLANECAL_SELECT_BY_BISECTION)
+  if constexpr (std::is_same_v<S, float>) {
+    // A Cortex-M's float points: each tested and copied as its bits in the
+    // integer registers (finite: the bits shifted past the sign below all
+    // ones'), the slot scanned from its start to its end, then from its
+    // beginning; the same points as ForEachSlotPoint.
+    const auto take = [&](std::size_t idx) __attribute__((always_inline)) {
+      std::uint32_t x = 0, z = 0;
+      std::memcpy(&x, &points[idx].x, sizeof x);
+      std::memcpy(&z, &points[idx].z, sizeof z);
+      if ((x << 1) >= 0xFF000000u || (z << 1) >= 0xFF000000u) return false;
+      const std::uint32_t at = (count >> 1) + ((count & 1u) != 0 ? kScreen : 0u);
+      std::memcpy(&sub_x[at], &x, sizeof x);
+      std::memcpy(&sub_z[at], &z, sizeof z);
+      ++count;
+      return true;
+    };
+    ForEachSlotStart(n, slots, [&](std::size_t begin, std::size_t start, std::size_t end) {
+      for (std::size_t idx = start; idx < end; ++idx) {
+        if (take(idx)) return;
+      }
+      for (std::size_t idx = begin; idx < start; ++idx) {
+        if (take(idx)) return;
+      }
+    });
+    return count;
+  }
+#endif
   ForEachSlotPoint(points, n, slots, [&](std::size_t idx) {
     const std::uint32_t at = (count >> 1) + ((count & 1u) != 0 ? kScreen : 0u);
     sub_x[at] = static_cast<float>(points[idx].x);
