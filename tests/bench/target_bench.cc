@@ -135,8 +135,11 @@ std::uint32_t FitDigest(std::size_t n) {
   return h;
 }
 
+// The profiles' fits, measured: name "fit" for the host benchmark's
+// profiles, "fit_dropouts" for the same with 30 % of the points without a
+// return (NaN), as a profiler gives them off a dark or steep surface.
 template <typename S>
-int BenchFit() {
+int BenchFitOf(const char* name, double dropout_fraction) {
   for (std::size_t n : kFitSizes) {
     sim::ProfileSpec spec;
     spec.slope = 0.2;
@@ -144,6 +147,7 @@ int BenchFit() {
     spec.sigma_x = 0.005;
     spec.background_fraction = 0.22;
     spec.spike_fraction = 0.03;
+    spec.dropout_fraction = dropout_fraction;
     sim::Rng rng(42);
     for (int k = 0; k < kProfiles; ++k) sim::GenerateProfile<S>(spec, rng, Span<ProfilePoint<S>>(Points<S>()[k], n));
     int failed = 0;
@@ -154,13 +158,23 @@ int BenchFit() {
     });
     if (failed != 0) return 1;
 #if !defined(PLANECAL_BENCH_PROFILE_FIT)  // the profile image counts the measured fits alone
-    std::printf("digest %s fit %u %08lx\n", Name<S>(), static_cast<unsigned>(n),
+    std::printf("digest %s %s %u %08lx\n", Name<S>(), name, static_cast<unsigned>(n),
                 static_cast<unsigned long>(FitDigest<S>(n)));
 #endif
-    std::printf("bench %s fit_instructions_per_point %u %.2f\n", Name<S>(), static_cast<unsigned>(n),
+    std::printf("bench %s %s_instructions_per_point %u %.2f\n", Name<S>(), name, static_cast<unsigned>(n),
                 instructions / (kProfiles * static_cast<double>(n)));
   }
   return 0;
+}
+
+template <typename S>
+int BenchFit() {
+#if defined(PLANECAL_BENCH_PROFILE_FIT)
+  return BenchFitOf<S>("fit", 0.0);
+#else
+  // The dropouts first: the capture close below reads the last profiles.
+  return BenchFitOf<S>("fit_dropouts", 0.3) != 0 || BenchFitOf<S>("fit", 0.0) != 0 ? 1 : 0;
+#endif
 }
 
 PendingProfile<float> g_pending_f[4];

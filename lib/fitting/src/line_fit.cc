@@ -65,8 +65,12 @@ using Residual = std::uint32_t;
 //   shifted bits lie above +inf's: off the band, as its float compare is)
 //   with band positive, +inf included; a band that is not positive (or
 //   NaN) compares as 0, below every v, as its float compare does;
-// - a point off the band adds its signed v to off_sum (its caller tests
-//   that sum for finite, which a NaN or an infinity among them spoils).
+// - a point off the band is counted twice in one word by one ADC: 1 in
+//   the high half, and in the low half the carry of a compare of v's
+//   shifted bits with those of the largest finite float, 1 when v is
+//   finite. Points without a return (NaN) are so counted as they come,
+//   not by a second pass over their block. A block (256 points) fits
+//   either half.
 #define PLANECAL_ARM_FP_ASM 1
 #define PLANECAL_ALONG_X_POINT(X, Z, OUT, BACK)          \
   "vsub.f32 " X ", " X ", %[x0]\n\t"                     \
@@ -84,20 +88,23 @@ using Residual = std::uint32_t;
   BACK ":\n\t"
 #define PLANECAL_ALONG_X_OFF(OUT, BACK)                  \
   OUT ":\n\t"                                            \
-  "vadd.f32 %[off], %[off], s8\n\t"                      \
-  "adds %[outside], %[outside], #1\n\t"                  \
+  "cmp.w %[finite2], %[bits], lsl #1\n\t"                \
+  "adc.w %[off], %[off], #65536\n\t"                     \
   "b " BACK "b\n\t"
+// Adds the points off the band to *off_band and those of them that are
+// finite (v, not only the coordinates) to *off_finite.
 [[gnu::always_inline]] inline void AlongXPassAsm(const float* p, const float* stop, float x0, float z0, float c,
                                                  float s, float band, float* sv, float* svv, float* sx, float* sxx,
-                                                 float* sxv, float* off_sum, std::uint32_t* outside) {
+                                                 float* sxv, std::uint32_t* off_band, std::uint32_t* off_finite) {
   std::uint32_t band2 = 0;
   if (band > 0.0f) {
     std::memcpy(&band2, &band, sizeof band2);
     band2 <<= 1;
   }
   std::uint32_t bits = 0;
-  float a_sv = *sv, a_svv = *svv, a_sx = *sx, a_sxx = *sxx, a_sxv = *sxv, a_off = *off_sum;
-  std::uint32_t a_outside = *outside;
+  float a_sv = *sv, a_svv = *svv, a_sx = *sx, a_sxx = *sxx, a_sxv = *sxv;
+  std::uint32_t off = 0;  // off the band: all in the high half, the finite in the low
+  const std::uint32_t finite2 = 0xFEFFFFFFu;  // the largest finite float's bits shifted left by one
   __asm__(
       "cmp %[p], %[stop]\n\t"
       "beq 9f\n"
@@ -115,17 +122,18 @@ using Residual = std::uint32_t;
       PLANECAL_ALONG_X_OFF("13", "23")
       PLANECAL_ALONG_X_OFF("14", "24")
       "9:\n\t"
-      : [p] "+r"(p), [bits] "=&r"(bits), [outside] "+r"(a_outside), [sv] "+t"(a_sv), [svv] "+t"(a_svv),
-        [sx] "+t"(a_sx), [sxx] "+t"(a_sxx), [sxv] "+t"(a_sxv), [off] "+t"(a_off)
-      : [stop] "r"(stop), [band2] "r"(band2), [x0] "t"(x0), [z0] "t"(z0), [c] "t"(c), [s] "t"(s)
+      : [p] "+r"(p), [bits] "=&r"(bits), [off] "+r"(off), [sv] "+t"(a_sv), [svv] "+t"(a_svv), [sx] "+t"(a_sx),
+        [sxx] "+t"(a_sxx), [sxv] "+t"(a_sxv)
+      : [stop] "r"(stop), [band2] "r"(band2), [finite2] "r"(finite2), [x0] "t"(x0), [z0] "t"(z0), [c] "t"(c),
+        [s] "t"(s)
       : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "cc", "memory");
   *sv = a_sv;
   *svv = a_svv;
   *sx = a_sx;
   *sxx = a_sxx;
   *sxv = a_sxv;
-  *off_sum = a_off;
-  *outside = a_outside;
+  *off_band += off >> 16;
+  *off_finite += off & 0xFFFFu;
 }
 #undef PLANECAL_ALONG_X_POINT
 #undef PLANECAL_ALONG_X_OFF
@@ -186,6 +194,8 @@ template <typename S, Gate kGate>
     std::uint32_t inside = 0;
     std::uint32_t outside = 0;
     S off_sum = S(0);
+    std::uint32_t off_band = 0;    // the assembly's points off the band (none elsewhere)
+    std::uint32_t off_finite = 0;  // and of them, those with a finite distance
     const ProfilePoint<S>* p = points + begin;
     const ProfilePoint<S>* const stop = points + end;
     S sx = S(0), sxx = S(0), sxv = S(0);  // kAlongX: sums of dx, dx^2, dx v
@@ -219,7 +229,8 @@ template <typename S, Gate kGate>
       for (std::size_t k = (end - begin) & 3u; k > 0; --k, ++p) take(p->x, p->z);
 #if defined(PLANECAL_ARM_FP_ASM)
       if constexpr (std::is_same_v<S, float>) {  // the loop below is then dead code, not compiled
-        AlongXPassAsm(&p->x, &stop->x, x0, z0, c, s, band, &sv, &svv, &sx, &sxx, &sxv, &off_sum, &outside);
+        static_assert(kBlock < 65536, "a block's counts fit the halves of a word");
+        AlongXPassAsm(&p->x, &stop->x, x0, z0, c, s, band, &sv, &svv, &sx, &sxx, &sxv, &off_band, &off_finite);
         p = stop;
       }
 #endif
@@ -234,7 +245,10 @@ template <typename S, Gate kGate>
       for (; p != stop; ++p) take(p->x, p->z);
     }
     if (off_sum - off_sum == S(0)) {  // every point off the band finite: the others are inliers
-      inside = static_cast<std::uint32_t>(end - begin) - outside;
+      // (the assembly's points off the band counted apart: the finite
+      // among them are valid, the others not)
+      inside = static_cast<std::uint32_t>(end - begin) - outside - off_band;
+      outside += off_finite;
     } else {  // a point not finite, or distances that overflow the sum
       outside = 0;
       for (const ProfilePoint<S>* q = points + begin; q != stop; ++q) {
