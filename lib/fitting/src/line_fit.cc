@@ -383,9 +383,9 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // every 8 points (a hypothesis through an outlier has a few residuals below
 // the best near where it crosses the line, and stops some 8 residuals
 // later; on the M4F's bench profiles, with the Cortex-M's scoring eight
-// residuals at a time (ScorePackedAsm), checks every 8 points cost 29.14
-// instructions a fit point at 3,200 points, every 16 29.26, every 32
-// 29.76; at 800 points 81.44, 81.99 and 83.88).
+// residuals at a time (ScorePackedAsm), checks every 8 points cost 28.84
+// instructions a fit point at 3,200 points, every 16 28.95, every 32
+// 29.45; at 800 points 80.17, 80.72 and 82.62).
 // kFixedM, when not 0, is the arrays' length known at
 // compile time, passed as m (points past the real ones are NaN, +inf
 // residuals): whole vectors, no remainder loops, no early stop.
