@@ -4,8 +4,9 @@ checks its counts against the budgets (scripts/target-bench-budgets.json)
 and its digests against those stored there.
 
 The image (tests/bench/target_bench.cc) prints "bench <scalar> <name> <size>
-<value>" lines, and "digest <scalar> fit <size> <hex>" lines: a hash of the
-bench fits' results, which a change meant to keep them to the bit keeps. With -icount shift=0 QEMU's virtual clock advances one
+<value>" lines, and "digest <scalar> <name> <size> <hex>" lines: a hash of
+the bench fits' results, which a change meant to keep them to the bit
+keeps. With -icount shift=0 QEMU's virtual clock advances one
 nanosecond an instruction, so the counts are instructions executed by the
 emulated core (deterministic: the same image gives the same counts), not
 cycles. Exit 1 when a count exceeds its budget by more than the tolerance or

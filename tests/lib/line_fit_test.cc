@@ -27,6 +27,8 @@ constexpr int kSeeds = 12;  // the same statistics, fewer samples on the emulate
 
 ProfilePoint<double> g_points_d[4096];
 ProfilePoint<float> g_points_f[4096];
+ProfilePoint<float>* PointsOf(float) { return g_points_f; }
+ProfilePoint<double>* PointsOf(double) { return g_points_d; }
 
 // Angle between two unit normals, rad.
 template <typename S>
@@ -280,8 +282,7 @@ void CheckSpikesNearTheFloor() {
 #else
   constexpr int kProfiles = 60;
 #endif
-  ProfilePoint<S>* points = std::is_same_v<S, float> ? reinterpret_cast<ProfilePoint<S>*>(g_points_f)
-                                                     : reinterpret_cast<ProfilePoint<S>*>(g_points_d);
+  ProfilePoint<S>* const points = PointsOf(S(0));
   const Span<ProfilePoint<S>> profile(points, 800);
   for (const double background : {0.0, 0.1}) {
     ProfileSpec spec;
@@ -381,8 +382,7 @@ void CheckGateCountsEveryPoint() {
                   S(5.25), S(4.75), S(6), S(3), big, big, S(5.2), big, -big, big, kNaN, kInf, -kInf, big, S(5),
                   S(5), S(5.01), S(4.8)};
   constexpr std::size_t kPattern = sizeof(kZ) / sizeof(kZ[0]);
-  ProfilePoint<S>* points = std::is_same_v<S, float> ? reinterpret_cast<ProfilePoint<S>*>(g_points_f)
-                                                     : reinterpret_cast<ProfilePoint<S>*>(g_points_d);
+  ProfilePoint<S>* const points = PointsOf(S(0));
   constexpr std::size_t kLong = 700;
   for (std::size_t i = 0; i < kLong; ++i) {
     const std::size_t k = (i * 7) % kPattern;  // the kinds at every place of a group of four or eight

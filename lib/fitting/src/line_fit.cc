@@ -50,6 +50,21 @@ using Residual = float;
 using Residual = std::uint32_t;
 #endif
 
+// A float's bit pattern, and back.
+std::uint32_t BitsOf(float value) {
+  std::uint32_t bits = 0;
+  std::memcpy(&bits, &value, sizeof bits);
+  return bits;
+}
+float FloatOf(std::uint32_t bits) {
+  float value = 0.0f;
+  std::memcpy(&value, &bits, sizeof value);
+  return value;
+}
+// +inf's bits shifted left by one, past the sign: a float's shifted bits
+// lie below it exactly when the float is finite.
+constexpr std::uint32_t kInfShifted = 0xFF000000u;
+
 #if defined(__ARM_ARCH_PROFILE) && (__ARM_ARCH_PROFILE == 'M') && defined(__thumb2__) && defined(__ARM_FP) && \
     ((__ARM_FP & 4) != 0) && !defined(PLANECAL_NO_ARM_ASM)
 // A Cortex-M4F/M7's kAlongX pass over whole groups of four points, p to
@@ -96,15 +111,11 @@ using Residual = std::uint32_t;
 [[gnu::always_inline]] inline void AlongXPassAsm(const float* p, const float* stop, float x0, float z0, float c,
                                                  float s, float band, float* sv, float* svv, float* sx, float* sxx,
                                                  float* sxv, std::uint32_t* off_band, std::uint32_t* off_finite) {
-  std::uint32_t band2 = 0;
-  if (band > 0.0f) {
-    std::memcpy(&band2, &band, sizeof band2);
-    band2 <<= 1;
-  }
+  const std::uint32_t band2 = band > 0.0f ? BitsOf(band) << 1 : 0u;
   std::uint32_t bits = 0;
   float a_sv = *sv, a_svv = *svv, a_sx = *sx, a_sxx = *sxx, a_sxv = *sxv;
   std::uint32_t off = 0;  // off the band: all in the high half, the finite in the low
-  const std::uint32_t finite2 = 0xFEFFFFFFu;  // the largest finite float's bits shifted left by one
+  const std::uint32_t finite2 = kInfShifted - 1u;  // the largest finite float's bits shifted left by one
   __asm__(
       "cmp %[p], %[stop]\n\t"
       "beq 9f\n"
@@ -383,9 +394,9 @@ PLANECAL_WIDE_VECTORS FrameSums<double> AccumulateFrame(const ProfilePoint<doubl
 // every 8 points (a hypothesis through an outlier has a few residuals below
 // the best near where it crosses the line, and stops some 8 residuals
 // later; on the M4F's bench profiles, with the Cortex-M's scoring eight
-// residuals at a time (ScorePackedAsm), checks every 8 points cost 28.84
+// residuals at a time (ScorePackedAsm), checks every 8 points cost 28.83
 // instructions a fit point at 3,200 points, every 16 28.95, every 32
-// 29.45; at 800 points 80.17, 80.72 and 82.62).
+// 29.45; at 800 points 80.17, 80.74 and 82.61).
 // kFixedM, when not 0, is the arrays' length known at
 // compile time, passed as m (points past the real ones are NaN, +inf
 // residuals): whole vectors, no remainder loops, no early stop.
@@ -431,23 +442,20 @@ PLANECAL_SCORE_INLINING std::uint32_t ScoreKernel(const float* sub_x, const floa
       const float* x = sub_x + begin;
       const float* z = sub_z + begin;
       const float* const x_end = sub_x + end;
-#if defined(PLANECAL_ARM_FP_ASM)
-      // The residuals short of a multiple of eight here, the rest eight at a
-      // time in assembly (ScorePackedAsm), in order.
-      for (std::uint32_t k = (end - begin) & 7u; k > 0; --k) {
-#else
-      do {
-#endif
+      const auto score = [&]() __attribute__((always_inline)) {
         const float r = std::abs(nx * *x++ + nz * *z++ - offset);
         std::uint32_t bits = 0;
         std::memcpy(&bits, &r, sizeof bits);
         residual[below] = bits;
         below += (bits - best_bits) >> 31;  // as below: bits < best_bits
+      };
 #if defined(PLANECAL_ARM_FP_ASM)
-      }
+      // The residuals short of a multiple of eight here, the rest eight at a
+      // time in assembly (ScorePackedAsm), in order.
+      for (std::uint32_t k = (end - begin) & 7u; k > 0; --k) score();
       if (x != x_end) below = ScorePackedAsm(x, z, x_end, nx, nz, offset, best_bits, below, residual);
 #else
-      } while (x != x_end);
+      do score(); while (x != x_end);
 #endif
 #endif
     } else {
@@ -600,16 +608,6 @@ static_assert(kRobustSubsample <= 1024, "SmallModulus needs m <= 2^10");
 constexpr int kBucketShift = 17;
 constexpr std::uint32_t kBucketOfInf = 0x7F800000u >> kBucketShift;  // +inf's low bits are zero
 
-std::uint32_t BitsOf(float value) {
-  std::uint32_t bits = 0;
-  std::memcpy(&bits, &value, sizeof bits);
-  return bits;
-}
-float FloatOf(std::uint32_t bits) {
-  float value = 0.0f;
-  std::memcpy(&value, &bits, sizeof value);
-  return value;
-}
 // The smallest value of a bucket, and its middle (the median's estimate).
 float BucketEdge(std::uint32_t bucket) { return FloatOf(bucket << kBucketShift); }
 float BucketMiddle(std::uint32_t bucket) { return FloatOf((bucket << kBucketShift) | (1u << (kBucketShift - 1))); }
@@ -684,19 +682,17 @@ std::uint32_t SelectKthBucket(std::uint32_t* a, std::uint32_t n, std::uint32_t k
   const std::uint32_t rank = n - 1 - k;  // from the largest, 0 the largest
   if (rank >= kFewLargest) return detail::SelectKth<std::uint32_t>(a, n, k) >> kBucketShift;
   std::uint32_t top[kFewLargest];  // the rank + 1 largest so far, largest first
-  const std::uint32_t size = rank + 1;
-  for (std::uint32_t i = 0; i < size; ++i) {  // the first ones, in order
-    std::uint32_t j = i;
-    for (; j > 0 && top[j - 1] < a[i]; --j) top[j] = top[j - 1];
-    top[j] = a[i];
-  }
-  std::uint32_t least = top[rank];
-  for (std::uint32_t i = size; i < n; ++i) {
-    const std::uint32_t v = a[i];
-    if (v <= least) continue;
-    std::uint32_t j = rank;
+  // v into top[0, j], in order, past those at or above it (top[j] drops out).
+  const auto insert = [&top](std::uint32_t v, std::uint32_t j) {
     for (; j > 0 && top[j - 1] < v; --j) top[j] = top[j - 1];
     top[j] = v;
+  };
+  const std::uint32_t size = rank + 1;
+  for (std::uint32_t i = 0; i < size; ++i) insert(a[i], i);  // the first ones
+  std::uint32_t least = top[rank];
+  for (std::uint32_t i = size; i < n; ++i) {
+    if (a[i] <= least) continue;
+    insert(a[i], rank);
     least = top[rank];
   }
   return least >> kBucketShift;
@@ -817,15 +813,13 @@ PLANECAL_WIDE_VECTORS Hypothesis ConsensusSearch(float* sub_x, float* sub_z, std
   return out;
 }
 
-// Calls visit(index) for one valid point in each of `slots` even slots of
-// n points, slot by slot: the first valid one from a start that moves
-// through the slot by the golden-ratio (Weyl) sequence frac(j / phi), so
-// the positions, unlike a fixed stride, cannot alias with a pattern that
-// repeats every p points (a spike on every 25th point of 3,200 would
-// otherwise fill the subsample). The slot bounds floor(j n / slots) advance
-// by exact integer steps: no division per slot.
-// Calls slot(begin, start, end) for each of `slots` even slots of n points:
-// its bounds and the start ForEachSlotPoint's walk takes in it.
+// Calls slot(begin, start, end) for each of `slots` even slots of n points,
+// slot by slot: its bounds, and a start that moves through the slot by the
+// golden-ratio (Weyl) sequence frac(j / phi), so the positions, unlike a
+// fixed stride, cannot alias with a pattern that repeats every p points (a
+// spike on every 25th point of 3,200 would otherwise fill the subsample).
+// The slot bounds floor(j n / slots) advance by exact integer steps: no
+// division per slot.
 template <typename Slot>
 [[gnu::always_inline]] inline void ForEachSlotStart(std::size_t n, std::size_t slots, Slot slot) {
   if (slots == 0) return;
@@ -850,6 +844,8 @@ template <typename Slot>
   }
 }
 
+// Calls visit(index) for one valid point in each slot of ForEachSlotStart:
+// the first valid one from its start, to its end and on from its beginning.
 template <typename S, typename Visit>
 void ForEachSlotPoint(const ProfilePoint<S>* points, std::size_t n, std::size_t slots, Visit visit) {
   ForEachSlotStart(n, slots, [&](std::size_t begin, std::size_t start, std::size_t end) {
@@ -880,10 +876,12 @@ template <typename S>
     // ones'), the slot scanned from its start to its end, then from its
     // beginning; the same points as ForEachSlotPoint.
     const auto take = [&](std::size_t idx) __attribute__((always_inline)) {
+      // The bits straight from memory to the integer registers (BitsOf
+      // takes a float: its argument would pass through a float register).
       std::uint32_t x = 0, z = 0;
       std::memcpy(&x, &points[idx].x, sizeof x);
       std::memcpy(&z, &points[idx].z, sizeof z);
-      if ((x << 1) >= 0xFF000000u || (z << 1) >= 0xFF000000u) return false;
+      if ((x << 1) >= kInfShifted || (z << 1) >= kInfShifted) return false;
       const std::uint32_t at = (count >> 1) + ((count & 1u) != 0 ? kScreen : 0u);
       std::memcpy(&sub_x[at], &x, sizeof x);
       std::memcpy(&sub_z[at], &z, sizeof z);
@@ -935,22 +933,20 @@ template <typename S>
   // Line::Distance spelled out (the same operations): -Os would call it
   // once the scan's loops are more than two.
   const S t = (line.normal.x() * p.x + line.normal.y() * p.z + line.offset) * to_units;
-#if !defined(PLANECAL_SELECT_BY_BISECTION)
-  // |t| < far on a Cortex-M's integer registers for float (as the pass's
+  // |t| < far, on a Cortex-M's integer registers for float (as the pass's
   // gate: the bits shifted past the sign; a NaN t lies above every far).
   // far is not negative and not NaN (FitLineRobust makes it 0 then).
+#if !defined(PLANECAL_SELECT_BY_BISECTION)
+  constexpr bool kOnBits = std::is_same_v<S, float>;
+#else
+  constexpr bool kOnBits = false;
+#endif
   std::int32_t raw = 0;
-  if constexpr (std::is_same_v<S, float>) {
-    std::uint32_t t_bits = 0, far_bits = 0;
-    std::memcpy(&t_bits, &t, sizeof t_bits);
-    std::memcpy(&far_bits, &far, sizeof far_bits);
-    raw = (t_bits << 1) < (far_bits << 1) ? static_cast<std::int32_t>(t) : 0;
+  if constexpr (kOnBits) {
+    raw = (BitsOf(t) << 1) < (BitsOf(far) << 1) ? static_cast<std::int32_t>(t) : 0;
   } else {
     raw = std::abs(t) < far ? static_cast<std::int32_t>(t) : 0;
   }
-#else
-  const std::int32_t raw = std::abs(t) < far ? static_cast<std::int32_t>(t) : 0;
-#endif
 #if defined(__ARM_FEATURE_SAT)
   // [-64, 64) is a signed 7-bit saturation: one SSAT.
   static_assert(kStepHoldUnits == 64, "SSAT to 7 bits holds +-64 units");
