@@ -61,9 +61,11 @@ float FloatOf(std::uint32_t bits) {
   std::memcpy(&value, &bits, sizeof value);
   return value;
 }
+#if !defined(PLANECAL_SELECT_BY_BISECTION)  // (the host's SIMD path tests floats as floats)
 // +inf's bits shifted left by one, past the sign: a float's shifted bits
 // lie below it exactly when the float is finite.
 constexpr std::uint32_t kInfShifted = 0xFF000000u;
+#endif
 
 #if defined(__ARM_ARCH_PROFILE) && (__ARM_ARCH_PROFILE == 'M') && defined(__thumb2__) && defined(__ARM_FP) && \
     ((__ARM_FP & 4) != 0) && !defined(PLANECAL_NO_ARM_ASM)
