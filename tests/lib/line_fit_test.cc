@@ -265,6 +265,19 @@ PTEST(LineFit, FloatWithinTwiceDoubleError) {
   PEXPECT_LE(std::sqrt(sqz_f), 2.0 * std::sqrt(sqz_d));
 }
 
+// A fit's squared errors in units of its own sigma, summed: in position at
+// its inliers' centre (sigma / sqrt(n)) and in angle (sigma / sqrt(S_uu)).
+template <typename S>
+double SquaredErrorsOverSigma(const LineFit<S>& fit, const Line<double>& truth) {
+  const double sigma = static_cast<double>(fit.sigma);
+  const Vec2<S>& centre = fit.moments.mean();
+  const double offset = truth.Distance(static_cast<double>(centre.x()), static_cast<double>(centre.y()));
+  const double z_offset = offset / (sigma / std::sqrt(static_cast<double>(fit.moments.count())));
+  const double z_angle =
+      AngleError(fit.line, truth) / (sigma / std::sqrt(static_cast<double>(fit.moments.frame_scatter()(0, 0))));
+  return z_offset * z_offset + z_angle * z_angle;
+}
+
 // Half or nearly half the profile spikes (0.5-8 mm off the plate), where
 // the consensus' median residual can lie among them and the band, widened
 // to that scale, takes in the spikes nearest the plate: a fit whose noise
@@ -272,7 +285,8 @@ PTEST(LineFit, FloatWithinTwiceDoubleError) {
 // plate, whatever its own sigma says. With 45 % spikes (55 % plate) the
 // plate's fit, within 5 times its noise, at least 95 % of the time; with
 // 50 % spikes and 10 % background (45 % plate, under the inliers' floor)
-// no fit of that kind either, and next to none at all. 20,000 profiles of
+// no fit of that kind either, and next to none at all; at 45 % the ok
+// fits' sigma honest (below). 20,000 profiles of
 // 800 points measured: 329 such fits at 45 % and 530 at 50 % before
 // FitLineRobust's step 5c; 0 after.
 template <typename S>
@@ -290,19 +304,31 @@ void CheckSpikesNearTheFloor() {
     spec.sigma_x = 0.005;
     spec.spike_fraction = background == 0.0 ? 0.45 : 0.5;
     spec.background_fraction = background;
+    const Line<double> truth = sim::TrueLine<double>(spec);
     Rng rng(background == 0.0 ? 515 : 516);
     int ok = 0;
     int spread = 0;  // ok with a noise over 5 times the plate's
+    double z2 = 0.0;
     for (int k = 0; k < kProfiles; ++k) {
       sim::GenerateProfile(spec, rng, profile);
       const Result<LineFit<S>> fit = FitLineRobust<S>(Span<const ProfilePoint<S>>(profile.data(), profile.size()));
       if (!fit.ok()) continue;
       ++ok;
       spread += fit->sigma > S(5 * spec.sigma_z) ? 1 : 0;
+      z2 += SquaredErrorsOverSigma(fit.value(), truth);
     }
     PEXPECT_EQ(spread, 0);
     if (background == 0.0) {
       PEXPECT_GE(ok, kProfiles * 95 / 100);
+#if defined(PTEST_HOST)
+      // The ok fits' sigma honest: error over sigma, pooled over position
+      // and angle (792 draws, spread about 2.5 %), within [0.90, 1.10],
+      // which a sigma 15 % too small (1.20) or too large (0.88) leaves.
+      // Measured 1.016 in float and in double.
+      const double rms = std::sqrt(z2 / (2.0 * ok));
+      PEXPECT_GT(rms, 0.90);
+      PEXPECT_LT(rms, 1.10);
+#endif
     } else {
       PEXPECT_LE(ok, kProfiles / 50);
     }
@@ -344,15 +370,8 @@ PTEST(LineFit, SpikeStudy) {
             continue;
           }
           ++ok;
-          const double sigma = fit->sigma;
-          spread += sigma > 5.0 * spec.sigma_z ? 1 : 0;
-          const Vec2<float>& centre = fit->moments.mean();
-          const double offset = truth.Distance(centre.x(), centre.y());
-          const double count_in = static_cast<double>(fit->moments.count());
-          const double spread_u = static_cast<double>(fit->moments.frame_scatter()(0, 0));
-          const double z_offset = offset / (sigma / std::sqrt(count_in));
-          const double z_angle = AngleError(fit->line, truth) / (sigma / std::sqrt(spread_u));
-          z2 += z_offset * z_offset + z_angle * z_angle;
+          spread += static_cast<double>(fit->sigma) > 5.0 * spec.sigma_z ? 1 : 0;
+          z2 += SquaredErrorsOverSigma(fit.value(), truth);
         }
         std::printf("spikes %.2f background %.2f n %zu: ok %d (noise over 5 x the plate's %d), too_few_inliers %d, "
                     "ambiguous %d; error/sigma %.3f\n",
