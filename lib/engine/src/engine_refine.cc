@@ -392,13 +392,15 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   };
   if (!iterate()) return Status::kNotConverged;
 
-  // Uncertainty from the reduced information at the solution, accumulated
-  // in double whatever S is: in float (measured with the plates' pivots,
-  // the FloatSigmaMatchesDouble scenes) the sigmas match double's to 1 % on
-  // the seed protocol, one plate and rich orientations, but are 1.5 to 4.4
-  // times off on the near-degenerate wrist, whose weakest direction is the
-  // small difference of the captures' terms and the plates' share of them; over
-  // P parameters: the hand eye, and the time offset (P = 7) with sweeps.
+  // Uncertainty from the reduced information at the solution, in the
+  // square-root form (each station's rows rotated into a triangular factor,
+  // then the stations' reduced factors into one) and in S: its condition
+  // number is the square root of the normal equations', which in float
+  // (measured with the plates' pivots, the FloatSigmaMatchesDouble scenes)
+  // put the sigmas 1.5 to 4.4 times off on the near-degenerate wrist, whose
+  // weakest direction is the small difference of the captures' terms and
+  // the plates' share of them. Over P parameters: the time offset (P = 7,
+  // with sweeps) and the hand eye.
   // The iterations' terms are dead from here: `normal` and `steps` must not be used below.
   // Fills cal's uncertainty, goodness of fit and residual; false when the
   // covariance or its eigenvalues are not finite.
@@ -406,70 +408,93 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   // (inlined, both added to the refinement's, past the M4F's 4 KiB budget).
   auto covariance_of = [&](auto parameters_tag) __attribute__((noinline)) -> bool {
     constexpr int P = decltype(parameters_tag)::value;
-    using MatP = Eigen::Matrix<double, P, P>;
-    constexpr bool with_tau = P == 7;
-    RefineCovariance<P>& covariance = *work.template Begin<RefineCovariance<P>>();
-    NormalEquations<double>& normal_d = covariance.normal;
-    normal_d.Clear(station_count_);
-    double chi2 = 0.0;
-    double point_cost = 0.0;
-    double points = 0.0;
+    constexpr int kHandEye = P - 6;  // the hand eye's first column (the time offset's is 0)
+    constexpr int N = 3 + P;         // a station's columns: its plate's, then the P
+    using MatP = Eigen::Matrix<S, P, P>;
+    RefineCovariance<S, P>& covariance = *work.template Begin<RefineCovariance<S, P>>();
+    for (std::size_t s = 0; s < station_count_; ++s) covariance.stations[s].Clear();
+    S* x = covariance.row;
+    // Row i of a capture's terms (i = 3: a sweep's drift row), weighted by
+    // sw, into x: the plate's columns, the time offset's, the hand eye's.
+    auto load_row = [&](const CaptureTerms<S>& t, const DriftTerms<S>* d, int i, S sw) {
+      for (int k = 0; k < 3; ++k) x[k] = sw * (i < 3 ? t.J_r_wrt_plane_tangent(i, k) : d->J_rt_wrt_plane_tangent(k));
+      if constexpr (P == 7) x[3] = i < 3 && t.sweep ? sw * t.J_r_wrt_tau()(i) : S(0);
+      for (int k = 0; k < 6; ++k) {
+        x[3 + kHandEye + k] = sw * (i < 3 ? t.J_r_wrt_hand_eye_right(i, k) : d->J_rt_wrt_hand_eye_right(k));
+      }
+      return i < 3 ? t.r(i) : d->r_t;
+    };
+    S chi2 = S(0);
+    S point_cost = S(0);
+    S points = S(0);
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = terms_at(j, flange_T_sensor, planes, tau);
       if (!t.ok) continue;
-      const double w = static_cast<double>(weights[j]);
-      normal_d.Add(t, c.station(), w);
-      double r2 = static_cast<double>(t.r.squaredNorm());
+      const S w = weights[j];
+      const S sw = std::sqrt(w);
+      TriangularFactor<S, N>& f = covariance.stations[c.station()];
+      for (int i = 0; i < 3; ++i) {
+        static_cast<void>(load_row(t, nullptr, i, sw));
+        f.AddRow(x, 0);
+      }
+      S r2 = t.r.squaredNorm();
       if (c.is_sweep()) {
         const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j), tau);
-        normal_d.AddDrift(d, c.station(), w);
-        r2 += static_cast<double>(d.r_t) * static_cast<double>(d.r_t);
+        static_cast<void>(load_row(t, &d, 3, sw));
+        f.AddRow(x, 0);
+        r2 += d.r_t * d.r_t;
       }
       // Each capture's misfit in units of its noise, for the consistency test.
-      double misfit = 0.0;
+      S misfit = S(0);
       if (pose_weighted) {
         misfit = r2;
         const CaptureTerms<S> pt = EvaluateCapture<S>(c, flange_T_sensor, planes[c.station()], nullptr, sweep_of(c), tau,
                                                       &pivots[c.station()]);
-        point_cost += static_cast<double>(squares(c, pt, flange_T_sensor, planes[c.station()], S(1), tau));
+        point_cost += squares(c, pt, flange_T_sensor, planes[c.station()], S(1), tau);
       } else {
-        const double rss = static_cast<double>(ObserveLine(c).rss);
-        misfit = (r2 - rss) / static_cast<double>(cost_unit);
+        misfit = (r2 - ObserveLine(c).rss) / cost_unit;
         point_cost += r2;
       }
-      scratch[j] = static_cast<S>(misfit);
+      scratch[j] = misfit;
       chi2 += w * misfit;
-      points += static_cast<double>(c.count());
+      points += static_cast<S>(c.count());
     }
-    Mat6<double>& h_red = covariance.h_red;
-    Vec6<double> g_red;
-    Mat3<double>* hss_inv = covariance.hss_inv;
-    TauBlock<double> tau_red;
-    normal_d.Reduce(0.0, station_count_, &h_red, &g_red, hss_inv, with_tau ? &tau_red : nullptr);
-    // The reduced information of all P parameters.
-    MatP& h_full = covariance.h_full;
-    if constexpr (P == 7) {
-      h_full.template topLeftCorner<6, 6>() = h_red;
-      h_full.template block<6, 1>(0, 6) = tau_red.h_ct;
-      h_full.template block<1, 6>(6, 0) = tau_red.h_ct.transpose();
-      h_full(6, 6) = tau_red.h_tt;
+    // Each plate eliminated: K = A^-1 B in place of B (A its triangle, B
+    // its rows' other columns), and the rows below them into `reduced`.
+    TriangularFactor<S, P>& reduced = covariance.reduced;
+    reduced.Clear();
+    for (std::size_t s = 0; s < station_count_; ++s) {
+      TriangularFactor<S, N>& f = covariance.stations[s];
+      for (int col = 3; col < N; ++col) {
+        for (int i = 2; i >= 0; --i) {
+          S v = f(i, col);
+          for (int k = i + 1; k < 3; ++k) v -= f(i, k) * f(k, col);
+          f(i, col) = v / f(i, i);  // a plate never seen: not finite, caught below
+        }
+      }
+      for (int i = 3; i < N; ++i) {
+        for (int k = 0; k < P; ++k) x[k] = k + 3 < i ? S(0) : f(i, k + 3);
+        reduced.AddRow(x, i - 3);
+      }
     }
-    // Not positive definite (an undetermined direction): NaN, caught below.
-    MatP& h_inv = covariance.h_inv;
-    if constexpr (P == 7) {
-      // In place in the workspace (h_full is not needed after): no 7 x 7
-      // copies on the stack.
-      h_inv.setIdentity();
-      if (!CholeskySolve<double>(h_full.data(), 7, h_inv.data(), 7)) h_inv.setConstant(std::numeric_limits<double>::quiet_NaN());
-    } else {
-      h_inv = SolveSpd(h_red, MatP::Identity().eval());
+    // Its inverse, by columns (an undetermined direction: a zero pivot, and
+    // a covariance that is not finite, caught below).
+    MatP& r_inv = covariance.r_inv;
+    r_inv.setZero();
+    for (int col = 0; col < P; ++col) {
+      r_inv(col, col) = S(1) / reduced(col, col);
+      for (int i = col - 1; i >= 0; --i) {
+        S v = S(0);
+        for (int k = i + 1; k <= col; ++k) v += reduced(i, k) * r_inv(k, col);
+        r_inv(i, col) = -v / reduced(i, i);
+      }
     }
     // Scaled by the goodness of fit where it exceeds 1 (the noise levels hit
     // their caps or the point noise is not what the lines showed), never
     // below the model.
-    const double consistency = dof > S(0) ? chi2 / static_cast<double>(dof) : 1.0;
-    const double unit = static_cast<double>(pose_weighted ? S(1) : cost_unit) * std::max(consistency, 1.0);
+    const S consistency = dof > S(0) ? chi2 / dof : S(1);
+    const S unit = (pose_weighted ? S(1) : cost_unit) * std::max(consistency, S(1));
     // The weighted-squares sandwich H_w^-1 M H_w^-1 with the model's meat
     // M = sum w^2 J~^T J~, J~ = J_c - J_s (H_cs H_ss^-1)^T each capture's
     // Jacobian with its plate eliminated: the covariance the noise model
@@ -479,114 +504,88 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     // cluster-robust sandwich (meat sum g g^T, g = w J~^T r, CR1 small-sample
     // factor) is the estimate, where it has the captures to stand on (more
     // than twice as many as parameters); the model, scaled by the misfit,
-    // below that.
-    const double clusters = static_cast<double>(count_);
-    const double parameter_count = static_cast<double>(params);
-    const bool empirical = !pose_weighted && clusters > 2.0 * parameter_count;
-    MatP& m_red = covariance.m_red;
-    m_red.setZero();
+    // below that. With H_w^-1 = R^-1 R^-T, the meat is taken whitened,
+    // R^-T M R^-1, from the rows y = J~ R^-1, and the covariance is
+    // R^-1 (R^-T M R^-1) R^-T.
+    const S clusters = static_cast<S>(count_);
+    const bool empirical = !pose_weighted && clusters > S(2) * params;
+    MatP& meat = covariance.meat;
+    meat.setZero();
+    Eigen::Matrix<S, P, 1> y, score;
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = terms_at(j, flange_T_sensor, planes, tau);
       if (!t.ok) continue;
-      const double w = static_cast<double>(weights[j]);
-      const NormalEquations<double>::Station& st = normal_d.stations[c.station()];
-      if constexpr (P == 6) {
-        const Eigen::Matrix<double, 3, 6> reduced =
-            t.J_r_wrt_hand_eye_right.template cast<double>() -
-            t.J_r_wrt_plane_tangent.template cast<double>() * (st.h_cs * hss_inv[c.station()]).transpose();
-        if (empirical) {
-          const Vec6<double> g = w * (reduced.transpose() * t.r.template cast<double>());
-          m_red.noalias() += g * g.transpose();
-        } else {
-          m_red.noalias() += (w * w) * (reduced.transpose() * reduced);
-        }
-      } else {
-        // The time offset's column and the drift row join the hand eye's
-        // (in the workspace: the M4F's stack budget).
-        const Mat63<double> k = st.h_cs * hss_inv[c.station()];
-        const Vec3<double> k_t = hss_inv[c.station()] * st.h_st;
-        Eigen::Matrix<double, 3, 7>& reduced = covariance.reduced;
-        Eigen::Matrix<double, 1, 7>& reduced_t = covariance.reduced_t;
-        const Eigen::Matrix<double, 3, 3> js = t.J_r_wrt_plane_tangent.template cast<double>();
-        reduced.template leftCols<6>() = t.J_r_wrt_hand_eye_right.template cast<double>();
-        reduced.template leftCols<6>().noalias() -= js * k.transpose();
-        reduced.col(6) = t.sweep ? Vec3<double>(t.J_r_wrt_tau().template cast<double>()) : Vec3<double>::Zero();
-        reduced.col(6).noalias() -= js * k_t;
-        reduced_t.setZero();
-        double r_t = 0.0;
-        if (c.is_sweep()) {
-          const DriftTerms<S> d =
-              EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j), tau);
-          const Eigen::Matrix<double, 1, 3> js1 = d.J_rt_wrt_plane_tangent.template cast<double>();
-          reduced_t.template leftCols<6>() = d.J_rt_wrt_hand_eye_right.template cast<double>();
-          reduced_t.template leftCols<6>().noalias() -= js1 * k.transpose();
-          reduced_t(6) = -js1.dot(k_t.transpose());
-          r_t = static_cast<double>(d.r_t);
+      const S w = weights[j];
+      const TriangularFactor<S, N>& f = covariance.stations[c.station()];
+      const int rows = c.is_sweep() ? 4 : 3;
+      DriftTerms<S> d;  // read only for a sweep's fourth row
+      d.r_t = S(0);
+      d.J_rt_wrt_hand_eye_right.setZero();
+      d.J_rt_wrt_plane_tangent.setZero();
+      if (rows == 4) d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j), tau);
+      score.setZero();
+      for (int i = 0; i < rows; ++i) {
+        const S r = load_row(t, &d, i, S(1));
+        // The row with its plate eliminated, then whitened.
+        for (int k = 0; k < P; ++k) x[3 + k] -= x[0] * f(0, 3 + k) + x[1] * f(1, 3 + k) + x[2] * f(2, 3 + k);
+        for (int k = 0; k < P; ++k) {
+          S v = S(0);
+          for (int m = 0; m <= k; ++m) v += x[3 + m] * r_inv(m, k);
+          y(k) = v;
         }
         if (empirical) {
-          Eigen::Matrix<double, 7, 1>& g = covariance.g;
-          g.noalias() = reduced.transpose() * t.r.template cast<double>();
-          g.noalias() += reduced_t.transpose() * r_t;
-          g *= w;
-          m_red.noalias() += g * g.transpose();
+          score += (w * r) * y;
         } else {
-          m_red.noalias() += (w * w) * reduced.transpose() * reduced;
-          m_red.noalias() += (w * w) * reduced_t.transpose() * reduced_t;
+          meat.noalias() += (w * w) * y * y.transpose();
         }
       }
+      if (empirical) meat.noalias() += score * score.transpose();
     }
-    const double scale = empirical ? clusters / (clusters - parameter_count) : unit;
+    const S scale = empirical ? clusters / (clusters - params) : unit;
     MatP& cov = covariance.cov;
-    // The products reuse dead storage (the workspace is RAM the firmware
-    // pays for): h_full's after its factorisation, then h_inv's and m_red's.
-    MatP& product_full = h_full;
-    product_full.noalias() = m_red * h_inv;
-    cov.noalias() = h_inv * product_full;
+    cov.noalias() = r_inv * meat * r_inv.transpose();
     cov *= scale;
-    // Symmetric, and the rotation perturbation (about the sensor axes)
-    // reported about the flange axes.
-    Eigen::Map<Mat6<double>> product(h_inv.data());
-    product = 0.5 * (cov.template topLeftCorner<6, 6>() + cov.template topLeftCorner<6, 6>().transpose());
-    Eigen::Map<Mat6<double>> cov_flange(m_red.data());
-    const Mat3<double> flange_R_sensor = flange_T_sensor.rotation.template cast<double>();
+    // The hand eye's block, symmetric, with the rotation perturbation (about
+    // the sensor axes) reported about the flange axes.
+    Mat6<S>& cov_flange = covariance.flange;
+    cov_flange = S(0.5) * (cov.template block<6, 6>(kHandEye, kHandEye) +
+                           cov.template block<6, 6>(kHandEye, kHandEye).transpose());
+    const Mat3<S>& flange_R_sensor = flange_T_sensor.rotation;
     cov_flange.template block<3, 3>(0, 0) =
-        flange_R_sensor * product.template block<3, 3>(0, 0) * flange_R_sensor.transpose();
-    cov_flange.template block<3, 3>(0, 3) = flange_R_sensor * product.template block<3, 3>(0, 3);
+        (flange_R_sensor * cov_flange.template block<3, 3>(0, 0) * flange_R_sensor.transpose()).eval();
+    cov_flange.template block<3, 3>(0, 3) = (flange_R_sensor * cov_flange.template block<3, 3>(0, 3)).eval();
     cov_flange.template block<3, 3>(3, 0) = cov_flange.template block<3, 3>(0, 3).transpose();
-    cov_flange.template block<3, 3>(3, 3) = product.template block<3, 3>(3, 3);
     // The weakest direction of each block: the eigenvector of its largest
-    // variance (the 3x3 eigenproblems of engine_terms.h, in double).
-    Mat3<double> rot_vectors, trans_vectors;
-    const Vec3<double> rot_values =
-        SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(0, 0)), &rot_vectors);
-    const Vec3<double> trans_values =
-        SymmetricEigen3(Mat3<double>(cov_flange.template block<3, 3>(3, 3)), &trans_vectors);
-    // The hand eye's own information (the time offset's Schur complement
-    // taken out of it); h_red is not needed after h_inv: diagonalised in place.
-    if constexpr (P == 7) {
-      if (tau_red.h_tt > 0.0) h_red -= tau_red.h_ct * tau_red.h_ct.transpose() / tau_red.h_tt;
-    }
-    const bool eigen_ok =
-        SymmetricEigen(h_red.data(), 6, static_cast<double*>(nullptr), covariance.reduced_values.data());
-    cal->covariance = cov_flange.template cast<S>();
-    cal->rotation_sigma =
-        cov_flange.template block<3, 3>(0, 0).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
-    cal->translation_sigma =
-        cov_flange.template block<3, 3>(3, 3).diagonal().cwiseMax(0.0).cwiseSqrt().template cast<S>();
-    cal->weakest_rotation_axis = rot_vectors.col(2).template cast<S>();
-    cal->weakest_rotation_sigma = static_cast<S>(std::sqrt(std::max(rot_values(2), 0.0)));
-    cal->weakest_translation_axis = trans_vectors.col(2).template cast<S>();
-    cal->weakest_translation_sigma = static_cast<S>(std::sqrt(std::max(trans_values(2), 0.0)));
-    cal->consistency = static_cast<S>(consistency);
-    cal->residual_rms = static_cast<S>(points > 0.0 ? std::sqrt(point_cost / points) : 0.0);
-    // Positive semi-definite: a negative eigenvalue is rounding.
-    cal->weakest_direction_eigenvalue = static_cast<S>(std::max(covariance.reduced_values(5), 0.0));
-    double tau_var = 0.0;
-    if constexpr (P == 7) tau_var = cov(6, 6);
-    cal->time_offset_sigma = static_cast<S>(std::sqrt(std::max(tau_var, 0.0)));
+    // variance.
+    Mat3<S> rot_vectors, trans_vectors;
+    const Vec3<S> rot_values = SymmetricEigen3(Mat3<S>(cov_flange.template block<3, 3>(0, 0)), &rot_vectors);
+    const Vec3<S> trans_values = SymmetricEigen3(Mat3<S>(cov_flange.template block<3, 3>(3, 3)), &trans_vectors);
+    // The hand eye's own information (the plates and the time offset
+    // eliminated) is R_h^T R_h, R_h the hand eye's block of `reduced`: its
+    // smallest eigenvalue is one over the largest of R_h^-1 R_h^-T, the
+    // hand eye's block of r_inv's (an upper-triangular inverse's diagonal
+    // block is the block's inverse), which keeps its relative accuracy.
+    Mat6<S>& weakest = covariance.weakest;
+    weakest.noalias() = r_inv.template block<6, 6>(kHandEye, kHandEye) *
+                        r_inv.template block<6, 6>(kHandEye, kHandEye).transpose();
+    Vec6<S> values;
+    const bool eigen_ok = SymmetricEigen(weakest.data(), 6, static_cast<S*>(nullptr), values.data());
+    cal->covariance = cov_flange;
+    cal->rotation_sigma = cov_flange.template block<3, 3>(0, 0).diagonal().cwiseMax(S(0)).cwiseSqrt();
+    cal->translation_sigma = cov_flange.template block<3, 3>(3, 3).diagonal().cwiseMax(S(0)).cwiseSqrt();
+    cal->weakest_rotation_axis = rot_vectors.col(2);
+    cal->weakest_rotation_sigma = std::sqrt(std::max(rot_values(2), S(0)));
+    cal->weakest_translation_axis = trans_vectors.col(2);
+    cal->weakest_translation_sigma = std::sqrt(std::max(trans_values(2), S(0)));
+    cal->consistency = consistency;
+    cal->residual_rms = points > S(0) ? std::sqrt(point_cost / points) : S(0);
+    cal->weakest_direction_eigenvalue = values(0) > S(0) ? S(1) / values(0) : S(0);
+    S tau_var = S(0);
+    if constexpr (P == 7) tau_var = cov(0, 0);
+    cal->time_offset_sigma = std::sqrt(std::max(tau_var, S(0)));
     const bool sigma_ok = AllFinite(cal->rotation_sigma) && AllFinite(cal->translation_sigma) &&
-                          std::isfinite(tau_var) && rot_values(0) > 0.0 && trans_values(0) > 0.0;
+                          std::isfinite(tau_var) && rot_values(0) > S(0) && trans_values(0) > S(0);
     return eigen_ok && sigma_ok;
   };
   bool covariance_ok = false;

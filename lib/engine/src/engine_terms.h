@@ -43,6 +43,24 @@ Eigen::Matrix<S, N, C> SolveSpd(const Eigen::Matrix<S, N, N>& a, const Eigen::Ma
   return x;
 }
 
+template <typename S, int N>
+void TriangularFactor<S, N>::AddRow(S* x, int first) {
+  for (int i = first; i < N; ++i) {
+    if (x[i] == S(0)) continue;
+    S* row = &r[Index(i, i)];
+    const S h = std::sqrt(row[0] * row[0] + x[i] * x[i]);
+    if (h == S(0)) continue;  // both below the square's range (NaN goes on, for the finiteness checks)
+    const S c = row[0] / h;
+    const S s = x[i] / h;
+    row[0] = h;
+    for (int j = i + 1; j < N; ++j) {
+      const S a = row[j - i];
+      row[j - i] = c * a + s * x[j];
+      x[j] = c * x[j] - s * a;
+    }
+  }
+}
+
 // The rotation of the Cayley map of w, (I - W/2)^-1 (I + W/2) with W =
 // hat(w): a rotation for every w, equal to exp(W) to second order, without
 // trigonometry (the line-direction initialiser's local steps; a float

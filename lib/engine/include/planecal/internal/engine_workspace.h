@@ -210,25 +210,46 @@ struct RefineSteps {
   S sorted[kMaxCaptures];  // the capture costs, reordered by the median's selection
 };
 
-// The covariance after them, always in double, of P parameters: the hand
-// eye (6), and the time offset (7) when there are sweeps.
-template <int P>
+// An upper-triangular n x n factor R, packed by rows (row i holds columns
+// i..n-1), whose R^T R is the information of the rows rotated into it
+// (AddRow): the square-root form of the normal equations. Its condition
+// number is the square root of theirs, which is what lets the covariance
+// run in float where the normal equations needed double.
+template <typename S, int N>
+struct TriangularFactor {
+  S r[N * (N + 1) / 2];
+
+  static constexpr int Index(int i, int j) { return i * N - i * (i - 1) / 2 + (j - i); }
+  S& operator()(int i, int j) { return r[Index(i, j)]; }
+  S operator()(int i, int j) const { return r[Index(i, j)]; }
+  void Clear() {
+    for (S& v : r) v = S(0);
+  }
+  // Rotates the row x (x[0..first) zero) into R by Givens rotations; x is
+  // overwritten.
+  void AddRow(S* x, int first);
+};
+
+// The covariance after them, of P parameters in the order the square-root
+// form eliminates them: the time offset first (P = 7, with sweeps), then
+// the hand eye. Each station's factor holds its plate's three columns
+// ahead of the P, so its bottom rows are the P parameters' information
+// with the plate eliminated; stacked into `reduced` they give the
+// information of all P with every plate eliminated, and the hand eye's
+// block of that the hand eye's with the time offset eliminated as well.
+template <typename S, int P>
 struct RefineCovariance {
-  using MatP = Eigen::Matrix<double, P, P>;
-  NormalEquations<double> normal;
-  // The products of the covariance, here rather than on the stack (the
-  // M4F's budget for Solve in double is 4 KiB).
-  Mat6<double> h_red;  // the reduced system, diagonalised in place at the end
-  MatP h_full;         // with the time offset (P = 7); then the sandwich's first product
-  MatP h_inv;          // then the covariance's symmetric part
-  MatP m_red;          // then the covariance about the flange axes
+  using MatP = Eigen::Matrix<S, P, P>;
+  // Then K = A^-1 B in place of the plate's rows B beside its triangle A:
+  // hss^-1 h_sc, the plate's share of a capture's reduced Jacobian.
+  TriangularFactor<S, 3 + P> stations[kMaxStations];
+  TriangularFactor<S, P> reduced;
+  MatP r_inv;  // reduced's inverse (upper triangular)
+  MatP meat;   // the sandwich's meat, whitened by r_inv
   MatP cov;
-  Mat3<double> hss_inv[kMaxStations];
-  Vec6<double> reduced_values;
-  // A capture's reduced Jacobian with the time offset (P = 7).
-  Eigen::Matrix<double, 3, 7> reduced;
-  Eigen::Matrix<double, 1, 7> reduced_t;
-  Eigen::Matrix<double, 7, 1> g;
+  Mat6<S> flange;  // the hand eye's covariance about the flange axes
+  Mat6<S> weakest; // the hand eye's block of r_inv r_inv^T, diagonalised
+  S row[3 + P];    // a row on its way into a factor
 };
 
 template <typename S>
@@ -248,7 +269,7 @@ struct RefineWork {
   }
 
  private:
-  alignas(double) unsigned char phase_[MaxOf(sizeof(RefineSteps<S>), sizeof(RefineCovariance<7>))];
+  alignas(double) unsigned char phase_[MaxOf(sizeof(RefineSteps<S>), sizeof(RefineCovariance<S, kSweepsCompiled ? 7 : 6>))];
 };
 
 // Engine::Predict: one station's information at a time in the
