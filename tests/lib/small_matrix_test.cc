@@ -13,6 +13,7 @@
 #include <cmath>
 #include <type_traits>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 
 #include "ptest.h"
@@ -168,6 +169,42 @@ PTEST(CayleySO3, IsARotationAboutTheAxisByTwiceTheArctangent) {
     // exp(w) to second order: the difference shrinks as |w|^3.
     PEXPECT_LT((r - ExpSO3<double>(w)).cwiseAbs().maxCoeff(), 0.1 * std::pow(w.norm(), 3) + 1e-15);
   }
+}
+
+// The float atan2 against the double one at the same float arguments, in
+// rounding units of the result (float's, 2^-24 relative): every 0.0005 rad
+// around the circle at three radii, near the axes and the diagonals, the
+// signed zeros and infinities, and NaN.
+PTEST(Trig, FloatAtan2AgainstDouble) {
+  double worst = 0.0;
+  const auto check = [&](float y, float x) {
+    const double want = std::atan2(static_cast<double>(y), static_cast<double>(x));
+    const double got = static_cast<double>(detail::Atan2(y, x));
+    const double unit = std::max(std::fabs(want), 1e-38) * 5.9604645e-8;
+    worst = std::max(worst, std::fabs(got - want) / unit);
+  };
+  for (int i = -6284; i <= 6284; ++i) {
+    const double theta = i * 0.0005;
+    for (const double radius : {1e-30, 1.0, 1e30}) {
+      check(static_cast<float>(radius * std::sin(theta)), static_cast<float>(radius * std::cos(theta)));
+    }
+  }
+  for (const float small : {1e-7f, 1e-20f, 0.41421354f, 0.41421357f, 0.999999f, 1.0f}) {
+    for (const float sy : {1.0f, -1.0f}) {
+      for (const float sx : {1.0f, -1.0f}) {
+        check(sy * small, sx);
+        check(sy, sx * small);
+      }
+    }
+  }
+  constexpr float kInf = std::numeric_limits<float>::infinity();
+  for (const float y : {0.0f, -0.0f, 1.0f, -1.0f, kInf, -kInf}) {
+    for (const float x : {0.0f, -0.0f, 1.0f, -1.0f, kInf, -kInf}) check(y, x);
+  }
+  std::printf("float atan2: worst %.2f rounding units\n", worst);
+  PEXPECT_LT(worst, 4.0);
+  PEXPECT_TRUE(std::isnan(detail::Atan2(std::numeric_limits<float>::quiet_NaN(), 1.0f)));
+  PEXPECT_TRUE(std::isnan(detail::Atan2(1.0f, std::numeric_limits<float>::quiet_NaN())));
 }
 
 PTEST(Trig, FloatSinCosAgainstDouble) {

@@ -44,7 +44,7 @@ Vec3<S> LogSO3(const Mat3<S>& r) {
   // atan2, accurate near 0 and pi alike (acos loses half the digits there).
   const S c = (r.trace() - S(1)) / S(2);
   const S half_vee = vee.norm() / S(2);
-  const S theta = std::atan2(half_vee, c);
+  const S theta = detail::Atan2(half_vee, c);
   if (theta < ScalarTraits<S>::kSmallAngle) {
     return (S(0.5) + theta * theta / S(12)) * vee;
   }
@@ -66,31 +66,25 @@ Mat3<S> NearestRotation(const Mat3<S>& m) {
   // The rotation R maximising trace(R^T m), which is the nearest in the
   // Frobenius norm: with R the rotation of the unit quaternion q, the trace
   // is q^T K q for a symmetric 4x4 K of m's entries, so q is K's top
-  // eigenvector (Horn 1987): the Jacobi routine the engine uses, not an SVD,
-  // in double whatever S is (one instantiation: float calls double's).
-  if constexpr (!std::is_same_v<S, double>) {
-    return NearestRotation<double>(m.template cast<double>()).template cast<S>();
-  } else {
-    const Mat3<double>& a = m;
-    Eigen::Matrix<double, 4, 4> k;
-    k(0, 0) = a(0, 0) + a(1, 1) + a(2, 2);
-    k(1, 1) = a(0, 0) - a(1, 1) - a(2, 2);
-    k(2, 2) = -a(0, 0) + a(1, 1) - a(2, 2);
-    k(3, 3) = -a(0, 0) - a(1, 1) + a(2, 2);
-    k(0, 1) = k(1, 0) = a(2, 1) - a(1, 2);
-    k(0, 2) = k(2, 0) = a(0, 2) - a(2, 0);
-    k(0, 3) = k(3, 0) = a(1, 0) - a(0, 1);
-    k(1, 2) = k(2, 1) = a(0, 1) + a(1, 0);
-    k(1, 3) = k(3, 1) = a(0, 2) + a(2, 0);
-    k(2, 3) = k(3, 2) = a(1, 2) + a(2, 1);
-    Eigen::Matrix<double, 4, 4> vectors;
-    Eigen::Matrix<double, 4, 1> values;
-    if (!detail::SymmetricEigen<double>(k.data(), 4, vectors.data(), values.data())) {
-      return Mat3<S>::Constant(std::numeric_limits<S>::quiet_NaN());  // m was not finite
-    }
-    const Eigen::Quaterniond q(vectors(0, 0), vectors(1, 0), vectors(2, 0), vectors(3, 0));
-    return q.normalized().toRotationMatrix();
+  // eigenvector (Horn 1987): the Jacobi routine the engine uses, not an SVD.
+  Eigen::Matrix<S, 4, 4> k;
+  k(0, 0) = m(0, 0) + m(1, 1) + m(2, 2);
+  k(1, 1) = m(0, 0) - m(1, 1) - m(2, 2);
+  k(2, 2) = -m(0, 0) + m(1, 1) - m(2, 2);
+  k(3, 3) = -m(0, 0) - m(1, 1) + m(2, 2);
+  k(0, 1) = k(1, 0) = m(2, 1) - m(1, 2);
+  k(0, 2) = k(2, 0) = m(0, 2) - m(2, 0);
+  k(0, 3) = k(3, 0) = m(1, 0) - m(0, 1);
+  k(1, 2) = k(2, 1) = m(0, 1) + m(1, 0);
+  k(1, 3) = k(3, 1) = m(0, 2) + m(2, 0);
+  k(2, 3) = k(3, 2) = m(1, 2) + m(2, 1);
+  Eigen::Matrix<S, 4, 4> vectors;
+  Eigen::Matrix<S, 4, 1> values;
+  if (!detail::SymmetricEigen<S>(k.data(), 4, vectors.data(), values.data())) {
+    return Mat3<S>::Constant(std::numeric_limits<S>::quiet_NaN());  // m was not finite
   }
+  const Eigen::Quaternion<S> q(vectors(0, 0), vectors(1, 0), vectors(2, 0), vectors(3, 0));
+  return q.normalized().toRotationMatrix();
 }
 
 template <typename S>
@@ -136,7 +130,7 @@ Quat<S> Slerp(const Quat<S>& q0, const Quat<S>& q1, S fraction) {
   S scale1 = fraction;
   if (d < S(1) - std::numeric_limits<S>::epsilon()) {
     const S sin_theta = std::sqrt(S(1) - d * d);
-    const S theta = std::atan2(sin_theta, d);
+    const S theta = detail::Atan2(sin_theta, d);
     scale0 = detail::Sin((S(1) - fraction) * theta) / sin_theta;
     scale1 = detail::Sin(fraction * theta) / sin_theta;
   }
