@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 
+#include "planecal/internal/small_geometry.h"
 #include "planecal/scalar.h"
 #include "ptest.h"
 
@@ -210,5 +211,23 @@ PTEST(Geometry, DhHandComputedFloat) { CheckDhHandComputed<float>(); }
 PTEST(Geometry, DhHandComputedDouble) { CheckDhHandComputed<double>(); }
 PTEST(Geometry, DhRejectsBadInputFloat) { CheckDhRejectsBadInput<float>(); }
 PTEST(Geometry, DhRejectsBadInputDouble) { CheckDhRejectsBadInput<double>(); }
+
+// A time count in float: what the 64-bit conversion gives where it fits
+// 32 bits, and within a rounding unit of it beyond, on either side.
+PTEST(Geometry, MicrosecondsInFloat) {
+  const std::int64_t counts[] = {0,           1,           -1,          999999,        -2147483647 - 1, 2147483647,
+                                 2147483648LL, -2147483649LL, 5000000003LL, -5000000003LL, 1LL << 40,
+                                 (1LL << 62) + 12345, -(1LL << 62) - 777};
+  for (const std::int64_t us : counts) {
+    const double got = static_cast<double>(detail::Microseconds<float>(us));
+    const double want = static_cast<double>(static_cast<float>(us));
+    if (us >= -2147483647 - 1 && us <= 2147483647) {
+      PEXPECT_EQ(got, want);
+    } else {
+      PEXPECT_LE(std::fabs(got - want), 1.2e-7 * std::fabs(want));
+    }
+  }
+  PEXPECT_EQ(detail::Microseconds<double>(5000000003LL), 5000000003.0);
+}
 
 }  // namespace planecal

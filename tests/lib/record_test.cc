@@ -6,6 +6,8 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <limits>
+#include <utility>
 
 #include "planecal_sim/scripted.h"
 #include "ptest.h"
@@ -81,6 +83,29 @@ PTEST(Record, MakeRecordKeepsTheCalibration) {
   PEXPECT_NEAR(static_cast<double>(t.translation.z()), 3.0, 1e-6);
 }
 
+// A float calibration's values reach the record's doubles exactly, as the
+// conversion gives them: zeros of either sign, subnormals, the largest
+// float, infinity, NaN.
+PTEST(Record, MakeRecordFromFloatIsExact) {
+  const float values[] = {0.0f, -0.0f, 1e-40f, -1e-45f, 1.17549435e-38f, 3.4028235e38f, -2.5f, 1e-7f,
+                          std::numeric_limits<float>::infinity(), std::numeric_limits<float>::quiet_NaN()};
+  for (const float v : values) {
+    Calibration<float> c;
+    c.flange_T_sensor.translation = Vec3<float>(v, -v, 1.0f);
+    c.rotation_sigma = Vec3<float>(v, 0.5f, 0.25f);
+    c.residual_rms = v;
+    const CalibrationRecord r = MakeRecord(c, 1, 0);
+    for (const auto& [got, want] : {std::pair<double, float>{r.translation_mm[0], v}, {r.translation_mm[1], -v},
+                                    {r.rotation_sigma_rad[0], v}, {r.residual_rms_mm, v}}) {
+      const double expected = static_cast<double>(want);
+      std::uint64_t a = 0, b = 0;
+      std::memcpy(&a, &got, sizeof a);
+      std::memcpy(&b, &expected, sizeof b);
+      PEXPECT_EQ(a, b);
+    }
+  }
+}
+
 PTEST(Record, EncodeRefusesInvalidRecords) {
   std::uint8_t bytes[kRecordBytes];
   std::uint8_t short_buffer[kRecordBytes - 1];
@@ -94,6 +119,13 @@ PTEST(Record, EncodeRefusesInvalidRecords) {
   r = Sample(1);
   r.translation_sigma_mm[0] = -1.0;
   PEXPECT_EQ(EncodeRecord(r, Span<std::uint8_t>(bytes)), Status::kBadInput);
+  r = Sample(1);
+  r.translation_sigma_mm[0] = -1e-310;  // below zero, however little
+  PEXPECT_EQ(EncodeRecord(r, Span<std::uint8_t>(bytes)), Status::kBadInput);
+  r.translation_sigma_mm[0] = -0.0;  // zero
+  PEXPECT_EQ(EncodeRecord(r, Span<std::uint8_t>(bytes)), Status::kOk);
+  r.translation_mm[0] = 1e308;  // finite, far beyond float
+  PEXPECT_EQ(EncodeRecord(r, Span<std::uint8_t>(bytes)), Status::kOk);
   r = Sample(1);
   r.residual_rms_mm = HUGE_VAL;
   PEXPECT_EQ(EncodeRecord(r, Span<std::uint8_t>(bytes)), Status::kBadInput);

@@ -2,6 +2,7 @@
 #include "planecal/session.h"
 
 #include <cmath>
+#include <cstdint>
 #include <limits>
 
 #include "planecal/internal/small_geometry.h"
@@ -149,7 +150,7 @@ bool Session<S>::TooFast(std::size_t first, std::size_t last, S max_speed) const
   for (std::size_t i = first; i < last; ++i) {
     const Sample& a = History(i);
     const Sample& b = History(i + 1);
-    const S dt = static_cast<S>(static_cast<double>(b.t_us - a.t_us) * 1e-6);
+    const S dt = detail::Microseconds<S>(b.t_us - a.t_us) * S(1e-6);
     if (!(dt > S(0))) continue;
     const S speed = (b.pose.translation - a.pose.translation).norm() / dt;
     const S turn_rate = RotationAngle<S>(a.pose.rotation, b.pose.rotation) / dt;
@@ -217,9 +218,9 @@ bool Session<S>::Bracket(std::int64_t t_us, bool final, ProfileOutcome* outcome,
     *outcome = ProfileOutcome::kPoseGap;
     return true;
   }
-  const S fraction = static_cast<S>(static_cast<double>(t_us - before.t_us) / static_cast<double>(span_us));
+  const S fraction = detail::Microseconds<S>(t_us - before.t_us) / detail::Microseconds<S>(span_us);
   Vec3<S> window_velocity =
-      (after.pose.translation - before.pose.translation) / static_cast<S>(static_cast<double>(span_us) * 1e-6);
+      (after.pose.translation - before.pose.translation) / (detail::Microseconds<S>(span_us) * S(1e-6));
   Transform<S> window_pose;  // with sweeps: the interpolated pose, its position on the velocity's line
   Vec3<S> window_position = Vec3<S>::Zero();
   Vec3<S> window_acceleration = Vec3<S>::Zero();

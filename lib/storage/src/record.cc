@@ -80,24 +80,64 @@ class Reader {
   std::size_t at_ = 0;
 };
 
+// The checks read a double's bits, and the quaternion's norm is taken in
+// float: a float firmware links no double arithmetic for its records.
+std::uint64_t BitsOf(double v) {
+  std::uint64_t bits = 0;
+  std::memcpy(&bits, &v, sizeof bits);
+  return bits;
+}
+bool Finite(double v) { return ((BitsOf(v) >> 52) & 0x7FFu) != 0x7FFu; }
 bool NonNegative(const double* v, int n) {
   for (int i = 0; i < n; ++i) {
-    if (!std::isfinite(v[i]) || v[i] < 0.0) return false;
+    const std::uint64_t bits = BitsOf(v[i]);
+    if (!Finite(v[i]) || ((bits >> 63) != 0 && (bits << 1) != 0)) return false;  // -0 passes, as 0 does
   }
   return true;
 }
 
-// The checks EncodeRecord and DecodeRecord share.
+// A float's value as a double, from its bits: exact, as the conversion is,
+// without the software double routines a Cortex-M links for it (their
+// library object is a kilobyte of additions besides).
+double DoubleOf(float f) {
+  std::uint32_t b = 0;
+  std::memcpy(&b, &f, sizeof b);
+  const std::uint64_t sign = static_cast<std::uint64_t>(b >> 31) << 63;
+  const std::uint32_t exponent = (b >> 23) & 0xFFu;
+  std::uint64_t mantissa = b & 0x7FFFFFu;
+  std::uint64_t bits = sign;
+  if (exponent == 0xFFu) {
+    bits |= (std::uint64_t{0x7FF} << 52) | (mantissa << 29);  // infinity, NaN
+  } else if (exponent != 0) {
+    bits |= (static_cast<std::uint64_t>(exponent + 896u) << 52) | (mantissa << 29);
+  } else if (mantissa != 0) {  // subnormal: normalised, as double can
+    std::uint64_t shift = 0;
+    for (; (mantissa & 0x800000u) == 0; mantissa <<= 1) ++shift;
+    bits |= ((897u - shift) << 52) | ((mantissa & 0x7FFFFFu) << 29);
+  }
+  double d = 0.0;
+  std::memcpy(&d, &bits, sizeof d);
+  return d;
+}
+
+// A value of S for the record's double fields (double: itself).
+double RecordValue(float v) { return DoubleOf(v); }
+double RecordValue(double v) { return v; }
+
+// The checks EncodeRecord and DecodeRecord share. The quaternion's norm
+// within 2e-6 of 1 (its components rounded to float move it by at most
+// 5e-7).
 bool Valid(const CalibrationRecord& r) {
   if (r.scalar != ScalarKind::kFloat && r.scalar != ScalarKind::kDouble) return false;
-  double norm2 = 0.0;
+  float norm2 = 0.0f;
   for (double q : r.quaternion_wxyz) {
-    if (!std::isfinite(q)) return false;
-    norm2 += q * q;
+    if (!Finite(q)) return false;
+    const float qf = static_cast<float>(q);
+    norm2 += qf * qf;
   }
-  if (!(std::fabs(norm2 - 1.0) <= 2e-6)) return false;
+  if (!(std::fabs(norm2 - 1.0f) <= 2e-6f)) return false;
   for (double t : r.translation_mm) {
-    if (!std::isfinite(t)) return false;
+    if (!Finite(t)) return false;
   }
   return NonNegative(r.rotation_sigma_rad, 3) && NonNegative(r.translation_sigma_mm, 3) &&
          NonNegative(&r.residual_rms_mm, 1) && r.stations <= r.captures;
@@ -135,19 +175,19 @@ CalibrationRecord MakeRecord(const Calibration<S>& c, std::uint32_t profiles_use
   CalibrationRecord r;
   r.scalar = sizeof(S) == sizeof(float) ? ScalarKind::kFloat : ScalarKind::kDouble;
   // The quaternion in S (a float firmware then links one conversion from a
-  // matrix, the engine's), normalised in double: a unit norm to 1e-16 for
-  // the record's check whatever S is.
-  const Quat<double> q = Quat<S>(c.flange_T_sensor.rotation).template cast<double>().normalized();
-  r.quaternion_wxyz[0] = q.w();
-  r.quaternion_wxyz[1] = q.x();
-  r.quaternion_wxyz[2] = q.y();
-  r.quaternion_wxyz[3] = q.z();
+  // matrix, the engine's), normalised in S: a unit norm to S's rounding,
+  // within the record's check.
+  const Quat<S> q = Quat<S>(c.flange_T_sensor.rotation).normalized();
+  r.quaternion_wxyz[0] = RecordValue(q.w());
+  r.quaternion_wxyz[1] = RecordValue(q.x());
+  r.quaternion_wxyz[2] = RecordValue(q.y());
+  r.quaternion_wxyz[3] = RecordValue(q.z());
   for (int i = 0; i < 3; ++i) {
-    r.translation_mm[i] = static_cast<double>(c.flange_T_sensor.translation[i]);
-    r.rotation_sigma_rad[i] = static_cast<double>(c.rotation_sigma[i]);
-    r.translation_sigma_mm[i] = static_cast<double>(c.translation_sigma[i]);
+    r.translation_mm[i] = RecordValue(c.flange_T_sensor.translation[i]);
+    r.rotation_sigma_rad[i] = RecordValue(c.rotation_sigma[i]);
+    r.translation_sigma_mm[i] = RecordValue(c.translation_sigma[i]);
   }
-  r.residual_rms_mm = static_cast<double>(c.residual_rms);
+  r.residual_rms_mm = RecordValue(c.residual_rms);
   r.captures = static_cast<std::uint32_t>(c.captures);
   r.stations = static_cast<std::uint32_t>(c.station_count);
   r.iterations = static_cast<std::uint32_t>(c.iterations);
@@ -158,10 +198,11 @@ CalibrationRecord MakeRecord(const Calibration<S>& c, std::uint32_t profiles_use
 
 template <typename S>
 Transform<S> RecordTransform(const CalibrationRecord& r) {
-  const Quat<double> q(r.quaternion_wxyz[0], r.quaternion_wxyz[1], r.quaternion_wxyz[2], r.quaternion_wxyz[3]);
+  const Quat<S> q(static_cast<S>(r.quaternion_wxyz[0]), static_cast<S>(r.quaternion_wxyz[1]),
+                  static_cast<S>(r.quaternion_wxyz[2]), static_cast<S>(r.quaternion_wxyz[3]));
   Transform<S> t;
-  t.rotation = q.normalized().toRotationMatrix().template cast<S>();
-  t.translation = Vec3<double>(r.translation_mm[0], r.translation_mm[1], r.translation_mm[2]).template cast<S>();
+  t.rotation = q.normalized().toRotationMatrix();
+  for (int i = 0; i < 3; ++i) t.translation(i) = static_cast<S>(r.translation_mm[i]);
   return t;
 }
 
