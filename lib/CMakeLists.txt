@@ -52,7 +52,11 @@ endforeach()
 install(FILES ${PROJECT_BINARY_DIR}/include/planecal/version.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/planecal)
 
 foreach(target planecal_math planecal)
-  target_compile_options(${target} PRIVATE -fno-exceptions -fno-rtti)
+  # -fno-math-errno: the library never reads errno, so a square root is the
+  # instruction alone (with errno, every call site also tests for a negative
+  # argument and calls libm's sqrtf to set it: about a kilobyte of a
+  # Cortex-M image). Results are the same.
+  target_compile_options(${target} PRIVATE -fno-exceptions -fno-rtti -fno-math-errno)
   # Per-function stack use and the call graph, for scripts/stack_bound.py (GCC only).
   if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
     target_compile_options(${target} PRIVATE -fstack-usage -fcallgraph-info=su)

@@ -161,7 +161,95 @@ T SelectKth(T* a, std::uint32_t n, std::uint32_t k) {
   return a[k];
 }
 
+template <typename T>
+bool SingularValues(T* a, int m, int n, T* v, T* values) {
+  const auto at = [m](int row, int col) { return row + col * m; };
+  for (int i = 0; i < m * n; ++i) {
+    if (!std::isfinite(a[i])) return false;
+  }
+  for (int col = 0; col < n; ++col) {
+    for (int row = 0; row < n; ++row) v[row + col * n] = row == col ? T(1) : T(0);
+  }
+  // Columns orthogonal to m rounding units of their norms: what their dot
+  // product can resolve.
+  const T tolerance = static_cast<T>(m) * std::numeric_limits<T>::epsilon();
+  constexpr T kHuge = T(1) / std::numeric_limits<T>::epsilon();
+  bool converged = false;
+  for (int sweep = 0; sweep < kJacobiMaxSweeps && !converged; ++sweep) {
+    converged = true;
+    for (int p = 0; p + 1 < n; ++p) {
+      for (int q = p + 1; q < n; ++q) {
+        T alpha = T(0), beta = T(0), gamma = T(0);
+        for (int k = 0; k < m; ++k) {
+          alpha += a[at(k, p)] * a[at(k, p)];
+          beta += a[at(k, q)] * a[at(k, q)];
+          gamma += a[at(k, p)] * a[at(k, q)];
+        }
+        if (!(std::fabs(gamma) > tolerance * std::sqrt(alpha * beta))) continue;
+        converged = false;
+        // The rotation that makes columns p and q orthogonal: t the smaller
+        // root of t^2 + 2 zeta t - 1 = 0.
+        const T zeta = (beta - alpha) / (T(2) * gamma);
+        const T abs_zeta = std::fabs(zeta);
+        T t = abs_zeta > kHuge ? T(0.5) / abs_zeta : T(1) / (abs_zeta + std::sqrt(abs_zeta * abs_zeta + T(1)));
+        if (zeta < T(0)) t = -t;
+        const T c = T(1) / std::sqrt(t * t + T(1));
+        const T s = t * c;
+        for (int k = 0; k < m; ++k) {
+          const T kp = a[at(k, p)];
+          const T kq = a[at(k, q)];
+          a[at(k, p)] = c * kp - s * kq;
+          a[at(k, q)] = s * kp + c * kq;
+        }
+        for (int k = 0; k < n; ++k) {
+          const T kp = v[k + p * n];
+          const T kq = v[k + q * n];
+          v[k + p * n] = c * kp - s * kq;
+          v[k + q * n] = s * kp + c * kq;
+        }
+      }
+    }
+  }
+  if (!converged) return false;
+  for (int col = 0; col < n; ++col) {
+    T sum = T(0);
+    for (int k = 0; k < m; ++k) sum += a[at(k, col)] * a[at(k, col)];
+    values[col] = std::sqrt(sum);
+  }
+  // Descending, v's columns with them (selection: n is small).
+  for (int i = 0; i + 1 < n; ++i) {
+    int top = i;
+    for (int k = i + 1; k < n; ++k) top = values[k] > values[top] ? k : top;
+    if (top == i) continue;
+    std::swap(values[i], values[top]);
+    for (int k = 0; k < n; ++k) std::swap(v[k + i * n], v[k + top * n]);
+  }
+  return true;
+}
+
+template <typename T>
+void AddRowToFactor(T* r, int n, T* x, int first) {
+  for (int i = first; i < n; ++i) {
+    if (x[i] == T(0)) continue;
+    T* row = r + (i * n - i * (i - 1) / 2);
+    const T h = std::sqrt(row[0] * row[0] + x[i] * x[i]);
+    if (h == T(0)) continue;  // both below the square's range (NaN goes on, for the finiteness checks)
+    const T c = row[0] / h;
+    const T s = x[i] / h;
+    row[0] = h;
+    for (int j = i + 1; j < n; ++j) {
+      const T a = row[j - i];
+      row[j - i] = c * a + s * x[j];
+      x[j] = c * x[j] - s * a;
+    }
+  }
+}
+
 template bool SymmetricEigen<float>(float*, int, float*, float*);
+template void AddRowToFactor<float>(float*, int, float*, int);
+template void AddRowToFactor<double>(double*, int, double*, int);
+template bool SingularValues<float>(float*, int, int, float*, float*);
+template bool SingularValues<double>(double*, int, int, double*, double*);
 template bool SymmetricEigen<double>(double*, int, double*, double*);
 template bool CholeskySolve<float>(float*, int, float*, int);
 template bool CholeskySolve<double>(double*, int, double*, int);

@@ -24,6 +24,19 @@ inline constexpr int kJacobiMaxSweeps = 60;
 template <typename T>
 bool SymmetricEigen(T* a, int n, T* v, T* values);
 
+// The singular values of the m x n matrix `a` (column-major, m >= n,
+// overwritten) in descending order in values[0..n), and in the columns of
+// `v` (column-major, n x n) the right singular vectors in the same order,
+// by one-sided Jacobi rotations (Hestenes): a's columns are turned until
+// they are orthogonal, and their norms are the values. Each value keeps
+// the relative accuracy of a's columns, so the small ones of a triangular
+// factor are resolved where the eigenvalues of its square (the normal
+// equations) would be lost. Work is bounded (kJacobiMaxSweeps sweeps).
+// Returns false, with the outputs unspecified, when `a` holds a non-finite
+// value or the sweeps run out. Instantiated for float and double.
+template <typename T>
+bool SingularValues(T* a, int m, int n, T* v, T* values);
+
 // Solves a x = b for a symmetric positive definite n x n `a` (column-major,
 // overwritten by its Cholesky factor) and `nrhs` right-hand sides `b`
 // (column-major n x nrhs, overwritten by x). Returns false, with b

@@ -609,17 +609,17 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
 
   // The worst station and captures by misfit, for kInconsistentData.
   {
-    double worst = -1.0;
+    S worst = S(-1);
     std::size_t worst_s = 0;
     for (std::size_t s = 0; s < station_count_; ++s) {
-      double sum = 0.0;
-      double n = 0.0;
+      S sum = S(0);
+      S n = S(0);
       for (std::size_t j = 0; j < count_; ++j) {
         if (captures_[j].station() != s) continue;
-        sum += static_cast<double>(scratch[j]);
-        n += 1.0;
+        sum += scratch[j];
+        n += S(1);
       }
-      if (n > 0.0 && sum / n > worst) {
+      if (n > S(0) && sum / n > worst) {
         worst = sum / n;
         worst_s = s;
       }

@@ -16,20 +16,21 @@ namespace detail {
 
 // Eigenvalues of a symmetric 3x3 in ascending order and, when asked, the
 // unit eigenvectors in the same order (columns), by the Jacobi routine of
-// small_matrix.h, in double whatever S is (one instantiation; these run per
-// group or plate, not per point). A non-finite matrix gives NaN throughout,
-// so every comparison downstream fails.
+// small_matrix.h in S (its rotations keep a positive semi-definite
+// matrix's small eigenvalues to their relative accuracy, so float's rank
+// tests see what double's do of a float matrix). A non-finite matrix gives
+// NaN throughout, so every comparison downstream fails.
 template <typename S>
 Vec3<S> SymmetricEigen3(const Mat3<S>& a, Mat3<S>* vectors = nullptr) {
-  Mat3<double> work = a.template cast<double>();
-  Mat3<double> v;
-  Vec3<double> descending;
-  if (!SymmetricEigen<double>(work.data(), 3, vectors != nullptr ? v.data() : nullptr, descending.data())) {
+  Mat3<S> work = a;
+  Mat3<S> v;
+  Vec3<S> descending;
+  if (!SymmetricEigen<S>(work.data(), 3, vectors != nullptr ? v.data() : nullptr, descending.data())) {
     if (vectors != nullptr) vectors->setConstant(std::numeric_limits<S>::quiet_NaN());
     return Vec3<S>::Constant(std::numeric_limits<S>::quiet_NaN());
   }
-  if (vectors != nullptr) *vectors = v.rowwise().reverse().template cast<S>();
-  return descending.reverse().template cast<S>();
+  if (vectors != nullptr) *vectors = v.rowwise().reverse();
+  return descending.reverse();
 }
 
 // x with a x = b for a symmetric positive definite a (damped normal
@@ -41,24 +42,6 @@ Eigen::Matrix<S, N, C> SolveSpd(const Eigen::Matrix<S, N, N>& a, const Eigen::Ma
   Eigen::Matrix<S, N, C> x = b;
   if (!CholeskySolve<S>(factor.data(), N, x.data(), C)) x.setConstant(std::numeric_limits<S>::quiet_NaN());
   return x;
-}
-
-template <typename S, int N>
-void TriangularFactor<S, N>::AddRow(S* x, int first) {
-  for (int i = first; i < N; ++i) {
-    if (x[i] == S(0)) continue;
-    S* row = &r[Index(i, i)];
-    const S h = std::sqrt(row[0] * row[0] + x[i] * x[i]);
-    if (h == S(0)) continue;  // both below the square's range (NaN goes on, for the finiteness checks)
-    const S c = row[0] / h;
-    const S s = x[i] / h;
-    row[0] = h;
-    for (int j = i + 1; j < N; ++j) {
-      const S a = row[j - i];
-      row[j - i] = c * a + s * x[j];
-      x[j] = c * x[j] - s * a;
-    }
-  }
 }
 
 // The rotation of the Cayley map of w, (I - W/2)^-1 (I + W/2) with W =

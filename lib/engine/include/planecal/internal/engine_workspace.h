@@ -167,48 +167,11 @@ struct ClosedFormWork {
 
 constexpr std::size_t MaxOf(std::size_t a, std::size_t b) { return a > b ? a : b; }
 
-// The line-direction initialiser works in double whatever S is. Its two
-// phases share bytes: the lifted linear systems (one station at a time),
-// then the direction fit and the translation step.
+// Rotates the row x[0..n) (x[0..first) zero) into the upper-triangular
+// n x n factor r packed by rows (TriangularFactor) by Givens rotations, x
+// overwritten; one routine per scalar for every size (small_matrix.cc).
 template <typename S>
-struct LineDirectionsWork {
-  static constexpr int kLifted = 18;
-  using MatL = Eigen::Matrix<double, kLifted, kLifted>;
-  struct Lifted {
-    MatL lifted;                                      // diagonalised in place
-    MatL lifted_vectors;                              // its eigenvectors
-    Eigen::Matrix<double, kLifted, 1> lifted_values;  // and eigenvalues, descending
-    Eigen::Matrix<double, kLifted, 1> phi;            // one capture's row of the lifted system
-  };
-  struct Directions {
-    Vec3<double> direction_normals[7][kMaxStations];  // per evaluation of the cost
-    Vec3<S> normals[kMaxStations];
-    TranslationWork<S> translation;
-  };
-  Eigen::Matrix<double, kLifted, 1> best;  // the best station's null vector
-  Mat6<double> rank1;                      // Y^T Y, diagonalised in place
-  Mat6<double> rank1_vectors;
-  Vec6<double> rank1_values;
-  Mat3<double> lifted_start;  // the direction fit's start from it
-
-  template <typename Phase>
-  Phase* Begin() {
-    static_assert(sizeof(Phase) <= sizeof(phase_) && alignof(Phase) <= alignof(double), "phase storage too small");
-    return new (static_cast<void*>(phase_)) Phase;
-  }
-
- private:
-  alignas(double) unsigned char phase_[MaxOf(sizeof(Lifted), sizeof(Directions))];
-};
-
-// The refinement's Levenberg-Marquardt iterations.
-template <typename S>
-struct RefineSteps {
-  NormalEquations<S> normal;
-  Mat3<S> hss_inv[kMaxStations];
-  Plane<S> planes_new[kMaxStations];
-  S sorted[kMaxCaptures];  // the capture costs, reordered by the median's selection
-};
+void AddRowToFactor(S* r, int n, S* x, int first);
 
 // An upper-triangular n x n factor R, packed by rows (row i holds columns
 // i..n-1), whose R^T R is the information of the rows rotated into it
@@ -227,7 +190,51 @@ struct TriangularFactor {
   }
   // Rotates the row x (x[0..first) zero) into R by Givens rotations; x is
   // overwritten.
-  void AddRow(S* x, int first);
+  void AddRow(S* x, int first) { AddRowToFactor(r, N, x, first); }
+};
+
+// The line-direction initialiser, in S. Its two phases share bytes: the
+// lifted linear systems (one station at a time), then the direction fit
+// and the translation step.
+template <typename S>
+struct LineDirectionsWork {
+  static constexpr int kLifted = 18;
+  using MatL = Eigen::Matrix<S, kLifted, kLifted>;
+  struct Lifted {
+    TriangularFactor<S, kLifted> factor;         // one station's rows
+    MatL lifted;                                 // the factor, dense; overwritten by its SVD
+    MatL lifted_vectors;                         // its right singular vectors
+    Eigen::Matrix<S, kLifted, 1> lifted_values;  // and singular values, descending
+    S phi[kLifted];                              // one capture's row of the lifted system
+  };
+  struct Directions {
+    Vec3<S> direction_normals[7][kMaxStations];  // per evaluation of the cost
+    Vec3<S> normals[kMaxStations];
+    TranslationWork<S> translation;
+  };
+  Eigen::Matrix<S, kLifted, 1> best;  // the best station's null vector
+  Mat6<S> rank1;                      // Y^T Y, diagonalised in place
+  Mat6<S> rank1_vectors;
+  Vec6<S> rank1_values;
+  Mat3<S> lifted_start;  // the direction fit's start from it
+
+  template <typename Phase>
+  Phase* Begin() {
+    static_assert(sizeof(Phase) <= sizeof(phase_) && alignof(Phase) <= alignof(double), "phase storage too small");
+    return new (static_cast<void*>(phase_)) Phase;
+  }
+
+ private:
+  alignas(double) unsigned char phase_[MaxOf(sizeof(Lifted), sizeof(Directions))];
+};
+
+// The refinement's Levenberg-Marquardt iterations.
+template <typename S>
+struct RefineSteps {
+  NormalEquations<S> normal;
+  Mat3<S> hss_inv[kMaxStations];
+  Plane<S> planes_new[kMaxStations];
+  S sorted[kMaxCaptures];  // the capture costs, reordered by the median's selection
 };
 
 // The covariance after them, of P parameters in the order the square-root
