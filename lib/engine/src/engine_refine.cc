@@ -657,6 +657,11 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   return Status::kOk;
 }
 
+// Reduce for both scalars: Engine::Predict calls it too (engine_predict.cc).
+template void detail::NormalEquations<float>::Reduce(float, std::size_t, Mat6<float>*, Vec6<float>*, Mat3<float>*,
+                                                     TauBlock<float>*) const;
+template void detail::NormalEquations<double>::Reduce(double, std::size_t, Mat6<double>*, Vec6<double>*,
+                                                      Mat3<double>*, TauBlock<double>*) const;
 template Status Engine<float>::Refine(Calibration<float>*, float*) const;
 template Status Engine<double>::Refine(Calibration<double>*, double*) const;
 
