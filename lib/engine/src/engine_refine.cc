@@ -546,9 +546,12 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     MatP& cov = covariance.cov;
     cov.noalias() = r_inv * meat * r_inv.transpose();
     cov *= scale;
+    S tau_var = S(0);
+    if constexpr (P == 7) tau_var = cov(0, 0);
     // The hand eye's block, symmetric, with the rotation perturbation (about
-    // the sensor axes) reported about the flange axes.
-    Mat6<S>& cov_flange = covariance.flange;
+    // the sensor axes) reported about the flange axes; in the meat's bytes,
+    // dead from here.
+    Eigen::Map<Mat6<S>> cov_flange(meat.data());
     cov_flange = S(0.5) * (cov.template block<6, 6>(kHandEye, kHandEye) +
                            cov.template block<6, 6>(kHandEye, kHandEye).transpose());
     const Mat3<S>& flange_R_sensor = flange_T_sensor.rotation;
@@ -566,7 +569,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     // smallest eigenvalue is one over the largest of R_h^-1 R_h^-T, the
     // hand eye's block of r_inv's (an upper-triangular inverse's diagonal
     // block is the block's inverse), which keeps its relative accuracy.
-    Mat6<S>& weakest = covariance.weakest;
+    Eigen::Map<Mat6<S>> weakest(cov.data());  // cov is dead from here
     weakest.noalias() = r_inv.template block<6, 6>(kHandEye, kHandEye) *
                         r_inv.template block<6, 6>(kHandEye, kHandEye).transpose();
     Vec6<S> values;
@@ -581,8 +584,6 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     cal->consistency = consistency;
     cal->residual_rms = points > S(0) ? std::sqrt(point_cost / points) : S(0);
     cal->weakest_direction_eigenvalue = values(0) > S(0) ? S(1) / values(0) : S(0);
-    S tau_var = S(0);
-    if constexpr (P == 7) tau_var = cov(0, 0);
     cal->time_offset_sigma = std::sqrt(std::max(tau_var, S(0)));
     const bool sigma_ok = AllFinite(cal->rotation_sigma) && AllFinite(cal->translation_sigma) &&
                           std::isfinite(tau_var) && rot_values(0) > S(0) && trans_values(0) > S(0);

@@ -252,11 +252,9 @@ struct RefineCovariance {
   TriangularFactor<S, 3 + P> stations[kMaxStations];
   TriangularFactor<S, P> reduced;
   MatP r_inv;  // reduced's inverse (upper triangular)
-  MatP meat;   // the sandwich's meat, whitened by r_inv
-  MatP cov;
-  Mat6<S> flange;  // the hand eye's covariance about the flange axes
-  Mat6<S> weakest; // the hand eye's block of r_inv r_inv^T, diagonalised
-  S row[3 + P];    // a row on its way into a factor
+  MatP meat;   // the sandwich's meat, whitened by r_inv; then the hand eye's covariance about the flange axes
+  MatP cov;    // then the hand eye's block of r_inv r_inv^T, diagonalised
+  S row[3 + P];  // a row on its way into a factor
 };
 
 template <typename S>
