@@ -35,7 +35,10 @@ Status Engine<S>::LineDirections(Calibration<S>* out) const {
   using Work = detail::LineDirectionsWork<S>;
   typename Work::Lifted& lifted = *work.template Begin<typename Work::Lifted>();
   for (std::size_t s = 0; s < station_count_; ++s) {
-    TriangularFactor<S, kLifted>& factor = lifted.factor;
+    // The factor in the singular vectors' bytes, which it leaves before
+    // they are written.
+    static_assert(sizeof(TriangularFactor<S, kLifted>) <= sizeof(lifted.lifted_vectors), "factor storage");
+    TriangularFactor<S, kLifted>& factor = *new (static_cast<void*>(lifted.lifted_vectors.data())) TriangularFactor<S, kLifted>;
     factor.Clear();
     std::size_t members = 0;
     for (std::size_t j = 0; j < count_; ++j) {

@@ -201,9 +201,8 @@ struct LineDirectionsWork {
   static constexpr int kLifted = 18;
   using MatL = Eigen::Matrix<S, kLifted, kLifted>;
   struct Lifted {
-    TriangularFactor<S, kLifted> factor;         // one station's rows
-    MatL lifted;                                 // the factor, dense; overwritten by its SVD
-    MatL lifted_vectors;                         // its right singular vectors
+    MatL lifted;                                 // one station's factor, dense; overwritten by its SVD
+    MatL lifted_vectors;                         // the factor, packed (TriangularFactor); then its right singular vectors
     Eigen::Matrix<S, kLifted, 1> lifted_values;  // and singular values, descending
     S phi[kLifted];                              // one capture's row of the lifted system
   };
