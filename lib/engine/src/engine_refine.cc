@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <new>
 #include <type_traits>
 
 #include "engine_terms.h"
@@ -551,7 +552,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     // The hand eye's block, symmetric, with the rotation perturbation (about
     // the sensor axes) reported about the flange axes; in the meat's bytes,
     // dead from here.
-    Eigen::Map<Mat6<S>> cov_flange(meat.data());
+    Mat6<S>& cov_flange = *new (static_cast<void*>(meat.data())) Mat6<S>;
     cov_flange = S(0.5) * (cov.template block<6, 6>(kHandEye, kHandEye) +
                            cov.template block<6, 6>(kHandEye, kHandEye).transpose());
     const Mat3<S>& flange_R_sensor = flange_T_sensor.rotation;
@@ -569,7 +570,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     // smallest eigenvalue is one over the largest of R_h^-1 R_h^-T, the
     // hand eye's block of r_inv's (an upper-triangular inverse's diagonal
     // block is the block's inverse), which keeps its relative accuracy.
-    Eigen::Map<Mat6<S>> weakest(cov.data());  // cov is dead from here
+    Mat6<S>& weakest = *new (static_cast<void*>(cov.data())) Mat6<S>;  // cov is dead from here
     weakest.noalias() = r_inv.template block<6, 6>(kHandEye, kHandEye) *
                         r_inv.template block<6, 6>(kHandEye, kHandEye).transpose();
     Vec6<S> values;
@@ -658,9 +659,8 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   return Status::kOk;
 }
 
-// Reduce for both scalars: Engine::Predict calls it too (engine_predict.cc).
-template void detail::NormalEquations<float>::Reduce(float, std::size_t, Mat6<float>*, Vec6<float>*, Mat3<float>*,
-                                                     TauBlock<float>*) const;
+// Engine::Predict reduces the double normal equations whatever its scalar
+// (engine_predict.cc); the float refinement's own stays inlined.
 template void detail::NormalEquations<double>::Reduce(double, std::size_t, Mat6<double>*, Vec6<double>*,
                                                       Mat3<double>*, TauBlock<double>*) const;
 template Status Engine<float>::Refine(Calibration<float>*, float*) const;
