@@ -112,6 +112,64 @@ PTEST(SymmetricEigen, LiftedSizeWithAnExactNullVector) {
   for (int k = 0; k < kN; ++k) PEXPECT_EQ(values_only(k), values(k));
 }
 
+// The square-root form of a lifted system like the one above, its columns
+// spanning 4.5 decades (its Gram matrix's eigenvalues 9): the rows rotated
+// into a triangular factor (AddRowToFactor) and its singular values by
+// one-sided Jacobi. R^T R is the rows' Gram matrix; the values are the
+// square roots of its eigenvalues to float's rounding of the largest
+// (2e-6 of it; in double 2e-13, the double Gram reference's own limit),
+// the smallest below that, and the null vector found. The Gram matrix's
+// eigenvalues in float miss the smaller values by far more (measured, a
+// scratch program: 36 times the tolerance, and a null vector 53 degrees
+// off; over the first test's 3 decades, 0.89 of it, which is why this one
+// spans more).
+template <typename T>
+void LiftedSquareRoot(double value_tol, double null_tol) {
+  constexpr int kN = 18;
+  Vec<kN> null;
+  for (int i = 0; i < kN; ++i) null(i) = std::cos(0.9 * i + 0.3);
+  null.normalize();
+  Mat<kN> gram = Mat<kN>::Zero();
+  detail::TriangularFactor<T, kN> factor;
+  factor.Clear();
+  for (int j = 0; j < 40; ++j) {
+    Vec<kN> phi;
+    for (int i = 0; i < kN; ++i) phi(i) = std::sin(0.37 * (i + 1) * (j + 1) + 0.11 * j) * std::pow(10.0, -1.5 * (i % 4));
+    phi -= phi.dot(null) * null;
+    gram += phi * phi.transpose();
+    T row[kN];
+    for (int i = 0; i < kN; ++i) row[i] = static_cast<T>(phi(i));
+    factor.AddRow(row, 0);
+  }
+  Eigen::Matrix<T, kN, kN> r = Eigen::Matrix<T, kN, kN>::Zero();
+  for (int col = 0; col < kN; ++col) {
+    for (int row = 0; row <= col; ++row) r(row, col) = factor(row, col);
+  }
+  const Mat<kN> rd = r.template cast<double>();
+  PEXPECT_LT((rd.transpose() * rd - gram).cwiseAbs().maxCoeff(), 50.0 * value_tol * gram.cwiseAbs().maxCoeff());
+  Mat<kN> work = gram;
+  Mat<kN> v;
+  Vec<kN> eigen;
+  PASSERT_TRUE(detail::SymmetricEigen(work.data(), kN, v.data(), eigen.data()));
+  Eigen::Matrix<T, kN, kN> vectors;
+  Eigen::Matrix<T, kN, 1> values;
+  PASSERT_TRUE(detail::SingularValues(r.data(), kN, kN, vectors.data(), values.data()));
+  const double largest = std::sqrt(eigen(0));
+  for (int k = 0; k + 1 < kN; ++k) {
+    PEXPECT_GE(values(k), values(k + 1));
+    PEXPECT_NEAR(static_cast<double>(values(k)) / std::sqrt(eigen(k)), 1.0, value_tol * largest / std::sqrt(eigen(k)));
+  }
+  PEXPECT_LT(static_cast<double>(values(kN - 1)), 20.0 * value_tol * largest);
+  PEXPECT_NEAR(std::fabs(vectors.col(kN - 1).template cast<double>().dot(null)), 1.0, null_tol);
+  T bad[4] = {T(1), std::numeric_limits<T>::quiet_NaN(), T(0), T(1)};
+  T bad_v[4];
+  T bad_values[2];
+  PEXPECT_FALSE(detail::SingularValues(bad, 2, 2, bad_v, bad_values));
+}
+
+PTEST(SingularValues, LiftedFactorFloat) { LiftedSquareRoot<float>(2e-6, 2e-6); }
+PTEST(SingularValues, LiftedFactorDouble) { LiftedSquareRoot<double>(2e-13, 1e-10); }
+
 PTEST(SymmetricEigen, DiagonalAndOneByOne) {
   Mat<3> d = Mat<3>::Zero();
   d.diagonal() << -2.0, 5.0, 1.0;

@@ -8,6 +8,37 @@
 namespace planecal {
 namespace detail {
 
+namespace {
+
+// The Jacobi rotation (c, s) for theta = (a_qq - a_pp) / (2 a_pq) (or the
+// columns' (beta - alpha) / (2 gamma)): t = tan of its angle, the smaller
+// root of t^2 + 2 theta t - 1 = 0.
+template <typename T>
+void JacobiRotation(T theta, T* c, T* s) {
+  constexpr T kHuge = T(1) / std::numeric_limits<T>::epsilon();  // beyond it theta^2 + 1 rounds to theta^2
+  const T abs_theta = std::fabs(theta);
+  T t = abs_theta > kHuge ? T(0.5) / abs_theta : T(1) / (abs_theta + std::sqrt(abs_theta * abs_theta + T(1)));
+  if (theta < T(0)) t = -t;
+  *c = T(1) / std::sqrt(t * t + T(1));
+  *s = t * *c;
+}
+
+// Columns p and q of the column-major x (`rows` rows) turned by (c, s):
+// x <- x J.
+template <typename T>
+void RotateColumns(T* x, int rows, int p, int q, T c, T s) {
+  T* xp = x + p * rows;
+  T* xq = x + q * rows;
+  for (int k = 0; k < rows; ++k) {
+    const T kp = xp[k];
+    const T kq = xq[k];
+    xp[k] = c * kp - s * kq;
+    xq[k] = s * kp + c * kq;
+  }
+}
+
+}  // namespace
+
 template <typename T>
 bool SymmetricEigen(T* a, int n, T* v, T* values) {
   const auto at = [n](int row, int col) { return row + col * n; };
@@ -21,7 +52,6 @@ bool SymmetricEigen(T* a, int n, T* v, T* values) {
   }
   constexpr T kEps = std::numeric_limits<T>::epsilon();
   constexpr T kTiny = std::numeric_limits<T>::min();
-  constexpr T kHuge = T(1) / kEps;  // beyond it theta^2 + 1 rounds to theta^2
   bool converged = false;
   for (int sweep = 0; sweep < kJacobiMaxSweeps && !converged; ++sweep) {
     converged = true;
@@ -36,20 +66,10 @@ bool SymmetricEigen(T* a, int n, T* v, T* values) {
           continue;
         }
         converged = false;
-        // The rotation (c, s) that zeroes a(p, q): t = tan of its angle, the
-        // smaller root of t^2 + 2 theta t - 1 = 0.
-        const T theta = (aqq - app) / (T(2) * apq);
-        const T abs_theta = std::fabs(theta);
-        T t = abs_theta > kHuge ? T(0.5) / abs_theta : T(1) / (abs_theta + std::sqrt(abs_theta * abs_theta + T(1)));
-        if (theta < T(0)) t = -t;
-        const T c = T(1) / std::sqrt(t * t + T(1));
-        const T s = t * c;
-        for (int k = 0; k < n; ++k) {  // a <- a J
-          const T kp = a[at(k, p)];
-          const T kq = a[at(k, q)];
-          a[at(k, p)] = c * kp - s * kq;
-          a[at(k, q)] = s * kp + c * kq;
-        }
+        // The rotation (c, s) that zeroes a(p, q).
+        T c, s;
+        JacobiRotation((aqq - app) / (T(2) * apq), &c, &s);
+        RotateColumns(a, n, p, q, c, s);  // a <- a J
         for (int k = 0; k < n; ++k) {  // a <- J^T a
           const T pk = a[at(p, k)];
           const T qk = a[at(q, k)];
@@ -58,12 +78,7 @@ bool SymmetricEigen(T* a, int n, T* v, T* values) {
         }
         a[at(p, q)] = T(0);
         a[at(q, p)] = T(0);
-        for (int k = 0; v != nullptr && k < n; ++k) {  // v <- v J
-          const T kp = v[at(k, p)];
-          const T kq = v[at(k, q)];
-          v[at(k, p)] = c * kp - s * kq;
-          v[at(k, q)] = s * kp + c * kq;
-        }
+        if (v != nullptr) RotateColumns(v, n, p, q, c, s);  // v <- v J
       }
     }
   }
@@ -173,7 +188,6 @@ bool SingularValues(T* a, int m, int n, T* v, T* values) {
   // Columns orthogonal to m rounding units of their norms: what their dot
   // product can resolve.
   const T tolerance = static_cast<T>(m) * std::numeric_limits<T>::epsilon();
-  constexpr T kHuge = T(1) / std::numeric_limits<T>::epsilon();
   bool converged = false;
   for (int sweep = 0; sweep < kJacobiMaxSweeps && !converged; ++sweep) {
     converged = true;
@@ -187,26 +201,11 @@ bool SingularValues(T* a, int m, int n, T* v, T* values) {
         }
         if (!(std::fabs(gamma) > tolerance * std::sqrt(alpha * beta))) continue;
         converged = false;
-        // The rotation that makes columns p and q orthogonal: t the smaller
-        // root of t^2 + 2 zeta t - 1 = 0.
-        const T zeta = (beta - alpha) / (T(2) * gamma);
-        const T abs_zeta = std::fabs(zeta);
-        T t = abs_zeta > kHuge ? T(0.5) / abs_zeta : T(1) / (abs_zeta + std::sqrt(abs_zeta * abs_zeta + T(1)));
-        if (zeta < T(0)) t = -t;
-        const T c = T(1) / std::sqrt(t * t + T(1));
-        const T s = t * c;
-        for (int k = 0; k < m; ++k) {
-          const T kp = a[at(k, p)];
-          const T kq = a[at(k, q)];
-          a[at(k, p)] = c * kp - s * kq;
-          a[at(k, q)] = s * kp + c * kq;
-        }
-        for (int k = 0; k < n; ++k) {
-          const T kp = v[k + p * n];
-          const T kq = v[k + q * n];
-          v[k + p * n] = c * kp - s * kq;
-          v[k + q * n] = s * kp + c * kq;
-        }
+        // The rotation that makes columns p and q orthogonal.
+        T c, s;
+        JacobiRotation((beta - alpha) / (T(2) * gamma), &c, &s);
+        RotateColumns(a, m, p, q, c, s);
+        RotateColumns(v, n, p, q, c, s);
       }
     }
   }
