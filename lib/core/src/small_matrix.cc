@@ -226,27 +226,7 @@ bool SingularValues(T* a, int m, int n, T* v, T* values) {
   return true;
 }
 
-template <typename T>
-void AddRowToFactor(T* r, int n, T* x, int first) {
-  for (int i = first; i < n; ++i) {
-    if (x[i] == T(0)) continue;
-    T* row = r + (i * n - i * (i - 1) / 2);
-    const T h = std::sqrt(row[0] * row[0] + x[i] * x[i]);
-    if (h == T(0)) continue;  // both below the square's range (NaN goes on, for the finiteness checks)
-    const T c = row[0] / h;
-    const T s = x[i] / h;
-    row[0] = h;
-    for (int j = i + 1; j < n; ++j) {
-      const T a = row[j - i];
-      row[j - i] = c * a + s * x[j];
-      x[j] = c * x[j] - s * a;
-    }
-  }
-}
-
 template bool SymmetricEigen<float>(float*, int, float*, float*);
-template void AddRowToFactor<float>(float*, int, float*, int);
-template void AddRowToFactor<double>(double*, int, double*, int);
 template bool SingularValues<float>(float*, int, int, float*, float*);
 template bool SingularValues<double>(double*, int, int, double*, double*);
 template bool SymmetricEigen<double>(double*, int, double*, double*);

@@ -47,6 +47,27 @@ void detail::NormalEquations<T>::Reduce(T mu, std::size_t station_count, Mat6<T>
   }
 }
 
+template <typename T>
+void detail::AddRowToFactor(T* r, int n, T* x, int first) {
+  for (int i = first; i < n; ++i) {
+    if (x[i] == T(0)) continue;
+    T* row = r + PackedRowStart(i, n);
+    const T h = std::sqrt(row[0] * row[0] + x[i] * x[i]);
+    if (h == T(0)) continue;  // both below the square's range (NaN goes on, for the finiteness checks)
+    const T c = row[0] / h;
+    const T s = x[i] / h;
+    row[0] = h;
+    for (int j = i + 1; j < n; ++j) {
+      const T a = row[j - i];
+      row[j - i] = c * a + s * x[j];
+      x[j] = c * x[j] - s * a;
+    }
+  }
+}
+
+template void detail::AddRowToFactor<float>(float*, int, float*, int);
+template void detail::AddRowToFactor<double>(double*, int, double*, int);
+
 namespace {
 
 // The damped step of the hand eye and the time offset together (7 x 7),
@@ -395,13 +416,13 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
 
   // Uncertainty from the reduced information at the solution, in the
   // square-root form (each station's rows rotated into a triangular factor,
-  // then the stations' reduced factors into one) and in S: its condition
-  // number is the square root of the normal equations', which in float
-  // (measured with the plates' pivots, the FloatSigmaMatchesDouble scenes)
-  // put the sigmas 1.5 to 4.4 times off on the near-degenerate wrist, whose
-  // weakest direction is the small difference of the captures' terms and
-  // the plates' share of them. Over P parameters: the time offset (P = 7,
-  // with sweeps) and the hand eye.
+  // then the stations' reduced factors into one) and in S. Its condition
+  // number is the square root of the normal equations'; those, formed and
+  // solved in float, put the sigmas 1.5 to 4.4 times off on the
+  // near-degenerate wrist (measured with the plates' pivots, the
+  // FloatSigmaMatchesDouble scenes), whose weakest direction is the small
+  // difference of the captures' terms and the plates' share of them. Over
+  // P parameters: the time offset (P = 7, with sweeps) and the hand eye.
   // The iterations' terms are dead from here: `normal` and `steps` must not be used below.
   // Fills cal's uncertainty, goodness of fit and residual; false when the
   // covariance or its eigenvalues are not finite.

@@ -167,9 +167,13 @@ struct ClosedFormWork {
 
 constexpr std::size_t MaxOf(std::size_t a, std::size_t b) { return a > b ? a : b; }
 
+// Where row i of an upper-triangular n x n factor packed by rows starts:
+// row i holds columns i..n-1.
+constexpr int PackedRowStart(int i, int n) { return i * n - i * (i - 1) / 2; }
+
 // Rotates the row x[0..n) (x[0..first) zero) into the upper-triangular
 // n x n factor r packed by rows (TriangularFactor) by Givens rotations, x
-// overwritten; one routine per scalar for every size (small_matrix.cc).
+// overwritten; one routine per scalar for every size (engine_refine.cc).
 template <typename S>
 void AddRowToFactor(S* r, int n, S* x, int first);
 
@@ -182,7 +186,7 @@ template <typename S, int N>
 struct TriangularFactor {
   S r[N * (N + 1) / 2];
 
-  static constexpr int Index(int i, int j) { return i * N - i * (i - 1) / 2 + (j - i); }
+  static constexpr int Index(int i, int j) { return PackedRowStart(i, N) + (j - i); }
   S& operator()(int i, int j) { return r[Index(i, j)]; }
   S operator()(int i, int j) const { return r[Index(i, j)]; }
   void Clear() {
