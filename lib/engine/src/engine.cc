@@ -592,11 +592,30 @@ Status Engine<S>::SolveInto(Calibration<S>* out, S* capture_weights) {
   return status;
 }
 
-// Instantiates the members defined here; LineDirections and Refine are
-// instantiated in their own files.
+// Instantiates the members defined here, one by one: the class's explicit
+// instantiation would leave its references to LineDirections and Refine
+// (instantiated in their own files) weak in GCC's link-time symbol table,
+// and an -flto link against the archive would then not extract their
+// objects (tests/lto_link).
 template class Capture<float>;
 template class Capture<double>;
-template class Engine<float>;
-template class Engine<double>;
+#define PLANECAL_ENGINE_MEMBERS(S)                                                                                \
+  template Status Engine<S>::AddCapture(std::uint32_t, const Transform<S>&, const LineFit<S>&);                  \
+  template Status Engine<S>::AddSweep(std::uint32_t, const Transform<S>&, const Vec3<S>&, const SweepMoments&);  \
+  template bool Engine<S>::ExpressSweepsAt(S);                                                                   \
+  template Status Engine<S>::ClosedForm(Calibration<S>*) const;                                                  \
+  template Status Engine<S>::ClosedFormInPlane(const Vec3<S>&, const Mat3<S>&, const Vec3<S>&, const Vec3<S>&,   \
+                                               const Vec3<S>*, detail::TranslationWork<S>*, Calibration<S>*) const; \
+  template Status Engine<S>::TranslationStep(const Mat3<S>&, const Vec3<S>*, detail::TranslationWork<S>*,        \
+                                             Calibration<S>*) const;                                             \
+  template Status Engine<S>::Initialise(Calibration<S>*) const;                                                  \
+  template void Engine<S>::LeaveOutSparseStations(Calibration<S>*);                                              \
+  template void Engine<S>::RestoreOrder();                                                                       \
+  template Status Engine<S>::Solve(Calibration<S>*);                                                             \
+  template Status Engine<S>::Solve(Calibration<S>*, Span<S>);                                                    \
+  template Status Engine<S>::SolveInto(Calibration<S>*, S*);
+PLANECAL_ENGINE_MEMBERS(float)
+PLANECAL_ENGINE_MEMBERS(double)
+#undef PLANECAL_ENGINE_MEMBERS
 
 }  // namespace planecal

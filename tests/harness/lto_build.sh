@@ -1,0 +1,40 @@
+#!/bin/sh
+# The library built and linked with link-time optimisation (-flto), as a
+# firmware that uses it would: the default configuration (sweeps compiled
+# out) configured afresh with CMAKE_INTERPROCEDURAL_OPTIMIZATION, its
+# footprint image linked and held to a flash budget, and its demo firmware
+# run under QEMU. Fails when the link fails (an -flto link against the
+# archives must find every member), when the demo fails, or when the image's
+# flash (as scripts/footprint counts it) exceeds the budget.
+# Usage: lto_build.sh SOURCE_DIR BUILD_DIR TOOLCHAIN RUNNER MACHINE CPU FLASH_BUDGET
+set -eu
+src=$1 dir=$2 toolchain=$3 runner=$4 machine=$5 cpu=$6 budget=$7
+
+cmake -S "$src" -B "$dir" -G Ninja -DCMAKE_TOOLCHAIN_FILE="$toolchain" -DCMAKE_BUILD_TYPE=MinSizeRel \
+  -DBUILD_TESTING=OFF -DCMAKE_INTERPROCEDURAL_OPTIMIZATION=ON >/dev/null
+cmake --build "$dir" --target footprint_main footprint_empty planecal_demo
+
+flash() {  # .text + .ARM.exidx + .init_array + .data's initial image
+  arm-none-eabi-size -A "$1" | awk '
+    $1 == ".text" || $1 == ".ARM.exidx" || $1 == ".init_array" || $1 == ".data" { flash += $2 }
+    END { print flash }'
+}
+main=$(flash "$dir/port/cortex_m/footprint_main.elf")
+empty=$(flash "$dir/port/cortex_m/footprint_empty.elf")
+lib=$((main - empty))
+echo "lto: library flash $lib B (footprint_main $main B - footprint_empty $empty B), budget $budget B"
+
+out=$("$runner" "$machine" "$cpu" 300 "$dir/port/demo/planecal_demo.elf" 2>&1) || {
+  printf '%s\n' "$out"
+  echo "lto: the demo firmware failed"
+  exit 1
+}
+printf '%s\n' "$out"
+if ! printf '%s\n' "$out" | grep -Eq '^sweeps: compiled out .* refused: capacity_exceeded'; then
+  echo "lto: the demo firmware's output lacks its last session"
+  exit 1
+fi
+if [ "$lib" -gt "$budget" ]; then
+  echo "lto: flash $lib B exceeds the budget of $budget B"
+  exit 1
+fi
