@@ -53,14 +53,20 @@ def load(paths):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("build_dir", help="a Cortex-M build directory (build/cortex-m4f)")
+    ap.add_argument("--ci", nargs="+", default=[],
+                    help="read these .ci files instead of the build's (an -flto link's own, which GCC "
+                         "writes for each partition when the link is given -fcallgraph-info=su)")
     ap.add_argument("--budget", type=int, default=0, help="fail when an entry point needs more bytes")
     ap.add_argument("--leaf-allowance", type=int, default=64,
                     help="bytes added for each chain that ends in a toolchain routine")
     ap.add_argument("--all", action="store_true", help="list every global function, not only the API")
+    ap.add_argument("--root", action="append", default=[],
+                    help="list the deepest chain from this symbol instead of the API's (repeatable; for an "
+                         "-flto link, where the API is inlined into the firmware's own functions)")
     args = ap.parse_args()
 
-    paths = []
-    for target in ("planecal_math", "planecal"):
+    paths = list(args.ci)
+    for target in ("planecal_math", "planecal") if not paths else ():
         paths += glob.glob(os.path.join(args.build_dir, "lib", "CMakeFiles", target + ".dir", "**", "*.ci"),
                            recursive=True)
     if not paths:
@@ -113,7 +119,7 @@ def main():
 
     rows = []
     for t in frame:
-        if public(t):
+        if (t in args.root) if args.root else public(t):
             b, chain, indirect, leaf = worst(t, [])
             rows.append((b, label[t], indirect, chain))
     rows.sort(key=lambda r: (-r[0], r[1]))
@@ -128,6 +134,9 @@ def main():
         over = args.budget and b > args.budget
         if over:
             errors.append("%s needs %d bytes, budget %d" % (short, b, args.budget))
+    missing = [r for r in args.root if r not in frame]
+    if missing:
+        errors.append("no such function in the call graph: " + ", ".join(missing))
     if errors:
         for e in sorted(set(errors)):
             print("stack_bound: " + e, file=sys.stderr)

@@ -101,13 +101,14 @@ else()
 
   # The library built with link-time optimisation (-flto) in the default
   # configuration: its footprint image links, within the 48 KiB flash
-  # budget (issue 21's goal), and its demo firmware runs. On the M4F only: a
+  # budget (issue 21's goal) and the stack budget (from its main: the link
+  # inlines Session::Solve into it), and its demo firmware runs. On the M4F only: a
   # fresh configure and build of its own (about a minute on two cores).
   if(PLANECAL_BENCH_CORE STREQUAL "m4f")
     set(PLANECAL_LTO_FLASH_BUDGET 49152 CACHE STRING "Flash (B) the default float image may take when linked with -flto")
     add_test(NAME lto_build COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/harness/lto_build.sh ${PROJECT_SOURCE_DIR}
       ${PROJECT_BINARY_DIR}/lto ${CMAKE_TOOLCHAIN_FILE} ${PLANECAL_QEMU_RUNNER} ${PLANECAL_QEMU_MACHINE}
-      ${PLANECAL_TARGET_CPU} ${PLANECAL_LTO_FLASH_BUDGET})
+      ${PLANECAL_TARGET_CPU} ${PLANECAL_LTO_FLASH_BUDGET} ${PLANECAL_STACK_BUDGET})
     set_tests_properties(lto_build PROPERTIES TIMEOUT 600 COST 5000)
   endif()
 
