@@ -848,9 +848,9 @@ namespace {
 // The check of the study above on 30 seeds of three of its scenarios:
 // the float engine gives the double one's status, never an ok result
 // beyond 5 of its sigmas, and where both are ok, the same sigmas and
-// solution to a small part of a sigma (measured over 50 seeds: within
-// 0.17-3.1 % and 0.14-0.60 sigma; on the near-degenerate wrist, whose
-// weakest direction float resolves less well, 8.1 % and 1.9 sigma).
+// solution to a small part of a sigma (measured on these 30 seeds: within
+// 0.22 %, 3.8 % and 3.1 % and 0.06, 0.91 and 0.44 sigma; the fixed plate's
+// 0.91 is one seed, the others within 0.27).
 void ExpectFloatAgrees(const FloatTally& t, double sigma, double shift) {
   EXPECT_EQ(t.status_differs, 0);
   EXPECT_EQ(t.beyond_5, 0);
@@ -871,7 +871,34 @@ TEST(EngineFloat, AgreesWithDouble) {
   };
   const FloatTally weak = CompareFloat(wobble, kPointNoise, kSeeds, EngineConfig<double>());
   weak.Print("view-axis turns, wobble 0.5 deg");
-  ExpectFloatAgrees(weak, 0.15, 3.0);
+  ExpectFloatAgrees(weak, 0.06, 1.0);
+}
+
+// Turns about the view axis with a 0.1-degree wobble, whose translation
+// along the axis the data barely fix (sigma 0.13-0.24 mm in double): the
+// float engine may refuse what double accepts, but what it calls ok is
+// the double's answer and honest. With the iterations' normal equations
+// formed in float, 4 of 50 seeds were float ok, their translation error
+// over sigma RMS 3.8-4.2, one beyond 5 sigma, 2.8 mm (14 double sigmas)
+// from double's; in the square-root form 27 are ok, within 0.34 sigma of
+// double's, error over sigma 0.87-1.08 per axis; the other 23 are float
+// degenerate_rotations (the same 50 seeds).
+TEST(EngineFloat, NearlyDegenerateWobbleIsRefusedOrRight) {
+  PLANECAL_SKIP_IN_DEBUG();
+  constexpr int kSeeds = 50;
+  const auto wobble = [](sim::Rng& rng, sim::Scene* scene) {
+    return sim::MakeViewAxisTurnScene(rng, 7, 0.1 / kRadToDeg, scene);
+  };
+  const FloatTally t = CompareFloat(wobble, kPointNoise, kSeeds, EngineConfig<double>());
+  t.Print("view-axis turns, wobble 0.1 deg");
+  EXPECT_GE(t.both_ok, 20);  // measured 27
+  EXPECT_EQ(t.beyond_5, 0);
+  EXPECT_LT(t.worst_shift, 1.0);  // double's sigmas; measured 0.34 over 50 seeds
+  double pooled = 0.0;
+  for (int i = 0; i < 6; ++i) pooled += t.Z(i) * t.Z(i) / 6.0;
+  EXPECT_LT(std::sqrt(pooled), 1.3);
+  // Where the two differ, float refuses; it never calls ok what double refuses.
+  for (int a = 0; a < 16; ++a) EXPECT_EQ(t.by_pair[a][static_cast<int>(Status::kOk)], a == 0 ? t.both_ok : 0);
 }
 
 }  // namespace

@@ -746,13 +746,15 @@ PTEST(EnginePredict, BadInput) {
 // every sigma within `tolerance` and the solution within `shift` of the
 // double's weakest sigma. The float solve's rounding moves where the
 // pose-noise estimate and the capture weights settle, and the solution
-// along a weak direction: measured on these scenes, up to 1.3 % and 0.12
-// sigma (M4F and host), on the near-degenerate wrist 5.8 % and 0.35 sigma
-// in the host's release build and 25 % and 1.1 sigma in its sanitizer
-// build (-Og, other float code): there the check that counts is that float
-// converges; tests/host/engine_crlb_test.cc has the study over seeds. The errors
-// this is for: float iterations at the cap, a float covariance 1.5 to 4
-// times off. The scenes are the solve's hard cases: one plate (most of
+// along a weak direction: measured on these scenes, up to 2.0 % and 0.18
+// sigma in the host's release and sanitizer builds (-O3 and -Og, other
+// float code), the near-degenerate wrist within 2.0 % and 0.05 sigma;
+// tests/host/engine_crlb_test.cc has the study over seeds. The errors this
+// is for: float iterations at the cap, a float covariance 1.5 to 4 times
+// off, and float iterations whose normal equations lose the weak
+// direction (the near-degenerate wrist 5.8 % and 0.35 sigma off in the
+// release build, 25 % and 1.1 sigma in the sanitizer build, before the
+// iterations' square-root form). The scenes are the solve's hard cases: one plate (most of
 // the hand eye's information cancels against the plate's), the
 // line-direction initialiser's rich orientations, a near-degenerate wrist
 // (its weakest direction many times the others), each pose-weighted (the
@@ -816,8 +818,8 @@ PTEST(Engine, FloatSigmaMatchesDoubleRichOrientations) {
 PTEST(Engine, FloatSigmaMatchesDoubleNearlyDegenerate) {
   sim::Rng rng(50);
   PASSERT_TRUE(sim::MakeViewAxisTurnScene(rng, 3, 0.5 / kRadToDeg, &g_scene) == Status::kOk);
-  FloatSigmaMatchesDouble(g_scene, 51, PoseNoise::kEstimate, 0.4, 2.0);
-  FloatSigmaMatchesDouble(g_scene, 52, PoseNoise::kIgnore, 0.4, 2.0);
+  FloatSigmaMatchesDouble(g_scene, 51, PoseNoise::kEstimate);
+  FloatSigmaMatchesDouble(g_scene, 52, PoseNoise::kIgnore);
 }
 
 }  // namespace

@@ -596,7 +596,7 @@ Status Engine<S>::SolveInto(Calibration<S>* out, S* capture_weights) {
 // instantiation would leave its references to LineDirections and Refine
 // (instantiated in their own files) weak in GCC's link-time symbol table,
 // and an -flto link against the archive would then not extract their
-// objects (tests/lto_link).
+// objects (the lto_build test).
 template class Capture<float>;
 template class Capture<double>;
 #define PLANECAL_ENGINE_MEMBERS(S)                                                                                \

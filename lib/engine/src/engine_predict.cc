@@ -5,6 +5,7 @@
 
 #include "engine_terms.h"
 #include "planecal/engine.h"
+#include "small_matrix.h"
 
 namespace planecal {
 
@@ -26,6 +27,36 @@ constexpr double kUndeterminedRatio = sizeof(S) == sizeof(float) ? 1e-5 : 1e-8;
 constexpr double kComponentFloor = 1e-3;
 
 }  // namespace
+
+// The stations eliminated from the normal equations by a Schur complement
+// (the prediction's, in double whatever the engine's scalar).
+template <typename T>
+void detail::NormalEquations<T>::Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red,
+                                        Mat3<T>* hss_inv, TauBlock<T>* tau_red) const {
+  *h_red = h_cc;
+  h_red->diagonal() += mu * (h_cc.diagonal().array() + T(1e-9)).matrix();
+  *g_red = g_c;
+  if (tau_red != nullptr) {
+    *tau_red = tau;
+    tau_red->h_tt += mu * (tau.h_tt + T(1e-9));
+  }
+  for (std::size_t s = 0; s < station_count; ++s) {
+    Mat3<T> hss = stations[s].h_ss;
+    hss.diagonal() += mu * (stations[s].h_ss.diagonal().array() + T(1e-9)).matrix();
+    // A plate's block is positive definite once it was seen (NaN otherwise,
+    // which the finiteness checks of the step and the covariance catch).
+    hss_inv[s] = SolveSpd(hss, Mat3<T>::Identity().eval());
+    const Mat63<T> k = stations[s].h_cs * hss_inv[s];
+    *h_red -= k * stations[s].h_cs.transpose();
+    *g_red -= k * stations[s].g_s;
+    if (tau_red != nullptr) {
+      const Vec3<T> kt = hss_inv[s] * stations[s].h_st;
+      tau_red->h_ct -= stations[s].h_cs * kt;
+      tau_red->h_tt -= stations[s].h_st.dot(kt);
+      tau_red->g_t -= kt.dot(stations[s].g_s);
+    }
+  }
+}
 
 template <typename S>
 Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* out,

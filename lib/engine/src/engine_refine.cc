@@ -20,34 +20,6 @@ namespace planecal {
 using namespace detail;
 
 template <typename T>
-void detail::NormalEquations<T>::Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red,
-                                        Mat3<T>* hss_inv, TauBlock<T>* tau_red) const {
-  *h_red = h_cc;
-  h_red->diagonal() += mu * (h_cc.diagonal().array() + T(1e-9)).matrix();
-  *g_red = g_c;
-  if (tau_red != nullptr) {
-    *tau_red = tau;
-    tau_red->h_tt += mu * (tau.h_tt + T(1e-9));
-  }
-  for (std::size_t s = 0; s < station_count; ++s) {
-    Mat3<T> hss = stations[s].h_ss;
-    hss.diagonal() += mu * (stations[s].h_ss.diagonal().array() + T(1e-9)).matrix();
-    // A plate's block is positive definite once it was seen (NaN otherwise,
-    // which the finiteness checks of the step and the covariance catch).
-    hss_inv[s] = SolveSpd(hss, Mat3<T>::Identity().eval());
-    const Mat63<T> k = stations[s].h_cs * hss_inv[s];
-    *h_red -= k * stations[s].h_cs.transpose();
-    *g_red -= k * stations[s].g_s;
-    if (tau_red != nullptr) {
-      const Vec3<T> kt = hss_inv[s] * stations[s].h_st;
-      tau_red->h_ct -= stations[s].h_cs * kt;
-      tau_red->h_tt -= stations[s].h_st.dot(kt);
-      tau_red->g_t -= kt.dot(stations[s].g_s);
-    }
-  }
-}
-
-template <typename T>
 void detail::AddRowToFactor(T* r, int n, T* x, int first) {
   for (int i = first; i < n; ++i) {
     if (x[i] == T(0)) continue;
@@ -70,22 +42,116 @@ template void detail::AddRowToFactor<double>(double*, int, double*, int);
 
 namespace {
 
-// The damped step of the hand eye and the time offset together (7 x 7),
-// out of line so that its frame is not part of the refinement's.
+// Row i < 3 of a capture's terms, weighted by sw, into x: the plate's three
+// columns, the time offset's (P = 7), the hand eye's six. Returns the
+// row's residual, unweighted.
+template <typename S, int P>
+S LoadLineRow(const CaptureTerms<S>& t, int i, S sw, S* x) {
+  for (int k = 0; k < 3; ++k) x[k] = sw * t.J_r_wrt_plane_tangent(i, k);
+  if constexpr (P == 7) x[3] = t.sweep ? sw * t.J_r_wrt_tau()(i) : S(0);
+  for (int k = 0; k < 6; ++k) x[P - 3 + k] = sw * t.J_r_wrt_hand_eye_right(i, k);
+  return t.r(i);
+}
+// The same for a sweep's drift row, which has no time-offset term.
+template <typename S, int P>
+S LoadDriftRow(const DriftTerms<S>& d, S sw, S* x) {
+  for (int k = 0; k < 3; ++k) x[k] = sw * d.J_rt_wrt_plane_tangent(k);
+  if constexpr (P == 7) x[3] = S(0);
+  for (int k = 0; k < 6; ++k) x[P - 3 + k] = sw * d.J_rt_wrt_hand_eye_right(k);
+  return d.r_t;
+}
+
+// The damped Gauss-Newton step from the stations' factors (RefineSteps):
+// Marquardt's damping mu (diag(J^T J) + 1e-9) as rows sqrt(that) e_k
+// rotated in, each plate eliminated, the parameters' reduced factor solved
+// by back-substitution, then each plate's step from its rows. Minimises
+// |J delta + r|: with [J r] = Q [R d], delta = -R^-1 d. The parameters'
+// step goes to delta (the time offset's first when there is a column for
+// it), the plates' new planes to planes_new. False when a step is not
+// finite (a plate never seen: a zero pivot).
+// Out of line, so that its frame is not part of the iterations'.
 template <typename S>
-[[gnu::noinline]] void StepWithTimeOffset(const Mat6<S>& h_red, const Vec6<S>& g_red, const TauBlock<S>& tau,
-                                          Vec6<S>* dc, S* dtau) {
-  Eigen::Matrix<S, 7, 7> h7;
-  h7.template topLeftCorner<6, 6>() = h_red;
-  h7.template block<6, 1>(0, 6) = tau.h_ct;
-  h7.template block<1, 6>(6, 0) = tau.h_ct.transpose();
-  h7(6, 6) = tau.h_tt;
-  Eigen::Matrix<S, 7, 1> g7;
-  g7.template head<6>() = g_red;
-  g7(6) = tau.g_t;
-  const Eigen::Matrix<S, 7, 1> d7 = -SolveSpd(h7, g7);
-  *dc = d7.template head<6>();
-  *dtau = d7(6);
+[[gnu::noinline]] bool DampedStep(const RefineSteps<S>& steps, std::size_t station_count, S mu, bool has_tau,
+                                  const Plane<S>* planes, S* delta, Plane<S>* planes_new) {
+  constexpr int P = RefineSteps<S>::kParams;
+  constexpr int N = RefineSteps<S>::kColumns;
+  // The damping of the parameters: the columns' squared norms over the
+  // stations (an orthogonal rotation keeps them).
+  S damp[P];
+  for (int k = 0; k < P; ++k) damp[k] = S(0);
+  for (std::size_t s = 0; s < station_count; ++s) {
+    const TriangularFactor<S, N>& f = steps.stations[s];
+    for (int k = 0; k < P; ++k) {
+      for (int i = 0; i <= k + 3; ++i) damp[k] += f(i, k + 3) * f(i, k + 3);
+    }
+  }
+  // A station's plate rows with their damping rows rotated in, into a
+  // (dense, row i from column i); what the damping rows leave below the
+  // plate's columns goes to `reduced` when it is given.
+  S a[3][N];
+  S x[N];
+  auto damped_plate = [&](const TriangularFactor<S, N>& f, TriangularFactor<S, P + 1>* reduced) {
+    for (int i = 0; i < 3; ++i) {
+      for (int j = i; j < N; ++j) a[i][j] = f(i, j);
+    }
+    for (int k = 0; k < 3; ++k) {
+      S d = S(0);
+      for (int i = 0; i <= k; ++i) d += f(i, k) * f(i, k);
+      for (int j = 0; j < N; ++j) x[j] = S(0);
+      x[k] = std::sqrt(mu * (d + S(1e-9)));
+      for (int i = k; i < 3; ++i) {
+        if (x[i] == S(0)) continue;
+        const S h = std::sqrt(a[i][i] * a[i][i] + x[i] * x[i]);
+        if (h == S(0)) continue;
+        const S c = a[i][i] / h;
+        const S sn = x[i] / h;
+        a[i][i] = h;
+        for (int j = i + 1; j < N; ++j) {
+          const S v = a[i][j];
+          a[i][j] = c * v + sn * x[j];
+          x[j] = c * x[j] - sn * v;
+        }
+      }
+      if (reduced != nullptr) reduced->AddRow(x + 3, 0);
+    }
+  };
+  TriangularFactor<S, P + 1> reduced;
+  reduced.Clear();
+  for (std::size_t s = 0; s < station_count; ++s) {
+    const TriangularFactor<S, N>& f = steps.stations[s];
+    damped_plate(f, &reduced);
+    for (int i = 3; i < N; ++i) {
+      for (int k = 0; k <= P; ++k) x[k] = k + 3 < i ? S(0) : f(i, k + 3);
+      reduced.AddRow(x, i - 3);
+    }
+  }
+  for (int k = 0; k < P; ++k) {
+    for (int j = 0; j <= P; ++j) x[j] = S(0);
+    // Without sweeps the time offset's column is empty: a unit row holds
+    // its step at zero.
+    x[k] = P == 7 && k == 0 && !has_tau ? S(1) : std::sqrt(mu * (damp[k] + S(1e-9)));
+    reduced.AddRow(x, k);
+  }
+  for (int i = P - 1; i >= 0; --i) {
+    S v = -reduced(i, P);
+    for (int k = i + 1; k < P; ++k) v -= reduced(i, k) * delta[k];
+    delta[i] = v / reduced(i, i);
+    if (!std::isfinite(delta[i])) return false;
+  }
+  for (std::size_t s = 0; s < station_count; ++s) {
+    damped_plate(steps.stations[s], nullptr);
+    S ds[3];
+    for (int i = 2; i >= 0; --i) {
+      S v = -a[i][N - 1];
+      for (int k = 0; k < P; ++k) v -= a[i][k + 3] * delta[k];
+      for (int k = i + 1; k < 3; ++k) v -= a[i][k] * ds[k];
+      ds[i] = v / a[i][i];
+    }
+    if (!std::isfinite(ds[0]) || !std::isfinite(ds[1]) || !std::isfinite(ds[2])) return false;
+    planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * Vec2<S>(ds[0], ds[1])).normalized();
+    planes_new[s].offset = planes[s].offset + ds[2];
+  }
+  return true;
 }
 
 }  // namespace
@@ -115,7 +181,6 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   S* weights = work.weights;
   S* scratch = work.scratch;
   RefineSteps<S>& steps = *work.template Begin<RefineSteps<S>>();
-  NormalEquations<S>& normal = steps.normal;
   // Sweeps among the captures: the time offset is a parameter.
   std::size_t sweeps = 0;
   for (std::size_t j = 0; j < count_; ++j) sweeps += captures_[j].is_sweep() ? 1 : 0;
@@ -301,22 +366,32 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     }
     return change;
   };
-  // Normal equations and the weighted cost at the current state, from one
-  // evaluation of each capture; infinite when a capture cannot be evaluated.
+  // The stations' factors (RefineSteps) and the weighted cost at the
+  // current state, from one evaluation of each capture; infinite when a
+  // capture cannot be evaluated.
   auto build = [&]() __attribute__((noinline)) -> S {
+    constexpr int P = RefineSteps<S>::kParams;
     S total = S(0);
-    normal.Clear(station_count_);
+    for (std::size_t s = 0; s < station_count_; ++s) steps.stations[s].Clear();
+    S x[RefineSteps<S>::kColumns];
     for (std::size_t j = 0; j < count_; ++j) {
       const Capture<S>& c = captures_[j];
       const CaptureTerms<S> t = terms_at(j, flange_T_sensor, planes, tau);
       if (!t.ok) return std::numeric_limits<S>::infinity();
-      total += weights[j] * t.r.squaredNorm();
-      normal.Add(t, c.station(), weights[j]);
+      const S w = weights[j];
+      const S sw = std::sqrt(w);
+      total += w * t.r.squaredNorm();
+      TriangularFactor<S, RefineSteps<S>::kColumns>& f = steps.stations[c.station()];
+      for (int i = 0; i < 3; ++i) {
+        x[3 + P] = sw * LoadLineRow<S, P>(t, i, sw, x);
+        f.AddRow(x, 0);
+      }
       if (c.is_sweep()) {
         const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, planes[c.station()], sweeps_[c.sweep()], drift_of(j), tau);
         if (!d.ok) return std::numeric_limits<S>::infinity();
-        total += weights[j] * d.r_t * d.r_t;
-        normal.AddDrift(d, c.station(), weights[j]);
+        total += w * d.r_t * d.r_t;
+        x[3 + P] = sw * LoadDriftRow<S, P>(d, sw, x);
+        f.AddRow(x, 0);
       }
     }
     return total;
@@ -358,34 +433,20 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
       if (!std::isfinite(cost)) return false;
       bool accepted = false;
       for (int attempt = 0; attempt < 12 && !accepted; ++attempt) {
-        // Damped, Schur-reduced system.
-        Mat6<S> h_red;
-        Vec6<S> g_red;
-        Mat3<S>* hss_inv = steps.hss_inv;
-        TauBlock<S> tau_red;
-        normal.Reduce(mu, station_count_, &h_red, &g_red, hss_inv, has_tau ? &tau_red : nullptr);
-        Vec6<S> dc;
-        S dtau = S(0);
-        if (has_tau) {
-          StepWithTimeOffset(h_red, g_red, tau_red, &dc, &dtau);
-        } else {
-          dc = -SolveSpd(h_red, g_red);
-        }
-        if (!AllFinite(dc) || !std::isfinite(dtau)) {
+        // The damped step, in the square-root form.
+        constexpr int kHandEye = RefineSteps<S>::kParams - 6;
+        S delta[RefineSteps<S>::kParams];
+        Plane<S>* planes_new = steps.planes_new;
+        if (!DampedStep(steps, station_count_, mu, has_tau, planes, delta, planes_new)) {
           mu *= S(10);
           continue;
         }
+        const Vec6<S> dc(delta[kHandEye], delta[kHandEye + 1], delta[kHandEye + 2], delta[kHandEye + 3],
+                         delta[kHandEye + 4], delta[kHandEye + 5]);
+        const S dtau = kHandEye == 1 ? delta[0] : S(0);
         Transform<S> flange_T_sensor_new = flange_T_sensor;
         flange_T_sensor_new.rotation = flange_T_sensor.rotation * ExpSO3<S>(dc.template head<3>());
         flange_T_sensor_new.translation = flange_T_sensor.translation + dc.template tail<3>();
-        Plane<S>* planes_new = steps.planes_new;
-        for (std::size_t s = 0; s < station_count_; ++s) {
-          Vec3<S> rhs = normal.stations[s].g_s + normal.stations[s].h_cs.transpose() * dc;
-          if (has_tau) rhs += normal.stations[s].h_st * dtau;
-          const Vec3<S> ds = -hss_inv[s] * rhs;
-          planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * ds.template head<2>()).normalized();
-          planes_new[s].offset = planes[s].offset + ds(2);
-        }
         const S new_cost = cost_at(flange_T_sensor_new, planes_new, tau + dtau, weights);
         if (std::isfinite(new_cost) && new_cost <= cost) {
           const S decrease = cost - new_cost;
@@ -436,15 +497,8 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
     RefineCovariance<S, P>& covariance = *work.template Begin<RefineCovariance<S, P>>();
     for (std::size_t s = 0; s < station_count_; ++s) covariance.stations[s].Clear();
     S* x = covariance.row;
-    // Row i of a capture's terms (i = 3: a sweep's drift row), weighted by
-    // sw, into x: the plate's columns, the time offset's, the hand eye's.
     auto load_row = [&](const CaptureTerms<S>& t, const DriftTerms<S>* d, int i, S sw) {
-      for (int k = 0; k < 3; ++k) x[k] = sw * (i < 3 ? t.J_r_wrt_plane_tangent(i, k) : d->J_rt_wrt_plane_tangent(k));
-      if constexpr (P == 7) x[3] = i < 3 && t.sweep ? sw * t.J_r_wrt_tau()(i) : S(0);
-      for (int k = 0; k < 6; ++k) {
-        x[3 + kHandEye + k] = sw * (i < 3 ? t.J_r_wrt_hand_eye_right(i, k) : d->J_rt_wrt_hand_eye_right(k));
-      }
-      return i < 3 ? t.r(i) : d->r_t;
+      return i < 3 ? LoadLineRow<S, P>(t, i, sw, x) : LoadDriftRow<S, P>(*d, sw, x);
     };
     S chi2 = S(0);
     S point_cost = S(0);
@@ -680,10 +734,6 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   return Status::kOk;
 }
 
-// Engine::Predict reduces the double normal equations whatever its scalar
-// (engine_predict.cc); the float refinement's own stays inlined.
-template void detail::NormalEquations<double>::Reduce(double, std::size_t, Mat6<double>*, Vec6<double>*,
-                                                      Mat3<double>*, TauBlock<double>*) const;
 template Status Engine<float>::Refine(Calibration<float>*, float*) const;
 template Status Engine<double>::Refine(Calibration<double>*, double*) const;
 

@@ -139,7 +139,7 @@ struct NormalEquations {
   // The stations eliminated by a Schur complement, with Marquardt damping mu
   // (0: the undamped system). Fills the reduced 6x6 system and each
   // station's damped inverse block, and when tau is not null the time
-  // offset's reduced blocks. Defined in engine_refine.cc.
+  // offset's reduced blocks. Defined in engine_predict.cc, its user.
   void Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red, Mat3<T>* hss_inv,
               TauBlock<T>* tau_red = nullptr) const;
 };
@@ -234,8 +234,19 @@ struct LineDirectionsWork {
 // The refinement's Levenberg-Marquardt iterations.
 template <typename S>
 struct RefineSteps {
-  NormalEquations<S> normal;
-  Mat3<S> hss_inv[kMaxStations];
+  // The step's parameters: the time offset's (with sweeps compiled in; held
+  // at zero by a unit row when a solve has no sweeps), then the hand eye's.
+  static constexpr int kParams = kSweepsCompiled ? 7 : 6;
+  // A station's columns: its plate's three, the parameters, the residual.
+  static constexpr int kColumns = 3 + kParams + 1;
+  // Each station's weighted rows [J_plate J_params r] rotated into a
+  // triangular factor at the current state: the iterations' normal
+  // equations in the square-root form, whose condition number is the
+  // square root of theirs. Formed in float, the normal equations' Schur
+  // complement lost the weak direction of a near-degenerate geometry, and
+  // the float iterations wandered along it by several sigmas
+  // (EngineFloat.AgreesWithDouble, the 0.1-degree wobble).
+  TriangularFactor<S, kColumns> stations[kMaxStations];
   Plane<S> planes_new[kMaxStations];
   S sorted[kMaxCaptures];  // the capture costs, reordered by the median's selection
 };
