@@ -196,7 +196,7 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
   S* best_spread = work.best_spread;
   for (std::size_t s = 0; s < station_count_; ++s) {
     station_normal_sum[s].setZero();
-    work.weakest_translation[s] = Vec3<S>::UnitZ();
+    work.weakest_translation[s] = Vec3<S>(S(0), S(0), S(1));
     best_spread[s] = S(-1);
   }
   Mat3<S> mtm = Mat3<S>::Zero();
@@ -223,7 +223,7 @@ Status Engine<S>::ClosedForm(Calibration<S>* out) const {
       if (best_spread[r.station()] < S(0)) {
         // Too few members to speak of a spread: the viewing direction is the
         // one a translation must add.
-        work.weakest_translation[r.station()] = (r_rotation * Vec3<S>::UnitZ()).normalized();
+        work.weakest_translation[r.station()] = r_rotation.col(2).normalized();
         best_spread[r.station()] = S(0);
       }
       continue;

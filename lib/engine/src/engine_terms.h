@@ -126,6 +126,17 @@ Vec2<S> SidewaysLineShift(const Capture<S>& c, const SweepPart<S>* sweep, const 
   return Vec2<S>(shift, -shift * c.mean().x());
 }
 
+// The sensor's x and z axes crossed with a vector, written out (Eigen's
+// cross product of a unit column is an instantiation of its own).
+template <typename S>
+Vec3<S> UnitXCross(const Vec3<S>& n) {
+  return Vec3<S>(S(0), -n.z(), n.y());
+}
+template <typename S>
+Vec3<S> UnitZCross(const Vec3<S>& n) {
+  return Vec3<S>(-n.y(), n.x(), S(0));
+}
+
 // Relative thresholds of the rank tests.
 template <typename S>
 inline constexpr S kRankRatio = S(1e-6);
@@ -244,8 +255,8 @@ template <typename S>
   // d a / d params; the plate normal in the sensor frame
   const Vec3<S> n_sensor = flange_T_sensor.rotation.transpose() * (base_R_flange.transpose() * n_base);
   Eigen::Matrix<S, 3, 6> J_a_wrt_hand_eye_right = Eigen::Matrix<S, 3, 6>::Zero();
-  J_a_wrt_hand_eye_right.template block<1, 3>(0, 0) = Vec3<S>::UnitX().cross(n_sensor).transpose();
-  J_a_wrt_hand_eye_right.template block<1, 3>(1, 0) = Vec3<S>::UnitZ().cross(n_sensor).transpose();
+  J_a_wrt_hand_eye_right.template block<1, 3>(0, 0) = UnitXCross(n_sensor).transpose();
+  J_a_wrt_hand_eye_right.template block<1, 3>(1, 0) = UnitZCross(n_sensor).transpose();
   J_a_wrt_hand_eye_right.template block<1, 3>(2, 3) = (base_R_flange.transpose() * n_base).transpose();
   const Eigen::Matrix<S, 3, 2> tb = TangentBasis(n_base);
   Eigen::Matrix<S, 3, 3> J_a_wrt_plane_tangent;
@@ -329,7 +340,7 @@ template <typename S>
   const S d1 = -k * (nv + slope_x * a0) / (a1 * a1);
   const Vec3<S> n_sensor = flange_T_sensor.rotation.transpose() * (base_R_flange.transpose() * n_base);
   out.J_rt_wrt_hand_eye_right.template head<3>() =
-      d0 * Vec3<S>::UnitX().cross(n_sensor).transpose() + d1 * Vec3<S>::UnitZ().cross(n_sensor).transpose();
+      d0 * UnitXCross(n_sensor).transpose() + d1 * UnitZCross(n_sensor).transpose();
   out.J_rt_wrt_hand_eye_right.template tail<3>().setZero();
   const Eigen::Matrix<S, 3, 2> tb = TangentBasis(n_base);
   out.J_rt_wrt_plane_tangent.template head<2>() =

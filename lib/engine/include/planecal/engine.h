@@ -258,9 +258,9 @@ struct Calibration {
   /// axis in the flange frame) and its one-sigma (rad); likewise of the
   /// translation (mm). Filled by Refine, also when Solve refuses the result
   /// as kWeakGeometry.
-  Vec3<S> weakest_rotation_axis = Vec3<S>::UnitX();
+  Vec3<S> weakest_rotation_axis = Vec3<S>(S(1), S(0), S(0));
   S weakest_rotation_sigma = S(0);  ///< rad, along weakest_rotation_axis
-  Vec3<S> weakest_translation_axis = Vec3<S>::UnitX();  ///< flange frame
+  Vec3<S> weakest_translation_axis = Vec3<S>(S(1), S(0), S(0));  ///< flange frame
   S weakest_translation_sigma = S(0);                   ///< mm
   /// The 6x6 covariance of [rotation (rad, about the flange axes),
   /// translation (mm)], whose diagonal gives rotation_sigma and
@@ -318,9 +318,9 @@ struct Prediction {
   /// The least determined direction of the rotation (a unit axis in the
   /// flange frame) and its one-sigma (rad); likewise of the translation
   /// (mm). Infinite sigma along a direction the captures leave undetermined.
-  Vec3<S> weakest_rotation_axis = Vec3<S>::UnitX();
+  Vec3<S> weakest_rotation_axis = Vec3<S>(S(1), S(0), S(0));
   S weakest_rotation_sigma = S(0);                      ///< rad, along weakest_rotation_axis
-  Vec3<S> weakest_translation_axis = Vec3<S>::UnitX();  ///< flange frame
+  Vec3<S> weakest_translation_axis = Vec3<S>(S(1), S(0), S(0));  ///< flange frame
   S weakest_translation_sigma = S(0);                   ///< mm
   /// Of the six hand-eye directions, how many the captures leave
   /// undetermined (0 when every sigma is finite).
