@@ -99,12 +99,18 @@ else()
   add_test(NAME stack_bound COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/stack_bound.py
     ${PROJECT_BINARY_DIR} --budget ${PLANECAL_STACK_BUDGET})
 
-  # The library built with link-time optimisation (-flto) in the default
-  # configuration: its footprint image links, within the 48 KiB flash
-  # budget (issue 21's goal) and the stack budget (from its main: the link
-  # inlines Session::Solve into it), and its demo firmware runs. On the M4F only: a
-  # fresh configure and build of its own (about a minute on two cores).
+  # The default configuration's footprint image, afresh (this preset's has
+  # calibration from motion compiled in), held to the 48 KiB flash goal of
+  # docs/performance.md; and the same built with link-time optimisation
+  # (-flto): it links, within the flash budget and the stack budget (from
+  # its main: the link inlines Session::Solve into it), and its demo
+  # firmware runs. On the M4F only: fresh configures and builds of their own
+  # (about a minute each on two cores).
   if(PLANECAL_BENCH_CORE STREQUAL "m4f")
+    set(PLANECAL_FLASH_BUDGET 49152 CACHE STRING "Flash (B) the default float image may take")
+    add_test(NAME flash_budget COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/harness/flash_budget.sh ${PROJECT_SOURCE_DIR}
+      ${PROJECT_BINARY_DIR}/flash_default ${CMAKE_TOOLCHAIN_FILE} ${PLANECAL_FLASH_BUDGET})
+    set_tests_properties(flash_budget PROPERTIES TIMEOUT 600 COST 5000)
     set(PLANECAL_LTO_FLASH_BUDGET 49152 CACHE STRING "Flash (B) the default float image may take when linked with -flto")
     add_test(NAME lto_build COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/harness/lto_build.sh ${PROJECT_SOURCE_DIR}
       ${PROJECT_BINARY_DIR}/lto ${CMAKE_TOOLCHAIN_FILE} ${PLANECAL_QEMU_RUNNER} ${PLANECAL_QEMU_MACHINE}

@@ -13,23 +13,13 @@
 set -eu
 src=$1 dir=$2 toolchain=$3 runner=$4 machine=$5 cpu=$6 budget=$7 stack_budget=$8
 
-# LDFLAGS joins the toolchain's linker flags (a CMAKE_EXE_LINKER_FLAGS
-# given here would replace them).
-LDFLAGS=-fcallgraph-info=su cmake -S "$src" -B "$dir" -G Ninja -DCMAKE_TOOLCHAIN_FILE="$toolchain" -DCMAKE_BUILD_TYPE=MinSizeRel \
-  -DBUILD_TESTING=OFF -DCMAKE_INTERPROCEDURAL_OPTIMIZATION=ON >/dev/null
-# Linked afresh each run, so that the call graph is this link's.
+# Linked afresh each run, so that the call graph is this link's; LDFLAGS
+# joins the toolchain's linker flags (a CMAKE_EXE_LINKER_FLAGS given here
+# would replace them).
 rm -f "$dir"/port/cortex_m/footprint_main.elf "$dir"/port/cortex_m/footprint_main.elf*.ci
-cmake --build "$dir" --target footprint_main footprint_empty planecal_demo
-
-flash() {  # .text + .ARM.exidx + .init_array + .data's initial image
-  arm-none-eabi-size -A "$1" | awk '
-    $1 == ".text" || $1 == ".ARM.exidx" || $1 == ".init_array" || $1 == ".data" { flash += $2 }
-    END { print flash }'
-}
-main=$(flash "$dir/port/cortex_m/footprint_main.elf")
-empty=$(flash "$dir/port/cortex_m/footprint_empty.elf")
-lib=$((main - empty))
-echo "lto: library flash $lib B (footprint_main $main B - footprint_empty $empty B), budget $budget B"
+LDFLAGS=-fcallgraph-info=su "$src/tests/harness/flash_budget.sh" "$src" "$dir" "$toolchain" "$budget" \
+  -DCMAKE_INTERPROCEDURAL_OPTIMIZATION=ON
+cmake --build "$dir" --target planecal_demo
 
 out=$("$runner" "$machine" "$cpu" 300 "$dir/port/demo/planecal_demo.elf" 2>&1) || {
   printf '%s\n' "$out"
@@ -43,7 +33,3 @@ if ! printf '%s\n' "$out" | grep -Eq '^sweeps: compiled out .* refused: capacity
 fi
 python3 "$src/scripts/stack_bound.py" "$dir" --ci "$dir"/port/cortex_m/footprint_main.elf.ltrans*.ci \
   --root main --budget "$stack_budget"
-if [ "$lib" -gt "$budget" ]; then
-  echo "lto: flash $lib B exceeds the budget of $budget B"
-  exit 1
-fi
