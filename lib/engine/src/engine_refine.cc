@@ -85,9 +85,9 @@ template <typename S>
       for (int i = 0; i <= k + 3; ++i) damp[k] += f(i, k + 3) * f(i, k + 3);
     }
   }
-  // A station's plate rows with their damping rows rotated in, into a
-  // (dense, row i from column i); what the damping rows leave below the
-  // plate's columns goes to `reduced` when it is given.
+  // A station's three plate rows with the plate's damping rows rotated in,
+  // into `a` (dense, row i from column i); what each damping row leaves
+  // past the plate's columns goes to `reduced` when it is given.
   S a[3][N];
   S x[N];
   auto damped_plate = [&](const TriangularFactor<S, N>& f, TriangularFactor<S, P + 1>* reduced) {
