@@ -20,8 +20,8 @@ namespace planecal {
 using namespace detail;
 
 template <typename T>
-void detail::AddRowToFactor(T* r, int n, T* x, int first) {
-  for (int i = first; i < n; ++i) {
+void detail::AddRowToFactor(T* r, int n, T* x, int first, int rows) {
+  for (int i = first; i < rows; ++i) {
     if (x[i] == T(0)) continue;
     T* row = r + PackedRowStart(i, n);
     const T h = std::sqrt(row[0] * row[0] + x[i] * x[i]);
@@ -37,8 +37,8 @@ void detail::AddRowToFactor(T* r, int n, T* x, int first) {
   }
 }
 
-template void detail::AddRowToFactor<float>(float*, int, float*, int);
-template void detail::AddRowToFactor<double>(double*, int, double*, int);
+template void detail::AddRowToFactor<float>(float*, int, float*, int, int);
+template void detail::AddRowToFactor<double>(double*, int, double*, int, int);
 
 namespace {
 
@@ -80,41 +80,27 @@ template <typename S>
   S damp[P];
   for (int k = 0; k < P; ++k) damp[k] = S(0);
   for (std::size_t s = 0; s < station_count; ++s) {
-    const TriangularFactor<S, N>& f = steps.stations[s];
-    for (int k = 0; k < P; ++k) {
-      for (int i = 0; i <= k + 3; ++i) damp[k] += f(i, k + 3) * f(i, k + 3);
-    }
+    for (int k = 0; k < P; ++k) steps.stations[s].AddColumnSquaredNorm(k + 3, &damp[k]);
   }
   // A station's three plate rows with the plate's damping rows rotated in,
-  // into `a` (dense, row i from column i); what each damping row leaves
-  // past the plate's columns goes to `reduced` when it is given.
-  S a[3][N];
+  // into `a` (the factor's first three rows, packed); what each damping row
+  // leaves past the plate's columns goes to `reduced` when it is given.
+  // Made again for the plate's step once the parameters' step is known,
+  // rather than kept for every station.
+  S a[PackedRowStart(3, N)];
   S x[N];
   auto damped_plate = [&](const TriangularFactor<S, N>& f, TriangularFactor<S, P + 1>* reduced) {
-    for (int i = 0; i < 3; ++i) {
-      for (int j = i; j < N; ++j) a[i][j] = f(i, j);
-    }
+    for (int i = 0; i < PackedRowStart(3, N); ++i) a[i] = f.r[i];
     for (int k = 0; k < 3; ++k) {
       S d = S(0);
-      for (int i = 0; i <= k; ++i) d += f(i, k) * f(i, k);
+      f.AddColumnSquaredNorm(k, &d);
       for (int j = 0; j < N; ++j) x[j] = S(0);
       x[k] = std::sqrt(mu * (d + S(1e-9)));
-      for (int i = k; i < 3; ++i) {
-        if (x[i] == S(0)) continue;
-        const S h = std::sqrt(a[i][i] * a[i][i] + x[i] * x[i]);
-        if (h == S(0)) continue;
-        const S c = a[i][i] / h;
-        const S sn = x[i] / h;
-        a[i][i] = h;
-        for (int j = i + 1; j < N; ++j) {
-          const S v = a[i][j];
-          a[i][j] = c * v + sn * x[j];
-          x[j] = c * x[j] - sn * v;
-        }
-      }
+      AddRowToFactor(a, N, x, k, 3);
       if (reduced != nullptr) reduced->AddRow(x + 3, 0);
     }
   };
+  auto a_at = [&](int i, int j) { return a[PackedRowStart(i, N) + (j - i)]; };
   TriangularFactor<S, P + 1> reduced;
   reduced.Clear();
   for (std::size_t s = 0; s < station_count; ++s) {
@@ -142,10 +128,10 @@ template <typename S>
     damped_plate(steps.stations[s], nullptr);
     S ds[3];
     for (int i = 2; i >= 0; --i) {
-      S v = -a[i][N - 1];
-      for (int k = 0; k < P; ++k) v -= a[i][k + 3] * delta[k];
-      for (int k = i + 1; k < 3; ++k) v -= a[i][k] * ds[k];
-      ds[i] = v / a[i][i];
+      S v = -a_at(i, N - 1);
+      for (int k = 0; k < P; ++k) v -= a_at(i, k + 3) * delta[k];
+      for (int k = i + 1; k < 3; ++k) v -= a_at(i, k) * ds[k];
+      ds[i] = v / a_at(i, i);
     }
     if (!std::isfinite(ds[0]) || !std::isfinite(ds[1]) || !std::isfinite(ds[2])) return false;
     planes_new[s].normal = (planes[s].normal + TangentBasis(planes[s].normal) * Vec2<S>(ds[0], ds[1])).normalized();
@@ -484,7 +470,7 @@ Status Engine<S>::Refine(Calibration<S>* cal, S* capture_weights) const {
   // FloatSigmaMatchesDouble scenes), whose weakest direction is the small
   // difference of the captures' terms and the plates' share of them. Over
   // P parameters: the time offset (P = 7, with sweeps) and the hand eye.
-  // The iterations' terms are dead from here: `normal` and `steps` must not be used below.
+  // The iterations' factors are dead from here: `steps` must not be used below.
   // Fills cal's uncertainty, goodness of fit and residual; false when the
   // covariance or its eigenvalues are not finite.
   // Not inlined: each instance's frame is on the stack only while it runs

@@ -171,11 +171,13 @@ constexpr std::size_t MaxOf(std::size_t a, std::size_t b) { return a > b ? a : b
 // row i holds columns i..n-1.
 constexpr int PackedRowStart(int i, int n) { return i * n - i * (i - 1) / 2; }
 
-// Rotates the row x[0..n) (x[0..first) zero) into the upper-triangular
-// n x n factor r packed by rows (TriangularFactor) by Givens rotations, x
-// overwritten; one routine per scalar for every size (engine_refine.cc).
+// Rotates the row x[0..n) (x[0..first) zero) into rows first..rows-1 of
+// the upper-triangular n x n factor r packed by rows (TriangularFactor) by
+// Givens rotations; x is overwritten, and what it holds past column
+// rows-1 is the part the rows did not take (rows < n: r holds only its
+// first rows). One routine per scalar for every size (engine_refine.cc).
 template <typename S>
-void AddRowToFactor(S* r, int n, S* x, int first);
+void AddRowToFactor(S* r, int n, S* x, int first, int rows);
 
 // An upper-triangular n x n factor R, packed by rows (row i holds columns
 // i..n-1), whose R^T R is the information of the rows rotated into it
@@ -194,7 +196,12 @@ struct TriangularFactor {
   }
   // Rotates the row x (x[0..first) zero) into R by Givens rotations; x is
   // overwritten.
-  void AddRow(S* x, int first) { AddRowToFactor(r, N, x, first); }
+  void AddRow(S* x, int first) { AddRowToFactor(r, N, x, first, N); }
+  // Adds the squared norm of column j (diag(J^T J)_j of the rows rotated
+  // in) to *sum, term by term.
+  void AddColumnSquaredNorm(int j, S* sum) const {
+    for (int i = 0; i <= j; ++i) *sum += (*this)(i, j) * (*this)(i, j);
+  }
 };
 
 // The line-direction initialiser, in S. Its two phases share bytes: the
@@ -243,9 +250,9 @@ struct RefineSteps {
   // triangular factor at the current state: the iterations' normal
   // equations in the square-root form, whose condition number is the
   // square root of theirs. Formed in float, the normal equations' Schur
-  // complement lost the weak direction of a near-degenerate geometry, and
-  // the float iterations wandered along it by several sigmas
-  // (EngineFloat.AgreesWithDouble, the 0.1-degree wobble).
+  // complement loses the weak direction of a near-degenerate geometry, and
+  // float iterations on them wander along it by several sigmas
+  // (EngineFloat.NearlyDegenerateWobbleIsRefusedOrRight).
   TriangularFactor<S, kColumns> stations[kMaxStations];
   Plane<S> planes_new[kMaxStations];
   S sorted[kMaxCaptures];  // the capture costs, reordered by the median's selection
