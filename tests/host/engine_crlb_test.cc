@@ -476,6 +476,47 @@ TEST(EngineScenarios, RandomPoses4OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); Run
 TEST(EngineScenarios, RandomPoses5OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); RunRandomPoses(5, kTightBand, 0); }
 TEST(EngineScenarios, RandomPoses20OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); RunRandomPoses(20, kTightBand, 100); }
 
+// Still captures on 3 plates, 20 unrelated poses each, with the arm's error
+// drawn in its joints (0.0015 degrees a joint, about 0.02 mm at the flange,
+// one draw a capture): pose errors correlated between translation and
+// rotation through the joints' levers and varying with the arm's
+// configuration, which the engine's model (isotropic translation and
+// rotation, two levels) does not describe. Here the error over sigma
+// scatters from seed to seed far more than under the model's own noise:
+// the first 100 seeds give up to 1.32 on one axis, all 400 at most 1.11
+// (docs/method.md, "Measured accuracy"), so the test takes 400 seeds.
+TEST(EngineScenarios, JointSpaceErrorOnThreePlatesOfRandomPosesIsHonest) {
+  PLANECAL_SKIP_IN_DEBUG();
+  const auto make = [](sim::Rng& rng, sim::Scene* scene) { return sim::MakeRichOrientationScene(rng, 20, scene, 3); };
+  Noise joint{0.02, 0.005, 0.0, 0.0};
+  joint.joint_rad = 0.0015 / kRadToDeg;
+  const int seeds = std::max(SeedCount(), 400);
+  const Tally t = RunMonteCarlo(make, joint, EngineConfig<double>(), false, seeds);
+  ExpectOkIsHonest(t, "20 random poses on each of 3 plates, joint-space error", kTightBand, seeds);
+}
+
+// A study (--gtest_also_run_disabled_tests): the same scenes with PLATES
+// plates of POSES poses (3, 20), JOINT_DEG degrees a joint (0.0015), over
+// PLANECAL_MC_SEEDS seeds (100: the test's first quarter).
+TEST(EngineScenarios, DISABLED_RandomPosesJointSpaceStudy) {
+  const auto env = [](const char* name, double fallback) {
+    const char* v = std::getenv(name);
+    return v != nullptr ? std::atof(v) : fallback;
+  };
+  const auto poses = static_cast<std::size_t>(env("POSES", 20));
+  const auto plates = static_cast<std::size_t>(env("PLATES", 3));
+  const auto make = [poses, plates](sim::Rng& rng, sim::Scene* scene) {
+    return sim::MakeRichOrientationScene(rng, poses, scene, plates);
+  };
+  Noise joint{0.02, 0.005, 0.0, 0.0};
+  joint.joint_rad = env("JOINT_DEG", 0.0015) / kRadToDeg;
+  const Tally t = RunMonteCarlo(make, joint, EngineConfig<double>(), false);
+  const std::string label = std::to_string(poses) + " random poses on each of " + std::to_string(plates) +
+                            " plates, joint-space error";
+  t.PrintOutcomes(label.c_str());
+  if (t.seeds > 0) t.Print(label.c_str());
+}
+
 // A study, not a check (run with --gtest_also_run_disabled_tests and
 // PLANECAL_MC_SEEDS=400): 5 random poses on each of 3 plates at the point
 // noise scaled by 1, 1/3 and 1/10. The bound scales with the noise; if the
