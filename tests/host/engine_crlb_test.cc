@@ -497,7 +497,8 @@ TEST(EngineScenarios, JointSpaceErrorOnThreePlatesOfRandomPosesIsHonest) {
 
 // A study (--gtest_also_run_disabled_tests): the same scenes with PLATES
 // plates of POSES poses (3, 20), JOINT_DEG degrees a joint (0.0015), over
-// PLANECAL_MC_SEEDS seeds (100: the test's first quarter).
+// PLANECAL_MC_SEEDS seeds (100: the test's first quarter); FIXED=1 the
+// fixed plate's scene (one plate, 8 orientations of 5 poses) instead.
 TEST(EngineScenarios, DISABLED_RandomPosesJointSpaceStudy) {
   const auto env = [](const char* name, double fallback) {
     const char* v = std::getenv(name);
@@ -510,9 +511,12 @@ TEST(EngineScenarios, DISABLED_RandomPosesJointSpaceStudy) {
   };
   Noise joint{0.02, 0.005, 0.0, 0.0};
   joint.joint_rad = env("JOINT_DEG", 0.0015) / kRadToDeg;
-  const Tally t = RunMonteCarlo(make, joint, EngineConfig<double>(), false);
-  const std::string label = std::to_string(poses) + " random poses on each of " + std::to_string(plates) +
-                            " plates, joint-space error";
+  const bool fixed = env("FIXED", 0) != 0;
+  const Tally t = fixed ? RunMonteCarlo(FixedPlate, joint, EngineConfig<double>(), false)
+                        : RunMonteCarlo(make, joint, EngineConfig<double>(), false);
+  const std::string label = fixed ? std::string("fixed plate, joint-space error")
+                                  : std::to_string(poses) + " random poses on each of " + std::to_string(plates) +
+                                        " plates, joint-space error";
   t.PrintOutcomes(label.c_str());
   if (t.seeds > 0) t.Print(label.c_str());
 }
