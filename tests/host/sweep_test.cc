@@ -448,9 +448,10 @@ TEST(Sweeps, BowedPathOverTheOffsetIsModelled) {
 // The arm's error in joint space, 0.0015 degrees a joint, held over each
 // sweep (its kinematic error): its rotation turns the reported path, which
 // the drift row's variance carries (engine_refine.cc). Every solve is ok or
-// refused by name, and no ok result lies beyond 5 sigma. Over 100 seeds
-// (JOINT_DEG=0.0015 SEEDS=100 ./scripts/sweep-study) 80 were ok and 20
-// weak_geometry, none beyond 5 sigma (worst 4.18).
+// refused by name, and no ok result lies beyond 5 sigma. Over 800 seeds
+// (JOINT_DEG=0.0015 SEEDS=400 ./scripts/sweep-study, and with FIRST=1400)
+// 638 were ok, 161 weak_geometry and 1 inconsistent_data, none beyond 5
+// sigma (worst 4.65).
 TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
   SeedSetup joint;
   joint.joint_sigma_rad = 0.0015 * kDegToRad;
@@ -466,20 +467,21 @@ TEST(Sweeps, JointSpaceErrorIsRefusedOrHonest) {
   EXPECT_EQ(s.beyond_5, 0);
 }
 
-// The same error on five plates, where the sweeps' sigma is honest (three
-// plates are about a fifth optimistic in translation: docs/method.md,
-// "Sweeps"). 36 seeds: at least 30 ok, the others refused by name, none
-// beyond 5 sigma, and the error over sigma pooled over the translation's
-// three axes (99 draws measured, spread about 0.07) and over the
-// rotation's and the offset's four each within [0.85, 1.15]. Measured
+// The same error on five plates (docs/method.md, "Sweeps": honest on three
+// and on five plates over 400 seeds and more, where blocks of 100 seeds
+// scatter by up to 0.29 on one axis). 36 seeds: at least 30 ok, the others
+// refused by name, none beyond 5 sigma, and the error over sigma pooled
+// over the translation's three axes and over the rotation's and the
+// offset's four each within [0.85, 1.15]. Measured
 // (PLATES=5 JOINT_DEG=0.0015 SEEDS=36 FIRST=5000 ./scripts/sweep-study):
 // 33 ok, translation 1.06, rotation and offset 1.00, worst 2.79 sigma.
 // Without the pose error's weighting (IGNORE=1) no seed of the first 12 is
 // ok (inconsistent_data). The same seeds on three plates give 1.12 and
-// 1.11, inside the band: the test catches a sigma 15 % optimistic on five
-// plates (1.22), not the three plates' smaller excess on these seeds, nor
-// one 15 % conservative (0.92; SigmaIsTheBoundOnAStraightPath holds the
-// sigma to the bound from below).
+// 1.11, inside the band. On these 36 seeds a sigma 15 % optimistic would
+// give 1.22 and fail, but the scatter from seed block to seed block means
+// another 36 seeds could hide it: the study's 400-seed rows are what show
+// the sigma honest. A sigma 15 % conservative (0.92) passes here;
+// SigmaIsTheBoundOnAStraightPath holds the sigma to the bound from below.
 TEST(Sweeps, JointSpaceErrorOnFivePlatesIsHonest) {
   SeedSetup joint;
   joint.joint_sigma_rad = 0.0015 * kDegToRad;
