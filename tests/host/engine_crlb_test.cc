@@ -240,8 +240,13 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
   Tally tally;
   tally.bound_is_model = noise.joint_rad == 0.0;
   g_engine = Engine<double>(config);
+  // FIXED_SCENE=k: every seed on seed k's scene, each with its own noise
+  // (how honest the sigma is for one geometry); PERSEED=1: a line a seed.
+  const char* fixed_scene = std::getenv("FIXED_SCENE");
+  const bool per_seed = std::getenv("PERSEED") != nullptr;
   for (int seed = 0; seed < seeds; ++seed) {
-    sim::Rng scene_rng(300 + static_cast<std::uint64_t>(seed));
+    const int scene_seed = fixed_scene != nullptr ? std::atoi(fixed_scene) : seed;
+    sim::Rng scene_rng(300 + static_cast<std::uint64_t>(scene_seed));
     EXPECT_EQ(make(scene_rng, &g_scene), Status::kOk);
     const sim::SensorNoise sn = SensorOf(noise);
     sim::Rng rng(7000 + static_cast<std::uint64_t>(seed));
@@ -296,6 +301,12 @@ Tally RunMonteCarlo(MakeScene make, const Noise& noise, EngineConfig<double> con
     }
     tally.worst = std::max(tally.worst, worst);
     if (worst > 5.0) ++tally.beyond_5;
+    if (per_seed) {
+      std::printf("perseed %d scene %d error/sigma", seed, scene_seed);
+      for (int i = 0; i < 3; ++i) std::printf(" %.3f", e_rot(i) / cal.rotation_sigma(i));
+      for (int i = 0; i < 3; ++i) std::printf(" %.3f", e_t(i) / cal.translation_sigma(i));
+      std::printf("\n");
+    }
     tally.pose_t += cal.pose_sigma_translation;
     tally.pose_r += cal.pose_sigma_rotation;
     ++tally.seeds;
@@ -498,7 +509,8 @@ TEST(EngineScenarios, JointSpaceErrorOnThreePlatesOfRandomPosesIsHonest) {
 // A study (--gtest_also_run_disabled_tests): the same scenes with PLATES
 // plates of POSES poses (3, 20), JOINT_DEG degrees a joint (0.0015), over
 // PLANECAL_MC_SEEDS seeds (100: the test's first quarter); FIXED=1 the
-// fixed plate's scene (one plate, 8 orientations of 5 poses) instead.
+// fixed plate's scene (one plate, 8 orientations of 5 poses) instead; and
+// RunMonteCarlo's FIXED_SCENE and PERSEED.
 TEST(EngineScenarios, DISABLED_RandomPosesJointSpaceStudy) {
   const auto env = [](const char* name, double fallback) {
     const char* v = std::getenv(name);
