@@ -28,34 +28,18 @@ constexpr double kComponentFloor = 1e-3;
 
 }  // namespace
 
-// The stations eliminated from the normal equations by a Schur complement
-// (the prediction's, in double whatever the engine's scalar).
 template <typename T>
-void detail::NormalEquations<T>::Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red,
-                                        Mat3<T>* hss_inv, TauBlock<T>* tau_red) const {
+void detail::StationInformation<T>::Reduce(Mat6<T>* h_red, TauBlock<T>* tau_red) const {
+  // A plate's block is positive definite once it was seen (NaN otherwise,
+  // which the caller's finiteness check catches).
+  const Mat3<T> hss_inv = SolveSpd(h_ss, Mat3<T>::Identity().eval());
+  const Mat63<T> k = h_cs * hss_inv;
   *h_red = h_cc;
-  h_red->diagonal() += mu * (h_cc.diagonal().array() + T(1e-9)).matrix();
-  *g_red = g_c;
-  if (tau_red != nullptr) {
-    *tau_red = tau;
-    tau_red->h_tt += mu * (tau.h_tt + T(1e-9));
-  }
-  for (std::size_t s = 0; s < station_count; ++s) {
-    Mat3<T> hss = stations[s].h_ss;
-    hss.diagonal() += mu * (stations[s].h_ss.diagonal().array() + T(1e-9)).matrix();
-    // A plate's block is positive definite once it was seen (NaN otherwise,
-    // which the finiteness checks of the step and the covariance catch).
-    hss_inv[s] = SolveSpd(hss, Mat3<T>::Identity().eval());
-    const Mat63<T> k = stations[s].h_cs * hss_inv[s];
-    *h_red -= k * stations[s].h_cs.transpose();
-    *g_red -= k * stations[s].g_s;
-    if (tau_red != nullptr) {
-      const Vec3<T> kt = hss_inv[s] * stations[s].h_st;
-      tau_red->h_ct -= stations[s].h_cs * kt;
-      tau_red->h_tt -= stations[s].h_st.dot(kt);
-      tau_red->g_t -= kt.dot(stations[s].g_s);
-    }
-  }
+  *h_red -= k * h_cs.transpose();
+  const Vec3<T> kt = hss_inv * h_st;
+  *tau_red = tau;
+  tau_red->h_ct -= h_cs * kt;
+  tau_red->h_tt -= h_st.dot(kt);
 }
 
 template <typename S>
@@ -155,9 +139,9 @@ Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* ou
 
     // The station's information: each capture's line weighted by the
     // inverse of its covariance (its point noise and the pose noise), in
-    // the refinement's normal equations (double), one station at a time.
-    NormalEquations<double>& equations = work.normal;
-    equations.Clear(1);
+    // double, one station at a time.
+    StationInformation<double>& information = work.station;
+    information.Clear();
     std::size_t used = 0;
     bool station_sweep = false;
     for (std::size_t j = 0; j < total; ++j) {
@@ -174,11 +158,11 @@ Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* ou
       const LineWeight<S> lw = SquareRootWeight<S>((var_z * seen.inv_hth + var_t * a_t + var_r * a_r).inverse());
       const CaptureTerms<S> t = EvaluateCapture(c, flange_T_sensor, plane, &lw, sweep_of(c), tau);
       if (!t.ok || !AllFinite(t.J_r_wrt_hand_eye_right) || !AllFinite(t.J_r_wrt_plane_tangent)) continue;
-      equations.Add(t, 0, 1.0);
+      information.Add(t, 1.0);
       if (c.is_sweep()) {
         const S scale = var_z > S(0) ? S(1) / std::sqrt(var_z) : S(0);
         const DriftTerms<S> d = EvaluateDrift(c, flange_T_sensor, plane, sweeps_[c.sweep()], scale);
-        if (d.ok) equations.AddDrift(d, 0, 1.0);
+        if (d.ok) information.AddDrift(d, 1.0);
         station_sweep = true;
       }
       ++used;
@@ -187,10 +171,8 @@ Status Engine<S>::Predict(const Transform<S>& flange_T_sensor, Prediction<S>* ou
     // The plate eliminated (a plate block that is not positive definite:
     // the captures do not fix it, and they do not count).
     Mat6<double> h_red;
-    Vec6<double> g_red;
-    Mat3<double> hss_inv;
     TauBlock<double> tau_red;
-    equations.Reduce(0.0, 1, &h_red, &g_red, &hss_inv, &tau_red);
+    information.Reduce(&h_red, &tau_red);
     if (!AllFinite(h_red) || !AllFinite(tau_red.h_ct) || !std::isfinite(tau_red.h_tt)) continue;
     work.info += h_red;
     work.tau.h_ct += tau_red.h_ct;

@@ -56,12 +56,12 @@ struct DriftTerms {
   bool ok;
 };
 
-// The time offset's rows and columns of the reduced system (Reduce).
+// The time offset's row and column of a reduced information matrix
+// (StationInformation::Reduce).
 template <typename T>
 struct TauBlock {
   Vec6<T> h_ct;  // coupling with the hand eye
   T h_tt;
-  T g_t;
 };
 
 // The square root of a capture's information about its line b = (b0, b2)
@@ -73,75 +73,55 @@ struct LineWeight {
   S l11 = S(0);
 };
 
-// The arrowhead normal equations of the refinement: the hand-eye block,
-// and per station its block and coupling. Accumulated in T from terms
-// evaluated in S (T = double for the covariance of a float engine).
+// One station's information (J^T J of its captures' weighted rows): the
+// hand eye's block, the plate's, their coupling and the time offset's rows.
+// Accumulated in T from terms evaluated in S (Engine::Predict: T = double
+// whatever the engine's scalar).
 template <typename T>
-struct NormalEquations {
-  struct Station {
-    Mat63<T> h_cs;
-    Mat3<T> h_ss;
-    Vec3<T> g_s;
-    Vec3<T> h_st;  // with the time offset (sweeps)
-  };
+struct StationInformation {
   Mat6<T> h_cc;
-  Vec6<T> g_c;
-  TauBlock<T> tau;  // the time offset's blocks (zero without sweeps)
-  Station stations[kMaxStations];
+  Mat63<T> h_cs;
+  Mat3<T> h_ss;
+  TauBlock<T> tau;  // the time offset's (zero without sweeps)
+  Vec3<T> h_st;     // the time offset's coupling with the plate
 
-  void Clear(std::size_t station_count) {
+  void Clear() {
     h_cc.setZero();
-    g_c.setZero();
+    h_cs.setZero();
+    h_ss.setZero();
     tau.h_ct.setZero();
     tau.h_tt = T(0);
-    tau.g_t = T(0);
-    for (std::size_t s = 0; s < station_count; ++s) {
-      stations[s].h_cs.setZero();
-      stations[s].h_ss.setZero();
-      stations[s].g_s.setZero();
-      stations[s].h_st.setZero();
-    }
+    h_st.setZero();
   }
 
   template <typename S>
-  void Add(const CaptureTerms<S>& t, std::size_t station, T w) {
+  void Add(const CaptureTerms<S>& t, T w) {
     const Eigen::Matrix<T, 3, 6> jc = t.J_r_wrt_hand_eye_right.template cast<T>();
     const Eigen::Matrix<T, 3, 3> js = t.J_r_wrt_plane_tangent.template cast<T>();
-    const Vec3<T> r = t.r.template cast<T>();
-    Station& b = stations[station];
     h_cc += w * jc.transpose() * jc;
-    g_c += w * jc.transpose() * r;
-    b.h_cs += w * jc.transpose() * js;
-    b.h_ss += w * js.transpose() * js;
-    b.g_s += w * js.transpose() * r;
+    h_cs += w * jc.transpose() * js;
+    h_ss += w * js.transpose() * js;
     if (!t.sweep) return;
     const Vec3<T> jt = t.J_r_wrt_tau().template cast<T>();
     tau.h_ct += w * jc.transpose() * jt;
     tau.h_tt += w * jt.squaredNorm();
-    tau.g_t += w * jt.dot(r);
-    b.h_st += w * js.transpose() * jt;
+    h_st += w * js.transpose() * jt;
   }
 
   // A sweep's drift row (no tau term).
   template <typename S>
-  void AddDrift(const DriftTerms<S>& d, std::size_t station, T w) {
+  void AddDrift(const DriftTerms<S>& d, T w) {
     const Eigen::Matrix<T, 1, 6> jc1 = d.J_rt_wrt_hand_eye_right.template cast<T>();
     const Eigen::Matrix<T, 1, 3> js1 = d.J_rt_wrt_plane_tangent.template cast<T>();
-    const T r1 = static_cast<T>(d.r_t);
-    Station& b = stations[station];
     h_cc += w * jc1.transpose() * jc1;
-    g_c += (w * r1) * jc1.transpose();
-    b.h_cs += w * jc1.transpose() * js1;
-    b.h_ss += w * js1.transpose() * js1;
-    b.g_s += (w * r1) * js1.transpose();
+    h_cs += w * jc1.transpose() * js1;
+    h_ss += w * js1.transpose() * js1;
   }
 
-  // The stations eliminated by a Schur complement, with Marquardt damping mu
-  // (0: the undamped system). Fills the reduced 6x6 system and each
-  // station's damped inverse block, and when tau is not null the time
-  // offset's reduced blocks. Defined in engine_predict.cc, its user.
-  void Reduce(T mu, std::size_t station_count, Mat6<T>* h_red, Vec6<T>* g_red, Mat3<T>* hss_inv,
-              TauBlock<T>* tau_red = nullptr) const;
+  // The plate eliminated by a Schur complement: the hand eye's reduced
+  // block and the time offset's. Not finite when the plate's block is not
+  // positive definite. Defined in engine_predict.cc, its user.
+  void Reduce(Mat6<T>* h_red, TauBlock<T>* tau_red) const;
 };
 
 // The translation step shared by both initialisers: per station sums from
@@ -298,11 +278,10 @@ struct RefineWork {
   alignas(double) unsigned char phase_[MaxOf(sizeof(RefineSteps<S>), sizeof(RefineCovariance<S, kSweepsCompiled ? 7 : 6>))];
 };
 
-// Engine::Predict: one station's information at a time in the
-// refinement's normal equations (double), reduced into the hand eye's and
-// the time offset's blocks.
+// Engine::Predict: one station's information at a time (double), reduced
+// into the hand eye's and the time offset's blocks.
 struct PredictWork {
-  NormalEquations<double> normal;  // one station (index 0) at a time
+  StationInformation<double> station;  // one station at a time
   Mat3<double> plane_scatter;      // its lines' end points in the base frame
   Mat6<double> info;               // all stations, plates eliminated; then about the flange axes, scaled
   TauBlock<double> tau;            // the time offset's reduced blocks, all stations
