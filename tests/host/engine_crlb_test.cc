@@ -342,6 +342,14 @@ void ExpectEfficient(const Tally& t, const char* label) {
 }
 
 const Noise kPointNoise{0.02, 0.005, 0.0, 0.0};
+// The point noise with the robot's error drawn in the arm's joints instead
+// of the engine's pose model: deg degrees on each joint of the simulated
+// 6-axis arm (SimArmDh()).
+Noise JointSpaceNoise(double deg = 0.0015) {
+  Noise noise = kPointNoise;
+  noise.joint_rad = deg / kRadToDeg;
+  return noise;
+}
 
 void ExpectPointNoiseReachesTheBound(Status (*make)(sim::Rng&, sim::Scene*), const char* label) {
   const Tally t = RunMonteCarlo(make, kPointNoise);
@@ -427,8 +435,7 @@ namespace {
 // noise's alone (the joint noise is not in it), so only honesty is tested.
 TEST(EngineCrlb, SeedProtocolJointSpaceNoiseSigmaIsHonest) {
   PLANECAL_SKIP_IN_DEBUG();
-  Noise joint{0.02, 0.005, 0.0, 0.0};
-  joint.joint_rad = 0.0015 / kRadToDeg;
+  const Noise joint = JointSpaceNoise();
   const Tally t = RunMonteCarlo(SeedProtocol, joint);
   t.Print("seed protocol, joint-space noise 0.0015 deg, estimated pose weighting");
   t.PrintOutcomes("seed protocol, joint-space noise");
@@ -499,8 +506,7 @@ TEST(EngineScenarios, RandomPoses20OnThreePlates) { PLANECAL_SKIP_IN_DEBUG(); Ru
 TEST(EngineScenarios, JointSpaceErrorOnThreePlatesOfRandomPosesIsHonest) {
   PLANECAL_SKIP_IN_DEBUG();
   const auto make = [](sim::Rng& rng, sim::Scene* scene) { return sim::MakeRichOrientationScene(rng, 20, scene, 3); };
-  Noise joint{0.02, 0.005, 0.0, 0.0};
-  joint.joint_rad = 0.0015 / kRadToDeg;
+  const Noise joint = JointSpaceNoise();
   const int seeds = std::max(SeedCount(), 400);
   const Tally t = RunMonteCarlo(make, joint, EngineConfig<double>(), false, seeds);
   ExpectOkIsHonest(t, "20 random poses on each of 3 plates, joint-space error", kTightBand, seeds);
@@ -508,8 +514,8 @@ TEST(EngineScenarios, JointSpaceErrorOnThreePlatesOfRandomPosesIsHonest) {
 
 // A study (--gtest_also_run_disabled_tests): the same scenes with PLATES
 // plates of POSES poses (3, 20), JOINT_DEG degrees a joint (0.0015), over
-// PLANECAL_MC_SEEDS seeds (100: the test's first quarter); FIXED=1 the
-// fixed plate's scene (one plate, 8 orientations of 5 poses) instead; and
+// PLANECAL_MC_SEEDS seeds (100: the test's first quarter); FIXED_PLATE=1
+// the fixed plate's scene (one plate, 8 orientations of 5 poses) instead; and
 // RunMonteCarlo's FIXED_SCENE and PERSEED.
 TEST(EngineScenarios, DISABLED_RandomPosesJointSpaceStudy) {
   const auto env = [](const char* name, double fallback) {
@@ -521,9 +527,8 @@ TEST(EngineScenarios, DISABLED_RandomPosesJointSpaceStudy) {
   const auto make = [poses, plates](sim::Rng& rng, sim::Scene* scene) {
     return sim::MakeRichOrientationScene(rng, poses, scene, plates);
   };
-  Noise joint{0.02, 0.005, 0.0, 0.0};
-  joint.joint_rad = env("JOINT_DEG", 0.0015) / kRadToDeg;
-  const bool fixed = env("FIXED", 0) != 0;
+  const Noise joint = JointSpaceNoise(env("JOINT_DEG", 0.0015));
+  const bool fixed = env("FIXED_PLATE", 0) != 0;
   const Tally t = fixed ? RunMonteCarlo(FixedPlate, joint, EngineConfig<double>(), false)
                         : RunMonteCarlo(make, joint, EngineConfig<double>(), false);
   const std::string label = fixed ? std::string("fixed plate, joint-space error")
@@ -700,8 +705,7 @@ TEST(EnginePlan, PredictedSigmaWithPoseNoise) {
 // per axis that the solves of 50 other recordings of that robot estimated.
 TEST(EnginePlan, PredictionUnderJointSpaceNoise) {
   PLANECAL_SKIP_IN_DEBUG();
-  Noise joint{0.02, 0.005, 0.0, 0.0};
-  joint.joint_rad = 0.0015 / kRadToDeg;
+  const Noise joint = JointSpaceNoise();
   double pose_mm = 0.0, pose_rad = 0.0;
   const int calibrations = 50;
   for (int seed = 0; seed < calibrations; ++seed) {
@@ -871,8 +875,7 @@ TEST(EngineFloat, DISABLED_AgainstDoubleOverScenarios) {
   Noise background = kPointNoise;
   background.background = 0.25;
   background.spikes = 0.01;
-  Noise joint{0.02, 0.005, 0.0, 0.0};
-  joint.joint_rad = 0.0015 / kRadToDeg;
+  const Noise joint = JointSpaceNoise();
   Noise long_lines{0.5, 0.5, 0.0, 0.0};
   long_lines.x_min = -100.0;
   long_lines.x_max = 100.0;
